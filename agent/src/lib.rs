@@ -1,1 +1,13 @@
-//! placeholder
+//! Policies (rule baselines now; LLM chains and RL later), the robot interface, episodes and
+//! their evaluation.
+
+pub mod episode;
+pub mod eval;
+pub mod policy;
+pub mod robot;
+pub mod sim_robot;
+
+pub use episode::{run_episode, Trace};
+pub use policy::{Decision, EpisodeView, Policy, PolicyOutput, Question};
+pub use robot::{Observation, Robot};
+pub use sim_robot::SimRobot;

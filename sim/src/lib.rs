@@ -1,1 +1,16 @@
-//! placeholder
+//! The ROEP world: object catalog, table and robot poses, scenes and their generator, rapier
+//! colliders and ray-cast visibility. Knows nothing of perception models or policies.
+
+pub mod catalog;
+pub mod generator;
+pub mod geometry;
+pub mod physics;
+pub mod scene;
+pub mod source;
+pub mod visibility;
+pub mod world;
+
+pub use catalog::{Catalog, Category, ObjectId, ObjectSet, ObjectSpec, Shape};
+pub use source::SourceError;
+pub use generator::{Generator, GeneratorConfig, Level, Sample, SceneType};
+pub use scene::{PlacedObject, Scenario, Scene};

@@ -1,0 +1,98 @@
+//! The episode runner: observe, decide, act, until the policy answers or the moves run out.
+
+use serde::Serialize;
+
+use crate::policy::{Decision, EpisodeView, Policy, PolicyError, PolicyOutput, Question};
+use crate::robot::{Observation, Robot, RobotError};
+use roep_sim::world::{PoseIndex, MAX_MOVES};
+use roep_sim::Catalog;
+
+/// One decision in a trace: what the robot saw, what it decided and why.
+#[derive(Debug, Clone, Serialize)]
+pub struct Step {
+    pub observation: Observation,
+    pub output: PolicyOutput,
+}
+
+/// Something the runner had to step in for.
+#[derive(Debug, Clone, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "snake_case")]
+pub enum Intervention {
+    /// The policy asked to move with no moves left; the runner answered from the sightings.
+    MoveBudgetExhausted,
+}
+
+/// A finished episode as the robot lived it. Ground truth is added by whoever knows it.
+#[derive(Debug, Clone, Serialize)]
+pub struct Trace {
+    pub policy: String,
+    pub question: Question,
+    pub steps: Vec<Step>,
+    pub answer: bool,
+    pub moves: usize,
+    pub final_pose: PoseIndex,
+    pub interventions: Vec<Intervention>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodeError {
+    #[error(transparent)]
+    Robot(#[from] RobotError),
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+}
+
+/// Runs one episode. The policy sees only the question and the robot's observations.
+pub fn run_episode(
+    robot: &mut dyn Robot,
+    policy: &mut dyn Policy,
+    question: &Question,
+    catalog: &Catalog,
+    seed: u64,
+) -> Result<Trace, EpisodeError> {
+    policy.reset(seed);
+    let mut observations = vec![robot.observe()?];
+    let mut steps = Vec::new();
+    let mut interventions = Vec::new();
+    let mut moves = 0;
+    loop {
+        let view = EpisodeView { question, observations: &observations, moves, moves_left: MAX_MOVES - moves };
+        let mut output = policy.decide(&view)?;
+        if let (Decision::Rotate(_), 0) = (output.decision, view.moves_left) {
+            // The six-move limit is the runner's to enforce, not the policy's to respect.
+            interventions.push(Intervention::MoveBudgetExhausted);
+            let seen = question_target_seen(&view, catalog);
+            output = PolicyOutput {
+                decision: Decision::Answer(seen),
+                reasoning: format!("{} (No moves left: answering from what I saw.)", output.reasoning),
+            };
+        }
+        let decision = output.decision;
+        let observation = observations.last().cloned().expect("at least one observation");
+        steps.push(Step { observation, output });
+        match decision {
+            Decision::Answer(answer) => {
+                let final_pose = observations.last().map(|o| o.pose).unwrap_or(PoseIndex::START);
+                return Ok(Trace {
+                    policy: policy.name().to_string(),
+                    question: question.clone(),
+                    steps,
+                    answer,
+                    moves,
+                    final_pose,
+                    interventions,
+                });
+            }
+            Decision::Rotate(d) => {
+                robot.execute(d)?;
+                moves += 1;
+                observations.push(robot.observe()?);
+            }
+        }
+    }
+}
+
+/// The fallback answer: yes iff an observation detected the object the question names.
+fn question_target_seen(view: &EpisodeView, catalog: &Catalog) -> bool {
+    view.question.target(catalog).is_some_and(|t| view.seen(&t.name))
+}

@@ -1,0 +1,51 @@
+//! The one narrow interface between the agent and a robot, simulated or real.
+
+use roep_msgs::LaserScan;
+use roep_sim::world::{BasePose, Direction, PoseIndex};
+use roep_vision::Detection;
+use serde::Serialize;
+
+/// What the robot perceives at one stop.
+#[derive(Debug, Clone, Serialize)]
+pub struct Observation {
+    /// The pose the robot believes it is at (its nominal place on the circle).
+    pub pose: PoseIndex,
+    /// Detections of the current view, left to right.
+    pub detections: Vec<Detection>,
+    /// Where the base really is when the robot can tell (odometry or simulation), for traces.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub base: Option<BasePose>,
+    /// The latest LiDAR scan, when the robot has one.
+    #[serde(skip)]
+    pub scan: Option<LaserScan>,
+    /// Path of the saved camera view, when the robot keeps images.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub image_path: Option<String>,
+}
+
+/// How a move went.
+#[derive(Debug, Clone, Serialize)]
+pub struct MoveReport {
+    pub direction: Direction,
+    pub pose: PoseIndex,
+    /// Simulated or wall seconds the move took.
+    pub seconds: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RobotError {
+    #[error("move {direction:?} failed: {reason}")]
+    MoveFailed { direction: Direction, reason: String },
+    #[error("perception failed: {0}")]
+    Perception(String),
+    #[error("robot connection: {0}")]
+    Connection(String),
+}
+
+/// A robot that can look and circle the table.
+pub trait Robot {
+    /// Perceive from where the robot stands now.
+    fn observe(&mut self) -> Result<Observation, RobotError>;
+    /// Circle the table by one step (30 degrees).
+    fn execute(&mut self, direction: Direction) -> Result<MoveReport, RobotError>;
+}

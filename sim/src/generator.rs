@@ -1,0 +1,391 @@
+//! The scene generator of section 5.4.2: query, answer and scene type drawn first, then a scene
+//! rejection-sampled to match, with occlusion decided by ray casting from the start pose.
+
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::collections::BTreeSet;
+use std::fmt;
+use std::str::FromStr;
+
+use crate::catalog::{Catalog, ObjectId, ObjectSet};
+use crate::physics::SceneWorld;
+use crate::scene::{apart, PlacedObject, Scene};
+use crate::visibility::Thresholds;
+use crate::world::{Camera, CameraModel, PoseIndex, CAMERA_HEIGHT, PLACEMENT_RADIUS};
+
+/// The three scene types, a third of the data each.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SceneType {
+    /// One object.
+    One,
+    /// Two objects, both visible from the start pose.
+    TwoVisible,
+    /// Two objects, the smaller occluded by the larger from the start pose.
+    TwoOccluded,
+}
+
+/// Test levels of table 5.3/5.4.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+pub enum Level {
+    #[serde(rename = "L1-1-vis")]
+    L1,
+    #[serde(rename = "L2-2-vis")]
+    L2,
+    #[serde(rename = "L3-2-occ")]
+    L3,
+    #[serde(rename = "L4-overall")]
+    L4,
+}
+
+impl Level {
+    pub const ALL: [Level; 4] = [Level::L1, Level::L2, Level::L3, Level::L4];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Level::L1 => "L1-1-vis",
+            Level::L2 => "L2-2-vis",
+            Level::L3 => "L3-2-occ",
+            Level::L4 => "L4-overall",
+        }
+    }
+
+    /// The scene type of a level, or `None` for L4's even mix.
+    pub fn scene_type(self) -> Option<SceneType> {
+        match self {
+            Level::L1 => Some(SceneType::One),
+            Level::L2 => Some(SceneType::TwoVisible),
+            Level::L3 => Some(SceneType::TwoOccluded),
+            Level::L4 => None,
+        }
+    }
+
+    fn tag(self) -> u64 {
+        self as u64 + 1
+    }
+}
+
+impl fmt::Display for Level {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Level {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let l = s.to_ascii_lowercase();
+        Level::ALL
+            .into_iter()
+            .find(|lv| lv.name().to_ascii_lowercase() == l || lv.name()[..2].to_ascii_lowercase() == l)
+            .ok_or_else(|| {
+                format!("unknown level `{s}`: expected one of L1-1-vis, L2-2-vis, L3-2-occ, L4-overall (or L1..L4)")
+            })
+    }
+}
+
+/// An unordered pair of objects from different size categories.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize)]
+pub struct Pair(ObjectId, ObjectId);
+
+impl Pair {
+    pub fn new(a: ObjectId, b: ObjectId) -> Self {
+        if a <= b {
+            Pair(a, b)
+        } else {
+            Pair(b, a)
+        }
+    }
+    pub fn objects(self) -> (ObjectId, ObjectId) {
+        (self.0, self.1)
+    }
+}
+
+/// Object pairs held out of training (section 5.6.3): 7 or 14 of the 49 pairs of each of the
+/// three category combinations, chosen at random from a seed before training.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct Holdout {
+    pub seed: u64,
+    pub pairs: BTreeSet<Pair>,
+}
+
+impl Holdout {
+    /// `per_combination` pairs (7 for the 21-pair split, 14 for the 42-pair split) from each of
+    /// [Large, Medium], [Large, Small], [Medium, Small], over the objects of `set`.
+    pub fn new(catalog: &Catalog, set: ObjectSet, per_combination: usize, seed: u64) -> Self {
+        use crate::catalog::Category::*;
+        let mut rng = ChaCha8Rng::seed_from_u64(mix(seed, 0x401d));
+        let ids = catalog.set(set);
+        let of = |c| ids.iter().copied().filter(|&i| catalog.get(i).category == c).collect::<Vec<_>>();
+        let mut pairs = BTreeSet::new();
+        for (a, b) in [(Large, Medium), (Large, Small), (Medium, Small)] {
+            let mut all: Vec<Pair> =
+                of(a).iter().flat_map(|&x| of(b).into_iter().map(move |y| Pair::new(x, y))).collect();
+            all.shuffle(&mut rng);
+            pairs.extend(all.into_iter().take(per_combination));
+        }
+        Holdout { seed, pairs }
+    }
+
+    pub fn contains(&self, p: Pair) -> bool {
+        self.pairs.contains(&p)
+    }
+}
+
+/// Which two-object pairs a generator may use.
+#[derive(Debug, Clone, Default)]
+pub enum PairFilter {
+    #[default]
+    Any,
+    /// Training data: never the held-out pairs.
+    Exclude(Holdout),
+    /// Holdout test data: only the held-out pairs.
+    Only(Holdout),
+}
+
+impl PairFilter {
+    fn allows(&self, p: Pair) -> bool {
+        match self {
+            PairFilter::Any => true,
+            PairFilter::Exclude(h) => !h.contains(p),
+            PairFilter::Only(h) => h.contains(p),
+        }
+    }
+}
+
+/// Generator settings.
+#[derive(Debug, Clone, Default)]
+pub struct GeneratorConfig {
+    pub objects: ObjectSet,
+    pub thresholds: Thresholds,
+    pub pairs: PairFilter,
+}
+
+/// One generated episode: the scene and the question's ground truth. Policies never see this;
+/// only the simulator that renders the scene and the evaluator that scores answers do.
+#[derive(Debug, Clone, Serialize)]
+pub struct Sample {
+    pub scene: Scene,
+    pub query: ObjectId,
+    pub truth: bool,
+    pub scene_type: SceneType,
+}
+
+/// Draws samples. Each sample is a pure function of (seed, level, index), so evaluations are
+/// reproducible however they are split over threads.
+pub struct Generator<'c> {
+    catalog: &'c Catalog,
+    config: GeneratorConfig,
+    ids: Vec<ObjectId>,
+    camera: Camera,
+}
+
+/// Placement attempts for one pair before another pair is drawn.
+const PLACEMENT_TRIES: usize = 60;
+/// Pair draws before the whole sample (query and answer included) is drawn again.
+const PAIR_TRIES: usize = 40;
+const GAP: f32 = 0.005;
+
+impl<'c> Generator<'c> {
+    pub fn new(catalog: &'c Catalog, config: GeneratorConfig) -> Self {
+        let ids = catalog.set(config.objects);
+        let camera = Camera::of_pose(PoseIndex::START, CameraModel::default());
+        Generator { catalog, config, ids, camera }
+    }
+
+    pub fn catalog(&self) -> &'c Catalog {
+        self.catalog
+    }
+
+    pub fn objects(&self) -> &[ObjectId] {
+        &self.ids
+    }
+
+    /// The `index`-th sample of `level` under `seed`.
+    pub fn sample(&self, seed: u64, level: Level, index: u64) -> Sample {
+        let mut rng = ChaCha8Rng::seed_from_u64(mix(mix(seed, level.tag()), index));
+        loop {
+            let query = *self.ids.choose(&mut rng).expect("the object set is never empty");
+            let truth = rng.gen_bool(0.5);
+            let scene_type = level.scene_type().unwrap_or_else(|| {
+                [SceneType::One, SceneType::TwoVisible, SceneType::TwoOccluded][rng.gen_range(0..3)]
+            });
+            let scene = match scene_type {
+                SceneType::One => Some(self.one(&mut rng, query, truth)),
+                SceneType::TwoVisible | SceneType::TwoOccluded => self.two(&mut rng, query, truth, scene_type),
+            };
+            if let Some(scene) = scene {
+                return Sample { scene, query, truth, scene_type };
+            }
+        }
+    }
+
+    fn one(&self, rng: &mut ChaCha8Rng, query: ObjectId, truth: bool) -> Scene {
+        let id = if truth { query } else { self.other_than(rng, &[query]) };
+        // A lone object anywhere on the table is always fully in view (tested in `world`).
+        Scene { objects: vec![self.uniform_place(rng, id)] }
+    }
+
+    fn two(&self, rng: &mut ChaCha8Rng, query: ObjectId, truth: bool, ty: SceneType) -> Option<Scene> {
+        for _ in 0..PAIR_TRIES {
+            let pair = self.pair(rng, query, truth)?;
+            let (a, b) = pair.objects();
+            let (big, small) = if self.catalog.get(a).category > self.catalog.get(b).category { (a, b) } else { (b, a) };
+            for _ in 0..PLACEMENT_TRIES {
+                let scene = match ty {
+                    SceneType::TwoVisible => self.place_visible(rng, big, small),
+                    _ => self.place_occluded(rng, big, small),
+                };
+                if let Some(s) = scene {
+                    return Some(s);
+                }
+            }
+        }
+        None
+    }
+
+    /// A pair of different categories: containing the query for a yes, avoiding it for a no.
+    fn pair(&self, rng: &mut ChaCha8Rng, query: ObjectId, truth: bool) -> Option<Pair> {
+        let cat = |i: ObjectId| self.catalog.get(i).category;
+        let candidates: Vec<Pair> = if truth {
+            self.ids.iter().filter(|&&o| cat(o) != cat(query)).map(|&o| Pair::new(query, o)).collect()
+        } else {
+            let others: Vec<ObjectId> = self.ids.iter().copied().filter(|&o| o != query).collect();
+            let mut v = Vec::new();
+            for (i, &a) in others.iter().enumerate() {
+                for &b in &others[i + 1..] {
+                    if cat(a) != cat(b) {
+                        v.push(Pair::new(a, b));
+                    }
+                }
+            }
+            v
+        };
+        let allowed: Vec<Pair> = candidates.into_iter().filter(|p| self.config.pairs.allows(*p)).collect();
+        allowed.choose(rng).copied()
+    }
+
+    fn other_than(&self, rng: &mut ChaCha8Rng, not: &[ObjectId]) -> ObjectId {
+        loop {
+            let id = *self.ids.choose(rng).expect("the object set is never empty");
+            if !not.contains(&id) {
+                return id;
+            }
+        }
+    }
+
+    fn uniform_place(&self, rng: &mut ChaCha8Rng, id: ObjectId) -> PlacedObject {
+        let r = PLACEMENT_RADIUS * rng.gen::<f32>().sqrt();
+        let a = rng.gen_range(0.0..std::f32::consts::TAU);
+        PlacedObject { id, x: r * a.cos(), y: r * a.sin(), yaw: rng.gen_range(0.0..std::f32::consts::TAU) }
+    }
+
+    fn place_visible(&self, rng: &mut ChaCha8Rng, big: ObjectId, small: ObjectId) -> Option<Scene> {
+        let a = self.uniform_place(rng, big);
+        let b = self.uniform_place(rng, small);
+        if !apart(self.catalog, &a, &b, GAP) {
+            return None;
+        }
+        let scene = Scene { objects: vec![a, b] };
+        let w = SceneWorld::new(self.catalog, &scene);
+        let v = self.config.thresholds.visible;
+        (w.view_of(0, &self.camera).fraction >= v && w.view_of(1, &self.camera).fraction >= v).then_some(scene)
+    }
+
+    /// The occluder anywhere; the smaller object proposed in its shadow, along the start camera's
+    /// line of sight behind it, then accepted only if the ray casts agree.
+    fn place_occluded(&self, rng: &mut ChaCha8Rng, big: ObjectId, small: ObjectId) -> Option<Scene> {
+        let a = self.uniform_place(rng, big);
+        let eye = self.camera.eye;
+        let (dx, dy) = (a.x - eye[0], a.y - eye[1]);
+        let dist = dx.hypot(dy);
+        let (ux, uy) = (dx / dist, dy / dist);
+        let (rb, rs) = (self.catalog.get(big).footprint_radius(), self.catalog.get(small).footprint_radius());
+        // How far behind the occluder its top still hides the small object's top.
+        let drop = (CAMERA_HEIGHT - crate::world::TABLE_HEIGHT - self.catalog.get(big).height()).max(0.01);
+        let reach = (self.catalog.get(big).height() - self.catalog.get(small).height()).max(0.0) * dist / drop;
+        let behind = rng.gen_range(0.0..=(reach.min(0.5) + 0.02));
+        let side = rng.gen_range(-1.0..=1.0) * rb;
+        let along = rb + rs + GAP + behind;
+        let b = PlacedObject {
+            id: small,
+            x: a.x + ux * along - uy * side,
+            y: a.y + uy * along + ux * side,
+            yaw: rng.gen_range(0.0..std::f32::consts::TAU),
+        };
+        if b.x.hypot(b.y) > PLACEMENT_RADIUS || !apart(self.catalog, &a, &b, GAP) {
+            return None;
+        }
+        let scene = Scene { objects: vec![a, b] };
+        let w = SceneWorld::new(self.catalog, &scene);
+        let t = self.config.thresholds;
+        if w.view_of(1, &self.camera).fraction >= t.occluded || w.view_of(0, &self.camera).fraction < t.visible {
+            return None;
+        }
+        // Active perception must be able to succeed: some other pose shows it.
+        let seen_elsewhere = PoseIndex::all()
+            .skip(1)
+            .any(|p| w.view_of(1, &Camera::of_pose(p, self.camera.model)).fraction >= t.visible);
+        seen_elsewhere.then_some(scene)
+    }
+}
+
+/// splitmix64 of a seed combined with a stream number.
+pub fn mix(seed: u64, stream: u64) -> u64 {
+    let mut z = seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn samples_are_deterministic_per_seed_level_and_index() {
+        let g = Generator::new(Catalog::embedded(), GeneratorConfig::default());
+        for i in 0..20 {
+            let a = g.sample(7, Level::L4, i);
+            let b = g.sample(7, Level::L4, i);
+            assert_eq!(serde_json::to_string(&a).unwrap(), serde_json::to_string(&b).unwrap());
+        }
+        assert_ne!(
+            serde_json::to_string(&g.sample(7, Level::L4, 0)).unwrap(),
+            serde_json::to_string(&g.sample(8, Level::L4, 0)).unwrap()
+        );
+    }
+
+    #[test]
+    fn holdouts_have_seven_or_fourteen_pairs_per_combination() {
+        let c = Catalog::embedded();
+        assert_eq!(Holdout::new(c, ObjectSet::Thesis, 7, 1).pairs.len(), 21);
+        assert_eq!(Holdout::new(c, ObjectSet::Thesis, 14, 1).pairs.len(), 42);
+        assert_ne!(Holdout::new(c, ObjectSet::Thesis, 7, 1), Holdout::new(c, ObjectSet::Thesis, 7, 2));
+    }
+
+    #[test]
+    fn holdout_filters_are_obeyed() {
+        let c = Catalog::embedded();
+        let h = Holdout::new(c, ObjectSet::Thesis, 7, 3);
+        let only = Generator::new(c, GeneratorConfig { pairs: PairFilter::Only(h.clone()), ..Default::default() });
+        let excl = Generator::new(c, GeneratorConfig { pairs: PairFilter::Exclude(h.clone()), ..Default::default() });
+        for i in 0..200 {
+            let s = only.sample(1, Level::L3, i);
+            assert!(h.contains(Pair::new(s.scene.objects[0].id, s.scene.objects[1].id)));
+            let s = excl.sample(1, Level::L3, i);
+            assert!(!h.contains(Pair::new(s.scene.objects[0].id, s.scene.objects[1].id)));
+        }
+    }
+
+    #[test]
+    fn levels_parse_by_full_and_short_name() {
+        assert_eq!("L3-2-occ".parse::<Level>().unwrap(), Level::L3);
+        assert_eq!("l4".parse::<Level>().unwrap(), Level::L4);
+        let e = "L5".parse::<Level>().unwrap_err();
+        assert!(e.contains("L1-1-vis") && e.contains("L4-overall"));
+    }
+}

@@ -1,0 +1,191 @@
+//! Scenes: objects placed on the table, and hand-written scenario files.
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use toml::Spanned;
+
+use crate::catalog::{Catalog, ObjectId};
+use crate::source::{line_of, SourceError};
+use crate::world::PLACEMENT_RADIUS;
+
+/// An object standing on the table top: centre of its footprint and yaw (radians).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PlacedObject {
+    pub id: ObjectId,
+    pub x: f32,
+    pub y: f32,
+    pub yaw: f32,
+}
+
+/// The objects on the table.
+#[derive(Debug, Clone, PartialEq, Default, Serialize)]
+pub struct Scene {
+    pub objects: Vec<PlacedObject>,
+}
+
+impl Scene {
+    pub fn contains(&self, id: ObjectId) -> bool {
+        self.objects.iter().any(|o| o.id == id)
+    }
+}
+
+/// Whether two placed objects' footprints (bounding circles) keep `gap` metres apart.
+pub fn apart(catalog: &Catalog, a: &PlacedObject, b: &PlacedObject, gap: f32) -> bool {
+    let need = catalog.get(a.id).footprint_radius() + catalog.get(b.id).footprint_radius() + gap;
+    (a.x - b.x).hypot(a.y - b.y) >= need
+}
+
+/// A hand-written scene with its question and, when the file states it, the expected answer.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub file: String,
+    pub title: String,
+    pub question: String,
+    pub query: ObjectId,
+    /// Whether the queried object is on the table (derived from the objects).
+    pub truth: bool,
+    pub scene: Scene,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    #[serde(default)]
+    title: String,
+    question: Spanned<String>,
+    #[serde(default)]
+    answer: Option<Spanned<String>>,
+    #[serde(default)]
+    object: Vec<Spanned<RawPlaced>>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPlaced {
+    name: Spanned<String>,
+    x: Spanned<f32>,
+    y: Spanned<f32>,
+    #[serde(default)]
+    yaw_deg: f32,
+}
+
+impl Scenario {
+    pub fn load(path: &Path, catalog: &Catalog) -> Result<Scenario, SourceError> {
+        let text = std::fs::read_to_string(path).map_err(|e| SourceError::io(path, e))?;
+        Scenario::parse(&text, &path.display().to_string(), catalog)
+    }
+
+    /// Loads every `*.toml` in a directory, sorted by file name.
+    pub fn load_dir(dir: &Path, catalog: &Catalog) -> Result<Vec<Scenario>, SourceError> {
+        let mut files: Vec<_> = std::fs::read_dir(dir)
+            .map_err(|e| SourceError::io(dir, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+        files.sort();
+        files.iter().map(|f| Scenario::load(f, catalog)).collect()
+    }
+
+    pub fn parse(text: &str, origin: &str, catalog: &Catalog) -> Result<Scenario, SourceError> {
+        let raw: RawScenario = toml::from_str(text).map_err(|e| SourceError::toml(origin, text, &e))?;
+        let err = |span: std::ops::Range<usize>, field: &str, expected: String| SourceError::Invalid {
+            file: origin.to_string(),
+            line: line_of(text, span.start),
+            field: field.to_string(),
+            expected,
+        };
+        let query = catalog.find_in_text(raw.question.get_ref()).ok_or_else(|| {
+            err(raw.question.span(), "question", "a question naming a catalog object, like \"Is there an eraser on the table?\"".into())
+        })?;
+        let mut scene = Scene::default();
+        for entry in &raw.object {
+            let o = entry.get_ref();
+            let spec = catalog.by_name(o.name.get_ref()).ok_or_else(|| {
+                let names: Vec<_> = catalog.objects().iter().map(|o| o.name.as_str()).collect();
+                err(o.name.span(), "name", format!("a catalog object name, one of: {}; got `{}`", names.join(", "), o.name.get_ref()))
+            })?;
+            let (x, y) = (*o.x.get_ref(), *o.y.get_ref());
+            if !(x.is_finite() && y.is_finite()) || x.hypot(y) > PLACEMENT_RADIUS + 1e-6 {
+                return Err(err(o.x.span(), "x", format!("a position within {PLACEMENT_RADIUS} m of the table centre, got ({x}, {y})")));
+            }
+            let placed = PlacedObject { id: spec.id, x, y, yaw: o.yaw_deg.to_radians() };
+            if let Some(other) = scene.objects.iter().find(|p| !apart(catalog, p, &placed, 0.0)) {
+                return Err(err(
+                    entry.span(),
+                    "object",
+                    format!("objects that do not overlap; `{}` overlaps `{}`", spec.name, catalog.get(other.id).name),
+                ));
+            }
+            scene.objects.push(placed);
+        }
+        if scene.objects.is_empty() {
+            return Err(err(0..0, "object", "at least one [[object]]".into()));
+        }
+        let truth = scene.contains(query.id);
+        if let Some(answer) = &raw.answer {
+            let stated = match answer.get_ref().to_ascii_lowercase().as_str() {
+                "yes" => true,
+                "no" => false,
+                other => return Err(err(answer.span(), "answer", format!("\"yes\" or \"no\", got \"{other}\""))),
+            };
+            if stated != truth {
+                return Err(err(
+                    answer.span(),
+                    "answer",
+                    format!("\"{}\": the {} is {}on the table", if truth { "yes" } else { "no" }, query.noun(), if truth { "" } else { "not " }),
+                ));
+            }
+        }
+        Ok(Scenario {
+            file: origin.to_string(),
+            title: raw.title,
+            question: raw.question.into_inner(),
+            query: query.id,
+            truth,
+            scene,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+title = "test"
+question = "Is there an eraser on the table?"
+answer = "yes"
+[[object]]
+name = "laptop"
+x = 0.0
+y = 0.0
+[[object]]
+name = "eraser"
+x = 0.0
+y = 0.3
+yaw_deg = 90
+"#;
+
+    #[test]
+    fn a_good_scenario_loads_with_its_truth() {
+        let s = Scenario::parse(GOOD, "s.toml", Catalog::embedded()).unwrap();
+        assert!(s.truth);
+        assert_eq!(s.scene.objects.len(), 2);
+        assert_eq!(Catalog::embedded().get(s.query).name, "eraser");
+    }
+
+    #[test]
+    fn bad_scenarios_name_line_and_field() {
+        let c = Catalog::embedded();
+        let e = Scenario::parse(&GOOD.replace("\"eraser\"\nx", "\"giraffe\"\nx"), "s.toml", c).unwrap_err().to_string();
+        assert!(e.starts_with("s.toml:10") && e.contains("giraffe"), "{e}");
+        let e = Scenario::parse(&GOOD.replace("answer = \"yes\"", "answer = \"no\""), "s.toml", c).unwrap_err().to_string();
+        assert!(e.contains("s.toml:4") && e.contains("answer"), "{e}");
+        let e = Scenario::parse(&GOOD.replace("y = 0.3", "y = 0.6"), "s.toml", c).unwrap_err().to_string();
+        assert!(e.contains("within"), "{e}");
+        let e = Scenario::parse(&GOOD.replace("y = 0.3", "y = 0.05"), "s.toml", c).unwrap_err().to_string();
+        assert!(e.contains("overlap"), "{e}");
+        let e = Scenario::parse(&GOOD.replace("eraser on", "giraffe on"), "s.toml", c).unwrap_err().to_string();
+        assert!(e.contains("s.toml:3") && e.contains("question"), "{e}");
+    }
+}
