@@ -1,1 +1,61 @@
-fn main() {}
+//! `roep`: a robot that answers "Is there an X on the table?" by looking around.
+
+mod cli;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "roep", version, about = "Robotic object existence prediction: an active-vision agent that looks around a table to answer yes/no questions", long_about = None)]
+struct Cli {
+    /// Log level filter (also RUST_LOG), e.g. `info` or `roep_agent=debug`.
+    #[arg(long, global = true, default_value = "warn")]
+    log: String,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Evaluate policies on generated levels and scenarios (table 5.4).
+    Eval(cli::eval::Args),
+    /// Show a generated or hand-written scene and what each pose sees.
+    Scene(cli::scene::Args),
+    Detect(cli::detect::Args),
+    /// Drive moves with the simulated base, LiDAR and locomotion controller.
+    Drive(cli::drive::Args),
+    /// Train the RL baseline (section 5.5) with REINFORCE or PPO.
+    Train(cli::train::Args),
+    /// Render the robot's view (RGB, depth, instance mask) or a 12-pose contact sheet.
+    Render(cli::render::Args),
+    /// Write rendered views with COCO annotations for detector training.
+    Dataset(cli::dataset::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    // `roep scene | head` should end quietly, as other command-line tools do, not panic.
+    #[cfg(unix)]
+    // SAFETY: called first thing in main, before any thread exists; restores the default action.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+    let cli = Cli::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+    let result: anyhow::Result<()> = match cli.command {
+        Command::Eval(a) => cli::eval::run(a),
+        Command::Scene(a) => cli::scene::run(a),
+        Command::Detect(a) => cli::detect::run(a),
+        Command::Drive(a) => cli::drive::run(a),
+        Command::Train(a) => cli::train::run(a),
+        Command::Render(a) => cli::render::run(a),
+        Command::Dataset(a) => cli::dataset::run(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

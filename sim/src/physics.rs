@@ -70,10 +70,8 @@ impl SceneWorld {
         for (i, placed) in scene.objects.iter().enumerate() {
             let spec = catalog.get(placed.id);
             let parts = geometry::parts(spec);
-            let shape = object_shape(&parts);
-            let co = ColliderBuilder::new(shape)
-                .rotation(Vector::new(0.0, 0.0, placed.yaw))
-                .translation(Vector::new(placed.x, placed.y, TABLE_HEIGHT))
+            let co = ColliderBuilder::new(object_shape(&parts))
+                .position(object_pose(&parts, placed.x, placed.y, placed.yaw))
                 .user_data(encode(Body::Object(i)));
             objects.push(world.insert_collider(co, None));
             let to_world = |p: [f32; 3]| geometry::add(geometry::rot_z(p, placed.yaw), [placed.x, placed.y, TABLE_HEIGHT]);
@@ -116,21 +114,48 @@ impl SceneWorld {
     }
 }
 
-fn object_shape(parts: &[Part]) -> SharedShape {
-    let one = |p: &Part| match p.primitive {
+fn primitive_shape(p: &Part) -> SharedShape {
+    match p.primitive {
         Primitive::Cuboid { half } => SharedShape::cuboid(half[0], half[1], half[2]),
         // rapier's cylinders stand along y; the part's frame turns them to z.
         Primitive::Cylinder { radius, half_height } => SharedShape::cylinder(half_height, radius),
         Primitive::Ball { radius } => SharedShape::ball(radius),
-    };
-    let pose = |p: &Part| {
-        let base = match p.primitive {
-            Primitive::Cylinder { .. } => std::f32::consts::FRAC_PI_2,
-            _ => 0.0,
-        };
-        Pose::new(Vector::from(p.centre), Vector::new(base + p.tilt_x, 0.0, 0.0))
-    };
-    SharedShape::compound(parts.iter().map(|p| (pose(p), one(p))).collect())
+    }
+}
+
+/// The part's rotation about x in the object frame (cylinders turned from y to z).
+fn part_tilt(p: &Part) -> f32 {
+    match p.primitive {
+        Primitive::Cylinder { .. } => std::f32::consts::FRAC_PI_2 + p.tilt_x,
+        _ => p.tilt_x,
+    }
+}
+
+/// One primitive stands as itself (ray casts against a bare primitive are several times
+/// cheaper than through a compound's tree); several parts form a compound.
+fn object_shape(parts: &[Part]) -> SharedShape {
+    match parts {
+        [one] => primitive_shape(one),
+        _ => SharedShape::compound(
+            parts
+                .iter()
+                .map(|p| (Pose::new(Vector::from(p.centre), Vector::new(part_tilt(p), 0.0, 0.0)), primitive_shape(p)))
+                .collect(),
+        ),
+    }
+}
+
+/// The collider's pose for an object placed at (x, y) on the table top with `yaw`.
+fn object_pose(parts: &[Part], x: f32, y: f32, yaw: f32) -> Pose {
+    let base = Vector::new(x, y, TABLE_HEIGHT);
+    match parts {
+        [one] => {
+            let c = geometry::rot_z(one.centre, yaw);
+            let rot = Rotation::from_rotation_z(yaw) * Rotation::from_rotation_x(part_tilt(one));
+            Pose::from_parts(base + Vector::from(c), rot)
+        }
+        _ => Pose::from_parts(base, Rotation::from_rotation_z(yaw)),
+    }
 }
 
 fn encode(b: Body) -> u128 {

@@ -1,5 +1,19 @@
 //! Images to detections to scene descriptions. Knows nothing of policies.
 
+pub mod catalog_phrases;
+pub mod description;
 pub mod detection;
+pub mod detector;
+pub mod error;
+pub mod ground_truth;
+pub mod image;
+pub mod owl;
+pub mod runtime;
 
+pub use description::{describe, PhraseTable, Phrases};
 pub use detection::{BBox, Detection};
+pub use detector::{Detector, Query};
+pub use error::VisionError;
+pub use ground_truth::RayCastPerception;
+pub use image::RgbImage;
+pub use owl::{OwlConfig, OwlDetector};

@@ -18,7 +18,10 @@ const IMAGE_CENTRE: f32 = 128.0;
 pub struct Ideal<'c> {
     catalog: &'c Catalog,
     max_objects: Option<usize>,
-    /// Moves after which the space behind an occluder counts as looked into.
+    /// Moves after which the space behind an occluder counts as looked into. Measured with
+    /// `cargo run --release -p roep-sim --example reveal`: on 3,000 L3 scenes one move in the
+    /// chosen direction shows the hidden object in 82% of scenes, two in 98.7%, three in all.
+    /// Two keeps L3 above 99.5% at about a third of a move per L4 episode.
     reveal_moves: usize,
 }
 
@@ -26,18 +29,19 @@ impl<'c> Ideal<'c> {
     /// `max_objects`: how many objects the task can put on the table, when it is known (two
     /// in the thesis's generated levels; unknown for hand-written scenarios).
     pub fn new(catalog: &'c Catalog, max_objects: Option<usize>) -> Self {
-        Ideal { catalog, max_objects, reveal_moves: 1 }
+        Ideal { catalog, max_objects, reveal_moves: 2 }
     }
 
-    /// Overrides how many moves look into the hidden space (default 1).
+    /// Overrides how many moves look into the hidden space (default 2).
     pub fn with_reveal_moves(mut self, n: usize) -> Self {
         self.reveal_moves = n.max(1);
         self
     }
 
-    /// The side that reveals the space behind an occluder soonest. Circling the table towards
-    /// the side of the picture the occluder is on swings the line of sight across the space
-    /// behind it fastest, because the occluder then sits nearer the arc's centre of rotation.
+    /// The side to circle towards: the side of the picture the occluder stands on. The same
+    /// measurement shows the two sides nearly equal (which side hides the object depends on
+    /// where behind the occluder it lies, which no observation tells), so the rule only has
+    /// to be consistent, and it is not the thesis RL model's fixed `circle_left`.
     fn side_for(occluder: &Detection) -> Direction {
         let u = occluder.bbox.map(|b| b.center().0).unwrap_or(IMAGE_CENTRE);
         if u < IMAGE_CENTRE {

@@ -1,0 +1,168 @@
+//! The simulator behind the `Robot` interface with the body in the loop: an omnidirectional
+//! base, a LiDAR and the locomotion controller drive each move, and the next view is taken
+//! from wherever the robot really ended up.
+
+use roep_sim::physics::SceneWorld;
+use roep_sim::world::{Camera, CameraModel, Direction, PoseIndex};
+use roep_sim::{Catalog, Scene};
+use roep_vision::RayCastPerception;
+
+use crate::locomotion::{DriveConfig, DriveError, DriveSim, MoveRecord};
+use crate::robot::{MoveReport, Observation, Robot, RobotError};
+
+/// A simulated robot that drives. Same seed, same scene, same config: same episode.
+pub struct DriveRobot<'c> {
+    catalog: &'c Catalog,
+    scene: Scene,
+    sim: DriveSim,
+    /// The pose the robot believes it is at: START plus the moves that succeeded.
+    pose: PoseIndex,
+    camera: CameraModel,
+    perception: RayCastPerception,
+    moves: Vec<MoveRecord>,
+}
+
+impl<'c> DriveRobot<'c> {
+    pub fn new(
+        catalog: &'c Catalog,
+        scene: Scene,
+        perception: RayCastPerception,
+        cfg: DriveConfig,
+        seed: u64,
+    ) -> Result<Self, DriveError> {
+        let world = SceneWorld::new(catalog, &scene);
+        let sim = DriveSim::new(cfg, world, PoseIndex::START.base_pose(), seed)?;
+        Ok(DriveRobot { catalog, scene, sim, pose: PoseIndex::START, camera: CameraModel::default(), perception, moves: Vec::new() })
+    }
+
+    pub fn pose(&self) -> PoseIndex {
+        self.pose
+    }
+
+    /// Every move so far, scored against the truth.
+    pub fn moves(&self) -> &[MoveRecord] {
+        &self.moves
+    }
+
+    pub fn sim(&self) -> &DriveSim {
+        &self.sim
+    }
+}
+
+impl Robot for DriveRobot<'_> {
+    fn observe(&mut self) -> Result<Observation, RobotError> {
+        let truth = self.sim.true_pose();
+        let camera = Camera::at(truth, self.camera);
+        let detections = self.perception.detect(self.catalog, &self.scene, self.sim.scene(), &camera);
+        Ok(Observation {
+            pose: self.pose,
+            detections,
+            base: Some(truth),
+            scan: self.sim.last_scan().cloned(),
+            image_path: None,
+        })
+    }
+
+    fn execute(&mut self, direction: Direction) -> Result<MoveReport, RobotError> {
+        let record = self.sim.run_move(direction);
+        let seconds = record.seconds;
+        let outcome = record.outcome.clone();
+        self.moves.push(record);
+        match outcome {
+            Ok(_) => {
+                self.pose = self.pose.after(direction);
+                Ok(MoveReport { direction, pose: self.pose, seconds })
+            }
+            Err(e) => Err(RobotError::MoveFailed { direction, reason: e.to_string() }),
+        }
+    }
+}
+
+/// A robot factory for [`crate::eval::run_level`]: each scene gets a `DriveRobot` seeded from
+/// `seed` and the scene itself, so an episode replays exactly. The config is checked here,
+/// once, so building a robot cannot fail later.
+pub fn drive_robot<'c>(
+    catalog: &'c Catalog,
+    perception: RayCastPerception,
+    cfg: DriveConfig,
+    seed: u64,
+) -> Result<impl Fn(Scene) -> Box<dyn Robot + 'c> + Sync, DriveError> {
+    cfg.validate()?;
+    Ok(move |scene: Scene| -> Box<dyn Robot + 'c> {
+        let s = seed ^ scene_hash(&scene);
+        match DriveRobot::new(catalog, scene, perception, cfg.clone(), s) {
+            Ok(r) => Box::new(r),
+            // Unreachable after `validate`; reported through the robot rather than a panic.
+            Err(e) => Box::new(Broken(e.to_string())),
+        }
+    })
+}
+
+/// A robot that could not be built: every call reports why.
+struct Broken(String);
+
+impl Robot for Broken {
+    fn observe(&mut self) -> Result<Observation, RobotError> {
+        Err(RobotError::Connection(self.0.clone()))
+    }
+    fn execute(&mut self, _: Direction) -> Result<MoveReport, RobotError> {
+        Err(RobotError::Connection(self.0.clone()))
+    }
+}
+
+/// FNV-1a over the scene's objects: a stable per-scene seed.
+fn scene_hash(scene: &Scene) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |bytes: &[u8]| {
+        for b in bytes {
+            h ^= *b as u64;
+            h = h.wrapping_mul(0x0100_0000_01b3);
+        }
+    };
+    for o in &scene.objects {
+        eat(format!("{:?}", o.id).as_bytes());
+        for v in [o.x, o.y, o.yaw] {
+            eat(&v.to_bits().to_le_bytes());
+        }
+    }
+    h
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use roep_sim::visibility::Thresholds;
+
+    fn scene(c: &Catalog) -> Scene {
+        let id = c.by_name("coffee_can").map(|s| s.id).unwrap();
+        Scene { objects: vec![roep_sim::PlacedObject { id, x: 0.1, y: 0.1, yaw: 0.0 }] }
+    }
+
+    #[test]
+    fn drives_and_looks_from_where_it_really_is_and_replays_from_the_seed() {
+        let c = Catalog::embedded();
+        let run = |seed| {
+            let mut r = DriveRobot::new(c, scene(c), RayCastPerception::new(Thresholds::default()), DriveConfig::jittered(), seed).unwrap();
+            let o0 = r.observe().unwrap();
+            r.execute(Direction::Left).unwrap();
+            r.execute(Direction::Left).unwrap();
+            let o = r.observe().unwrap();
+            (o0, o, r.moves().to_vec())
+        };
+        let (o0, o, moves) = run(3);
+        assert_eq!(o0.pose, PoseIndex::START);
+        assert_eq!(o.pose, PoseIndex::new(10));
+        let truth = o.base.unwrap();
+        let nominal = PoseIndex::new(10).base_pose();
+        assert!((truth.x - nominal.x).hypot(truth.y - nominal.y) < 0.12, "{truth:?} vs {nominal:?}");
+        assert_ne!(truth, nominal, "the truth is where it drove, not the nominal pose");
+        assert!(o.scan.is_some());
+        assert_eq!(moves.len(), 2);
+        assert!(moves.iter().all(|m| m.outcome.is_ok() && m.arc_error.abs() < 2f64.to_radians()));
+        let (_, o_again, moves_again) = run(3);
+        assert_eq!(o_again.base, o.base);
+        assert_eq!(moves_again, moves);
+        let (_, o_other, _) = run(4);
+        assert_ne!(o_other.base, o.base);
+    }
+}

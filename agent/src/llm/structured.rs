@@ -1,0 +1,224 @@
+//! The structured chain for small models. A 135M-parameter model rarely writes a usable
+//! reasoning chain, but it can rank a few short answers, so each judgement is a choice scored
+//! by log-probability and the decision is table 5.2's rule (as in [`crate::policy::Ideal`]),
+//! written out as a readable reasoning chain.
+//!
+//! The target: the catalog lookup (`Catalog::find_in_text`) when the question names a catalog
+//! object, since an exact match of a name or synonym is certain and free; the model ranks the
+//! catalog's nouns only when the lookup finds nothing (a paraphrase the catalog lacks).
+
+use std::collections::HashMap;
+
+use roep_llm::{Message, Prompt};
+use roep_sim::world::Direction;
+use roep_sim::ObjectSpec;
+use roep_vision::Detection;
+use serde::Serialize;
+
+use super::prompts::fill;
+use super::{LlmPolicy, LlmStats, Sizes};
+use crate::policy::{answer_from_sightings, Decision, EpisodeView, PolicyError, PolicyOutput};
+
+/// Image width the rule assumes for box centres when a detection has no box (as the ideal).
+const IMAGE_CENTRE: f32 = 128.0;
+
+/// How an observed object compares in size with the target.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Relation {
+    Larger,
+    Similar,
+    Smaller,
+}
+
+impl Relation {
+    pub const ALL: [Relation; 3] = [Relation::Larger, Relation::Similar, Relation::Smaller];
+    /// The answer the model is scored on.
+    pub fn word(self) -> &'static str {
+        match self {
+            Relation::Larger => "Larger",
+            Relation::Similar => "Similar",
+            Relation::Smaller => "Smaller",
+        }
+    }
+    fn prose(self) -> &'static str {
+        match self {
+            Relation::Larger => "larger",
+            Relation::Similar => "about the same size",
+            Relation::Smaller => "smaller",
+        }
+    }
+}
+
+/// One size comparison: the object in view against the target.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SizeJudgement {
+    pub object: String,
+    pub relation: Relation,
+    /// Log-probabilities of [`Relation::ALL`] when the model was asked.
+    pub scores: Option<[f64; 3]>,
+}
+
+/// What the chain remembers within an episode, so the model is asked each thing once.
+#[derive(Debug, Default)]
+pub(super) struct Memory {
+    target: Option<String>,
+    target_note: Option<String>,
+    sizes: HashMap<String, SizeJudgement>,
+}
+
+impl<'c> LlmPolicy<'c> {
+    /// Compares `object` with `target` as the configured [`Sizes`] say.
+    pub fn judge_size(&mut self, target: &ObjectSpec, object: &ObjectSpec) -> Result<SizeJudgement, PolicyError> {
+        let hint = match self.config.sizes {
+            Sizes::Catalog => {
+                let relation = match object.category.cmp(&target.category) {
+                    std::cmp::Ordering::Greater => Relation::Larger,
+                    std::cmp::Ordering::Equal => Relation::Similar,
+                    std::cmp::Ordering::Less => Relation::Smaller,
+                };
+                return Ok(SizeJudgement { object: object.name.clone(), relation, scores: None });
+            }
+            Sizes::Ask => String::new(),
+            Sizes::Hint => format!(
+                "Sizes from the catalog: {} is {:.0} cm tall ({}); {} is {:.0} cm tall ({}).\n",
+                target.phrase,
+                target.height() * 100.0,
+                target.category.name(),
+                object.phrase,
+                object.height() * 100.0,
+                object.category.name()
+            ),
+        };
+        let text = fill(&self.prompts.structured_size, &[("hint", hint.as_str()), ("target", target.phrase.as_str()), ("object", object.phrase.as_str())]);
+        let prompt = Prompt::Chat(vec![Message::user(text.trim_end())]);
+        let choices: Vec<String> = Relation::ALL.iter().map(|r| r.word().to_string()).collect();
+        let s = self.score(&prompt, &choices)?;
+        let scores = [s[0], s[1], s[2]];
+        let best = (0..3).max_by(|&a, &b| scores[a].total_cmp(&scores[b])).unwrap_or(0);
+        Ok(SizeJudgement { object: object.name.clone(), relation: Relation::ALL[best], scores: Some(scores) })
+    }
+
+    fn score(&mut self, prompt: &Prompt, choices: &[String]) -> Result<Vec<f64>, PolicyError> {
+        let s = self.backend()?.score_choices(prompt, choices).map_err(|e| PolicyError::Backend(e.to_string()))?;
+        LlmStats::bump(&self.stats.scorings);
+        if s.len() != choices.len() {
+            return Err(PolicyError::Backend(format!("{} scores for {} choices", s.len(), choices.len())));
+        }
+        Ok(s)
+    }
+
+    /// The catalog object the question asks about (see the module comment for the order).
+    fn structured_target(&mut self, view: &EpisodeView) -> Result<&'c ObjectSpec, PolicyError> {
+        let catalog = self.catalog;
+        if let Some(t) = self.memory.target.as_deref().and_then(|n| catalog.by_name(n)) {
+            return Ok(t);
+        }
+        let target = match view.question.target(catalog) {
+            Some(t) => t,
+            None if self.backend.is_some() => {
+                let text = fill(&self.prompts.structured_target, &[("question", view.question.text.as_str())]);
+                let prompt = Prompt::Chat(vec![Message::user(text.trim_end())]);
+                let choices: Vec<String> = catalog.objects().iter().map(|o| o.noun().to_string()).collect();
+                let s = self.score(&prompt, &choices)?;
+                LlmStats::bump(&self.stats.model_targets);
+                let best = (0..s.len()).max_by(|&a, &b| s[a].total_cmp(&s[b])).unwrap_or(0);
+                let t = &catalog.objects()[best];
+                self.memory.target_note = Some(format!("The question names no object I know by name; the model reads it as {}.", t.phrase));
+                t
+            }
+            None => return Err(PolicyError::UnknownTarget(view.question.text.clone())),
+        };
+        self.memory.target = Some(target.name.clone());
+        Ok(target)
+    }
+
+    pub(super) fn decide_structured(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
+        let target = self.structured_target(view)?;
+        let mut chain: Vec<String> = self.memory.target_note.iter().cloned().collect();
+        chain.push(format!("The question asks about {}.", target.phrase));
+        if view.seen(&target.name) || view.moves_left == 0 {
+            let out = answer_from_sightings(view, target);
+            chain.push(out.reasoning);
+            return Ok(PolicyOutput { decision: out.decision, reasoning: chain.join(" ") });
+        }
+        chain.push(format!("I have not seen {}.", target.phrase));
+        // Table 5.2 reads the first view: what could hide the target from where we started.
+        let first: Vec<&Detection> =
+            view.observations[0].detections.iter().filter(|d| self.catalog.by_name(&d.label).is_some()).collect();
+        let mut judged: Vec<(&Detection, SizeJudgement)> = Vec::new();
+        for d in &first {
+            let j = match self.memory.sizes.get(&d.label) {
+                Some(j) => j.clone(),
+                None => {
+                    let object = self.catalog.by_name(&d.label).expect("filtered to known labels");
+                    let j = self.judge_size(target, object)?;
+                    self.memory.sizes.insert(d.label.clone(), j.clone());
+                    j
+                }
+            };
+            judged.push((*d, j));
+        }
+        if !judged.is_empty() {
+            let mut parts: Vec<String> = Vec::new();
+            for (d, j) in &judged {
+                let phrase = &self.catalog.by_name(&d.label).expect("known").phrase;
+                let p = format!("{phrase} is {}", j.relation.prose());
+                if !parts.contains(&p) {
+                    parts.push(p);
+                }
+            }
+            chain.push(format!("Compared with {}: {}.", target.phrase, parts.join(", ")));
+        }
+        let sizes = self.config.sizes;
+        let catalog = self.catalog;
+        let larger = judged.iter().filter(|(_, j)| j.relation == Relation::Larger);
+        // Which larger object to look behind: the largest by catalog category when sizes come
+        // from the catalog (exactly the ideal's choice), else the model's most confident one.
+        let occluder = match sizes {
+            Sizes::Catalog => larger.max_by_key(|(d, _)| catalog.by_name(&d.label).map(|o| o.category)),
+            _ => larger.max_by(|a, b| score_larger(&a.1).total_cmp(&score_larger(&b.1))),
+        };
+        let Some((occluder, _)) = occluder else {
+            let what = if first.is_empty() { "nothing" } else { "nothing larger than it" };
+            chain.push(format!("I see {what} that could hide {}, so the answer is no.", target.phrase));
+            return Ok(PolicyOutput { decision: Decision::Answer(false), reasoning: chain.join(" ") });
+        };
+        let occ = catalog.by_name(&occluder.label).expect("known");
+        let current = view.current().detections.len();
+        if self.config.max_objects.is_some_and(|m| current >= m) {
+            chain.push(format!("I see {current} objects, as many as the table holds, so the answer is no."));
+            return Ok(PolicyOutput { decision: Decision::Answer(false), reasoning: chain.join(" ") });
+        }
+        if view.moves >= self.config.reveal_moves {
+            chain.push(format!("I have looked behind {} and {} is not there, so the answer is no.", occ.phrase, target.phrase));
+            return Ok(PolicyOutput { decision: Decision::Answer(false), reasoning: chain.join(" ") });
+        }
+        let side = view
+            .observations
+            .windows(2)
+            .find_map(|w| (w[0].pose != w[1].pose).then(|| if w[1].pose == w[0].pose.after(Direction::Left) { Direction::Left } else { Direction::Right }))
+            .unwrap_or_else(|| side_for(occluder));
+        chain.push(format!("{} could hide {}, so I {} to look behind it.", capitalise(&occ.phrase), target.phrase, side.action_name()));
+        Ok(PolicyOutput { decision: Decision::Rotate(side), reasoning: chain.join(" ") })
+    }
+}
+
+fn score_larger(j: &SizeJudgement) -> f64 {
+    j.scores.map(|s| s[0]).unwrap_or(0.0)
+}
+
+/// The side of the picture the occluder stands on: the ideal policy's turning rule.
+fn side_for(occluder: &Detection) -> Direction {
+    let u = occluder.bbox.map(|b| b.center().0).unwrap_or(IMAGE_CENTRE);
+    if u < IMAGE_CENTRE {
+        Direction::Left
+    } else {
+        Direction::Right
+    }
+}
+
+fn capitalise(s: &str) -> String {
+    let mut c = s.chars();
+    c.next().map(|f| f.to_uppercase().collect::<String>() + c.as_str()).unwrap_or_default()
+}

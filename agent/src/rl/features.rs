@@ -1,0 +1,189 @@
+//! The `detections` observation: the detector's output as a fixed-size set encoding, the same
+//! information the LLM agent gets (labels, boxes, scores), plus the pose change.
+//!
+//! Training precomputes the encoding of every (scene, pose) pair (only 12 poses), observed
+//! through the same `SimRobot` that evaluation uses, so training and evaluation see the same.
+
+use rayon::prelude::*;
+use roep_sim::generator::{Generator, Level, SceneType};
+use roep_sim::world::{Direction, CameraModel, N_POSES};
+use roep_sim::Catalog;
+use roep_vision::{Detection, RayCastPerception};
+
+use crate::robot::{Observation, Robot};
+use crate::sim_robot::SimRobot;
+
+/// Detections kept per view (the generated levels put at most two objects on the table).
+pub const MAX_DETECTIONS: usize = 4;
+/// Per-detection scalars after the class one-hot: x0, y0, x1, y1 (in [0,1]) and score.
+pub const BOX_FEATURES: usize = 5;
+/// Pose-change features: [first view, last move left, last move right, moves made / 6].
+pub const MOVE_FEATURES: usize = 4;
+
+/// The layout of the observation encoding.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Encoding {
+    /// Size of the class one-hot: the catalog's object count.
+    pub classes: usize,
+}
+
+impl Encoding {
+    pub fn new(catalog: &Catalog) -> Self {
+        Encoding { classes: catalog.len() }
+    }
+    /// Floats per detection.
+    pub fn per_detection(&self) -> usize {
+        self.classes + BOX_FEATURES
+    }
+    /// Floats per view: the padded detection set.
+    pub fn per_view(&self) -> usize {
+        MAX_DETECTIONS * self.per_detection()
+    }
+
+    /// Writes one view's detections into `feats` (`per_view` floats) and `mask`
+    /// (`MAX_DETECTIONS`), highest scores first. Labels the catalog does not know are dropped.
+    pub fn encode_view(&self, catalog: &Catalog, detections: &[Detection], feats: &mut [f32], mask: &mut [f32]) {
+        feats.fill(0.0);
+        mask.fill(0.0);
+        let camera = CameraModel::default();
+        let (w, h) = (camera.width as f32, camera.height as f32);
+        let mut known: Vec<(usize, &Detection)> =
+            detections.iter().filter_map(|d| catalog.by_name(&d.label).map(|o| (o.id.index(), d))).collect();
+        known.sort_by(|a, b| b.1.score.total_cmp(&a.1.score));
+        let per = self.per_detection();
+        for (slot, (class, d)) in known.into_iter().take(MAX_DETECTIONS).enumerate() {
+            let f = &mut feats[slot * per..(slot + 1) * per];
+            if class < self.classes {
+                f[class] = 1.0;
+            }
+            let b = &mut f[self.classes..];
+            if let Some(bb) = d.bbox {
+                b[0] = (bb.x0 / w).clamp(0.0, 1.0);
+                b[1] = (bb.y0 / h).clamp(0.0, 1.0);
+                b[2] = (bb.x1 / w).clamp(0.0, 1.0);
+                b[3] = (bb.y1 / h).clamp(0.0, 1.0);
+            }
+            b[4] = d.score;
+            mask[slot] = 1.0;
+        }
+    }
+}
+
+/// Pose-change features of step `t` after `last` (the move that led here, `None` at t = 0).
+pub fn move_features(t: usize, last: Option<Direction>, out: &mut [f32]) {
+    out.fill(0.0);
+    match last {
+        None => out[0] = 1.0,
+        Some(Direction::Left) => out[1] = 1.0,
+        Some(Direction::Right) => out[2] = 1.0,
+    }
+    out[3] = t as f32 / roep_sim::world::MAX_MOVES as f32;
+}
+
+/// The move between two consecutive observations, read off their poses.
+pub fn move_between(prev: &Observation, next: &Observation) -> Option<Direction> {
+    if next.pose == prev.pose.after(Direction::Left) {
+        Some(Direction::Left)
+    } else if next.pose == prev.pose.after(Direction::Right) {
+        Some(Direction::Right)
+    } else {
+        None
+    }
+}
+
+/// One training scene with every pose's view encoded.
+#[derive(Debug, Clone)]
+pub struct CachedScene {
+    pub query: u32,
+    pub truth: bool,
+    pub scene_type: SceneType,
+    /// `N_POSES * per_view` floats, pose-major.
+    pub feats: Vec<f32>,
+    /// `N_POSES * MAX_DETECTIONS`.
+    pub mask: Vec<f32>,
+}
+
+/// A pool of cached scenes of one level.
+#[derive(Debug, Clone)]
+pub struct ScenePool {
+    pub level: Level,
+    pub scenes: Vec<CachedScene>,
+}
+
+impl ScenePool {
+    /// Samples `0..n` of `level` under `seed`, each observed from all 12 poses, on all cores.
+    pub fn generate(generator: &Generator, enc: Encoding, level: Level, seed: u64, n: usize, perception: RayCastPerception) -> Self {
+        let catalog = generator.catalog();
+        let (pv, k) = (enc.per_view(), MAX_DETECTIONS);
+        let scenes = (0..n as u64)
+            .into_par_iter()
+            .map(|index| {
+                let sample = generator.sample(seed, level, index);
+                let mut robot = SimRobot::new(catalog, sample.scene, perception);
+                let mut feats = vec![0.0; N_POSES as usize * pv];
+                let mut mask = vec![0.0; N_POSES as usize * k];
+                for p in 0..N_POSES as usize {
+                    // Pose p is p steps to the right of the start; `observe` cannot fail in simulation
+                    // but a failure is kept as an empty view rather than a panic.
+                    let dets = robot.observe().map(|o| o.detections).unwrap_or_default();
+                    debug_assert_eq!(robot.pose().index(), p);
+                    enc.encode_view(catalog, &dets, &mut feats[p * pv..(p + 1) * pv], &mut mask[p * k..(p + 1) * k]);
+                    let _ = robot.execute(Direction::Right);
+                }
+                CachedScene { query: sample.query.index() as u32, truth: sample.truth, scene_type: sample.scene_type, feats, mask }
+            })
+            .collect();
+        ScenePool { level, scenes }
+    }
+
+    pub fn len(&self) -> usize {
+        self.scenes.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.scenes.is_empty()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use roep_vision::BBox;
+
+    #[test]
+    fn encoding_puts_the_class_box_and_score_in_place() {
+        let catalog = Catalog::embedded();
+        let enc = Encoding::new(catalog);
+        let mug = catalog.by_name("mug").expect("mug is in the catalog");
+        let dets = vec![
+            Detection { label: "not_an_object".into(), score: 1.0, bbox: None },
+            Detection { label: "mug".into(), score: 0.5, bbox: Some(BBox { x0: 64.0, y0: 0.0, x1: 128.0, y1: 256.0 }) },
+        ];
+        let mut f = vec![9.0; enc.per_view()];
+        let mut m = vec![9.0; MAX_DETECTIONS];
+        enc.encode_view(catalog, &dets, &mut f, &mut m);
+        assert_eq!(m, vec![1.0, 0.0, 0.0, 0.0]);
+        assert_eq!(f[mug.id.index()], 1.0);
+        assert_eq!(f[..enc.classes].iter().sum::<f32>(), 1.0);
+        assert_eq!(&f[enc.classes..enc.per_detection()], &[0.25, 0.0, 0.5, 1.0, 0.5]);
+        assert!(f[enc.per_detection()..].iter().all(|&x| x == 0.0));
+    }
+
+    #[test]
+    fn pool_views_match_the_robot_at_each_pose() {
+        let catalog = Catalog::embedded();
+        let generator = Generator::new(catalog, Default::default());
+        let enc = Encoding::new(catalog);
+        let pool = ScenePool::generate(&generator, enc, Level::L3, 7, 4, RayCastPerception::default());
+        assert_eq!(pool.len(), 4);
+        let s = generator.sample(7, Level::L3, 2);
+        let mut robot = SimRobot::new(catalog, s.scene, RayCastPerception::default());
+        robot.execute(Direction::Left).unwrap();
+        let obs = robot.observe().unwrap();
+        let (mut f, mut m) = (vec![0.0; enc.per_view()], vec![0.0; MAX_DETECTIONS]);
+        enc.encode_view(catalog, &obs.detections, &mut f, &mut m);
+        let p = obs.pose.index();
+        assert_eq!(p, 11);
+        assert_eq!(&pool.scenes[2].feats[p * enc.per_view()..(p + 1) * enc.per_view()], &f[..]);
+        assert_eq!(&pool.scenes[2].mask[p * MAX_DETECTIONS..(p + 1) * MAX_DETECTIONS], &m[..]);
+    }
+}

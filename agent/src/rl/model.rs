@@ -1,0 +1,286 @@
+//! The recurrent agent of section 5.5.1 for the `detections` observation.
+//!
+//! visual module (set encoder over detections + pose change) -> v_t (256)
+//! word embedding (10-d, learned) -> w
+//! memory, eq. 5.1: m_t = ReLU(W_m m_{t-1} + W_c [v_t, w] + b)   (256)
+//! action head: MLP 256 -> 128 -> 3 (rotate_left, rotate_right, stop) on detach(m_t)
+//! prediction head: linear 256 -> 2 (no, yes) on m_t
+//! baseline head: linear 256 -> 1 on detach(m_t)
+//!
+//! The action and baseline heads read a detached m_t, so L_a and L_b (eq. 5.4, 5.6) never
+//! reach the memory, the visual module or the embedding.
+
+use candle_core::{DType, Device, Result, Tensor, Var, D};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+
+use super::features::{Encoding, MAX_DETECTIONS, MOVE_FEATURES};
+
+/// Action indices of the action head's softmax.
+pub const ROTATE_LEFT: usize = 0;
+pub const ROTATE_RIGHT: usize = 1;
+pub const STOP: usize = 2;
+pub const N_ACTIONS: usize = 3;
+
+/// Layer sizes. The defaults are the thesis's where it gives them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ModelConfig {
+    pub encoding: Encoding,
+    /// Query vocabulary: catalog objects.
+    pub vocab: usize,
+    /// Hidden width of the per-detection encoder.
+    pub det_hidden: usize,
+    /// |v_t| (thesis: 256).
+    pub visual: usize,
+    /// |w| (thesis: 10).
+    pub word: usize,
+    /// |m_t| (thesis: 256).
+    pub memory: usize,
+    /// Action head hidden units (thesis: 128).
+    pub action_hidden: usize,
+}
+
+impl ModelConfig {
+    pub fn thesis(encoding: Encoding, vocab: usize) -> Self {
+        ModelConfig { encoding, vocab, det_hidden: 64, visual: 256, word: 10, memory: 256, action_hidden: 128 }
+    }
+}
+
+/// `x W + b` with `W: [in, out]`.
+#[derive(Debug, Clone)]
+pub struct Linear {
+    pub w: Var,
+    pub b: Option<Var>,
+}
+
+impl Linear {
+    fn init(rng: &mut ChaCha8Rng, fan_in: usize, fan_out: usize, bias: bool) -> Result<Self> {
+        // PyTorch's default: U(-1/sqrt(fan_in), 1/sqrt(fan_in)) for weights and biases.
+        let k = 1.0 / (fan_in as f32).sqrt();
+        let mut u = |n: usize| (0..n).map(|_| rng.gen_range(-k..k)).collect::<Vec<f32>>();
+        let w = Var::from_tensor(&Tensor::from_vec(u(fan_in * fan_out), (fan_in, fan_out), &Device::Cpu)?)?;
+        let b = if bias { Some(Var::from_tensor(&Tensor::from_vec(u(fan_out), fan_out, &Device::Cpu)?)?) } else { None };
+        Ok(Linear { w, b })
+    }
+
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = x.matmul(self.w.as_tensor())?;
+        match &self.b {
+            Some(b) => y.broadcast_add(b.as_tensor()),
+            None => Ok(y),
+        }
+    }
+}
+
+/// One step's inputs for a batch of `B` episodes.
+pub struct StepInput {
+    /// `[B, MAX_DETECTIONS, per_detection]`.
+    pub detections: Tensor,
+    /// `[B, MAX_DETECTIONS, 1]`: 1 for a real detection, 0 for padding.
+    pub mask: Tensor,
+    /// `[B, MOVE_FEATURES]`.
+    pub moves: Tensor,
+}
+
+/// One step's outputs.
+pub struct StepOutput {
+    pub memory: Tensor,
+    /// `[B, 3]` logits of rotate_left, rotate_right, stop.
+    pub action_logits: Tensor,
+    /// `[B, 2]` logits of no, yes.
+    pub prediction_logits: Tensor,
+    /// `[B]` the baseline b_t.
+    pub baseline: Tensor,
+}
+
+#[derive(Debug, Clone)]
+pub struct RlModel {
+    pub config: ModelConfig,
+    det1: Linear,
+    det2: Linear,
+    visual: Linear,
+    embedding: Var,
+    w_m: Linear,
+    w_c: Linear,
+    action1: Linear,
+    action2: Linear,
+    prediction: Linear,
+    baseline: Linear,
+}
+
+impl RlModel {
+    /// A freshly initialised model; the same seed gives the same weights.
+    pub fn new(config: ModelConfig, seed: u64) -> Result<Self> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let c = config;
+        let per = c.encoding.per_detection();
+        let det1 = Linear::init(&mut rng, per, c.det_hidden, true)?;
+        let det2 = Linear::init(&mut rng, c.det_hidden, c.det_hidden, true)?;
+        // sum-pool, max-pool, detection count, pose change
+        let visual = Linear::init(&mut rng, 2 * c.det_hidden + 1 + MOVE_FEATURES, c.visual, true)?;
+        let emb: Vec<f32> = (0..c.vocab * c.word).map(|_| StandardNormal.sample(&mut rng)).collect();
+        let embedding = Var::from_tensor(&Tensor::from_vec(emb, (c.vocab, c.word), &Device::Cpu)?)?;
+        let w_m = Linear::init(&mut rng, c.memory, c.memory, false)?;
+        let w_c = Linear::init(&mut rng, c.visual + c.word, c.memory, true)?;
+        let action1 = Linear::init(&mut rng, c.memory, c.action_hidden, true)?;
+        let action2 = Linear::init(&mut rng, c.action_hidden, N_ACTIONS, true)?;
+        let prediction = Linear::init(&mut rng, c.memory, 2, true)?;
+        let baseline = Linear::init(&mut rng, c.memory, 1, true)?;
+        Ok(RlModel { config, det1, det2, visual, embedding, w_m, w_c, action1, action2, prediction, baseline })
+    }
+
+    fn named(&self) -> Vec<(String, &Var)> {
+        let mut out = vec![("word_embedding".to_string(), &self.embedding)];
+        for (name, l) in [
+            ("visual.det1", &self.det1),
+            ("visual.det2", &self.det2),
+            ("visual.out", &self.visual),
+            ("memory.w_m", &self.w_m),
+            ("memory.w_c", &self.w_c),
+            ("action.hidden", &self.action1),
+            ("action.out", &self.action2),
+            ("prediction", &self.prediction),
+            ("baseline", &self.baseline),
+        ] {
+            out.push((format!("{name}.weight"), &l.w));
+            if let Some(b) = &l.b {
+                out.push((format!("{name}.bias"), b));
+            }
+        }
+        out
+    }
+
+    /// Every trainable variable.
+    pub fn vars(&self) -> Vec<Var> {
+        self.named().into_iter().map(|(_, v)| v.clone()).collect()
+    }
+
+    pub fn parameter_count(&self) -> usize {
+        self.named().iter().map(|(_, v)| v.as_tensor().elem_count()).sum()
+    }
+
+    /// The weights by name, in `dtype` (F16 for the shipped checkpoint).
+    pub fn tensors(&self, dtype: DType) -> Result<HashMap<String, Tensor>> {
+        self.named().into_iter().map(|(n, v)| Ok((n, v.as_tensor().to_dtype(dtype)?))).collect()
+    }
+
+    /// Loads weights saved by [`RlModel::tensors`]; shapes must match `config`.
+    pub fn from_tensors(config: ModelConfig, tensors: &HashMap<String, Tensor>) -> Result<Self> {
+        let model = RlModel::new(config, 0)?;
+        for (name, var) in model.named() {
+            let t = tensors.get(&name).ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks tensor `{name}`")))?;
+            if t.dims() != var.as_tensor().dims() {
+                return Err(candle_core::Error::Msg(format!(
+                    "tensor `{name}` has shape {:?}, the config needs {:?}",
+                    t.dims(),
+                    var.as_tensor().dims()
+                )));
+            }
+            var.set(&t.to_dtype(DType::F32)?)?;
+        }
+        Ok(model)
+    }
+
+    /// w for a batch of query ids: `[B, word]`.
+    pub fn embed(&self, query: &Tensor) -> Result<Tensor> {
+        self.embedding.as_tensor().index_select(query, 0)
+    }
+
+    /// The zero memory m_{-1}: `[B, memory]`.
+    pub fn initial_memory(&self, batch: usize) -> Result<Tensor> {
+        Tensor::zeros((batch, self.config.memory), DType::F32, &Device::Cpu)
+    }
+
+    /// v_t: a per-detection MLP, sum- and max-pooled over the set, with the count and the pose
+    /// change. Padding is zeroed after the MLP, so it adds nothing to either pool (ReLU >= 0).
+    pub fn visual(&self, x: &StepInput) -> Result<Tensor> {
+        let (b, k, per) = x.detections.dims3()?;
+        let h = self.det1.forward(&x.detections.reshape((b * k, per))?)?.relu()?;
+        let h = self.det2.forward(&h)?.relu()?.reshape((b, k, self.config.det_hidden))?;
+        let h = h.broadcast_mul(&x.mask)?;
+        let sum = h.sum(1)?;
+        let max = h.max(1)?;
+        let count = (x.mask.sum(1)? / MAX_DETECTIONS as f64)?;
+        let v = Tensor::cat(&[&sum, &max, &count, &x.moves], 1)?;
+        self.visual.forward(&v)?.relu()
+    }
+
+    /// One recurrent step.
+    pub fn step(&self, memory: &Tensor, word: &Tensor, x: &StepInput) -> Result<StepOutput> {
+        let v = self.visual(x)?;
+        let c = Tensor::cat(&[&v, word], 1)?;
+        // eq. 5.1
+        let m = (self.w_m.forward(memory)? + self.w_c.forward(&c)?)?.relu()?;
+        let md = m.detach();
+        let action_logits = self.action2.forward(&self.action1.forward(&md)?.relu()?)?;
+        let prediction_logits = self.prediction.forward(&m)?;
+        let baseline = self.baseline.forward(&md)?.squeeze(D::Minus1)?;
+        Ok(StepOutput { memory: m, action_logits, prediction_logits, baseline })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    fn tiny() -> ModelConfig {
+        ModelConfig { encoding: Encoding { classes: 3 }, vocab: 3, det_hidden: 4, visual: 6, word: 2, memory: 5, action_hidden: 4 }
+    }
+
+    fn input(b: usize) -> StepInput {
+        let per = tiny().encoding.per_detection();
+        StepInput {
+            detections: Tensor::ones((b, MAX_DETECTIONS, per), DType::F32, &Device::Cpu).unwrap(),
+            mask: Tensor::ones((b, MAX_DETECTIONS, 1), DType::F32, &Device::Cpu).unwrap(),
+            moves: Tensor::zeros((b, MOVE_FEATURES), DType::F32, &Device::Cpu).unwrap(),
+        }
+    }
+
+    #[test]
+    fn same_seed_same_weights_and_round_trip_through_tensors() {
+        let a = RlModel::new(tiny(), 3).unwrap();
+        let b = RlModel::new(tiny(), 3).unwrap();
+        let c = RlModel::new(tiny(), 4).unwrap();
+        let w = |m: &RlModel| m.w_m.w.as_tensor().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(w(&a), w(&b));
+        assert_ne!(w(&a), w(&c));
+        let back = RlModel::from_tensors(tiny(), &a.tensors(DType::F32).unwrap()).unwrap();
+        assert_eq!(w(&back), w(&a));
+    }
+
+    #[test]
+    fn action_and_baseline_losses_do_not_reach_the_memory() {
+        let m = RlModel::new(tiny(), 1).unwrap();
+        let word = m.embed(&Tensor::new(&[0u32, 2], &Device::Cpu).unwrap()).unwrap();
+        let out = m.step(&m.initial_memory(2).unwrap(), &word, &input(2)).unwrap();
+        let loss = (out.action_logits.sum_all().unwrap() + out.baseline.sum_all().unwrap()).unwrap();
+        let grads = loss.backward().unwrap();
+        assert!(grads.get(m.w_c.w.as_tensor()).is_none(), "L_a/L_b reached the memory");
+        assert!(grads.get(m.embedding.as_tensor()).is_none());
+        assert!(grads.get(m.action1.w.as_tensor()).is_some());
+        let grads = out.prediction_logits.sum_all().unwrap().backward().unwrap();
+        assert!(grads.get(m.w_c.w.as_tensor()).is_some(), "L_p must train the memory");
+        assert!(grads.get(m.det1.w.as_tensor()).is_some());
+    }
+
+    #[test]
+    fn padding_changes_nothing() {
+        let m = RlModel::new(tiny(), 1).unwrap();
+        let mut x = input(1);
+        let mask = Tensor::new(&[[[1f32], [0.], [0.], [0.]]], &Device::Cpu).unwrap();
+        x.mask = mask.clone();
+        let per = tiny().encoding.per_detection();
+        let mut y = input(1);
+        y.mask = mask;
+        let mut d = vec![1f32; MAX_DETECTIONS * per];
+        d[per..].iter_mut().for_each(|v| *v = -7.0);
+        y.detections = Tensor::from_vec(d, (1, MAX_DETECTIONS, per), &Device::Cpu).unwrap();
+        let a = m.visual(&x).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let b = m.visual(&y).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        assert_eq!(a, b);
+    }
+}

@@ -1,0 +1,596 @@
+//! Training: REINFORCE with the learned baseline (eq. 5.4-5.6) or PPO (chapter 6), on batched
+//! episodes over cached scene pools, with the thesis's L1 -> L2 -> L3 -> L4 curriculum.
+
+use candle_core::{Device, Result, Tensor, D};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use roep_sim::generator::{mix, Generator, Level, SceneType};
+use roep_vision::RayCastPerception;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+use std::time::Instant;
+
+use super::features::{CachedScene, ScenePool};
+use super::model::{RlModel, N_ACTIONS};
+use super::reward::RewardKind;
+use super::rollout::{rollout, stacked, Act, Rollout};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Algo {
+    Reinforce,
+    Ppo,
+}
+
+impl FromStr for Algo {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "reinforce" => Ok(Algo::Reinforce),
+            "ppo" => Ok(Algo::Ppo),
+            _ => Err(format!("unknown algorithm `{s}`: expected reinforce or ppo")),
+        }
+    }
+}
+
+impl fmt::Display for Algo {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Algo::Reinforce => "reinforce",
+            Algo::Ppo => "ppo",
+        })
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Curriculum {
+    /// L1, L2, L3, L4 in the thesis's proportions 900k : 900k : 400k : 400k.
+    Thesis,
+    /// L4 only.
+    None,
+}
+
+impl FromStr for Curriculum {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "thesis" => Ok(Curriculum::Thesis),
+            "none" => Ok(Curriculum::None),
+            _ => Err(format!("unknown curriculum `{s}`: expected thesis or none")),
+        }
+    }
+}
+
+impl fmt::Display for Curriculum {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Curriculum::Thesis => "thesis",
+            Curriculum::None => "none",
+        })
+    }
+}
+
+/// PPO settings (clipped surrogate; the advantage is R - b_t since the reward comes at the end).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PpoConfig {
+    pub epochs: usize,
+    pub minibatches: usize,
+    pub clip: f64,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        PpoConfig { epochs: 4, minibatches: 4, clip: 0.2 }
+    }
+}
+
+/// Everything a training run depends on; with the seeds it reproduces the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    pub algo: Algo,
+    pub reward: RewardKind,
+    pub curriculum: Curriculum,
+    /// Training episodes over all stages.
+    pub episodes: usize,
+    /// Initialisation and action sampling.
+    pub seed: u64,
+    /// Training and validation scenes (kept apart from `seed` so runs can share data).
+    pub data_seed: u64,
+    /// Episodes per update.
+    pub batch: usize,
+    /// Adam's learning rate (thesis: 1e-4).
+    pub lr: f64,
+    /// Weight of L_a (thesis: 1e-2; `alpha_last` in the last curriculum stage, thesis 1e-4).
+    pub alpha: f64,
+    pub alpha_last: f64,
+    /// Weight of L_b (thesis: 1).
+    pub beta: f64,
+    /// Entropy bonus weight (0: the thesis has none).
+    pub entropy: f64,
+    /// At most this many cached scenes per level; episodes draw from the pool with replacement.
+    pub pool: usize,
+    /// Validation episodes (L4 scenes from the training distribution) per evaluation.
+    pub val_episodes: usize,
+    /// Episodes between evaluations.
+    pub eval_every: usize,
+    pub ppo: PpoConfig,
+    /// Held-out pairs (21 or 42) and their seed; training never sees them.
+    pub holdout: Option<(usize, u64)>,
+    /// Episodes of each thesis-curriculum stage, overriding the 9:9:4:4 split of `episodes`.
+    #[serde(default)]
+    pub stage_episodes: Option<[usize; 4]>,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            algo: Algo::Reinforce,
+            reward: RewardKind::Ch5,
+            curriculum: Curriculum::Thesis,
+            episodes: 200_000,
+            seed: 0,
+            data_seed: 0,
+            batch: 128,
+            lr: 1e-3,
+            alpha: 1e-2,
+            alpha_last: 1e-4,
+            beta: 1.0,
+            entropy: 0.0,
+            pool: 20_000,
+            val_episodes: 1500,
+            eval_every: 10_000,
+            ppo: PpoConfig::default(),
+            holdout: None,
+            stage_episodes: None,
+        }
+    }
+}
+
+/// One curriculum stage.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Stage {
+    pub level: Level,
+    pub episodes: usize,
+    pub alpha: f64,
+}
+
+impl TrainConfig {
+    pub fn stages(&self) -> Vec<Stage> {
+        match self.curriculum {
+            Curriculum::None => vec![Stage { level: Level::L4, episodes: self.episodes, alpha: self.alpha }],
+            Curriculum::Thesis => {
+                // 900k : 900k : 400k : 400k, scaled to `episodes`.
+                if let Some(n) = self.stage_episodes {
+                    return Level::ALL
+                        .iter()
+                        .zip(n)
+                        .enumerate()
+                        .map(|(i, (&level, episodes))| Stage { level, episodes, alpha: if i == 3 { self.alpha_last } else { self.alpha } })
+                        .collect();
+                }
+                let parts = [9usize, 9, 4, 4];
+                let mut left = self.episodes;
+                Level::ALL
+                    .iter()
+                    .zip(parts)
+                    .enumerate()
+                    .map(|(i, (&level, part))| {
+                        let n = if i == 3 { left } else { self.episodes * part / 26 };
+                        left -= n;
+                        Stage { level, episodes: n, alpha: if i == 3 { self.alpha_last } else { self.alpha } }
+                    })
+                    .collect()
+            }
+        }
+    }
+}
+
+/// One row of the training log.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct MetricRow {
+    pub episodes: usize,
+    pub stage: String,
+    pub seconds: f64,
+    /// Means over the training episodes since the previous row.
+    pub reward: f64,
+    pub train_accuracy: f64,
+    pub train_moves: f64,
+    pub loss_p: f64,
+    pub loss_a: f64,
+    pub loss_b: f64,
+    /// Greedy policy on the validation scenes (L4 mix), overall and per scene type.
+    pub val_accuracy: f64,
+    pub val_moves: f64,
+    pub val_accuracy_one: f64,
+    pub val_accuracy_two_visible: f64,
+    pub val_accuracy_two_occluded: f64,
+    pub val_moves_one: f64,
+    pub val_moves_two_visible: f64,
+    pub val_moves_two_occluded: f64,
+}
+
+impl MetricRow {
+    pub const CSV_HEADER: &'static str = "episodes,stage,seconds,reward,train_accuracy,train_moves,loss_p,loss_a,loss_b,val_accuracy,val_moves,val_accuracy_one,val_accuracy_two_visible,val_accuracy_two_occluded,val_moves_one,val_moves_two_visible,val_moves_two_occluded";
+
+    pub fn csv(&self) -> String {
+        format!(
+            "{},{},{:.2},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5}",
+            self.episodes,
+            self.stage,
+            self.seconds,
+            self.reward,
+            self.train_accuracy,
+            self.train_moves,
+            self.loss_p,
+            self.loss_a,
+            self.loss_b,
+            self.val_accuracy,
+            self.val_moves,
+            self.val_accuracy_one,
+            self.val_accuracy_two_visible,
+            self.val_accuracy_two_occluded,
+            self.val_moves_one,
+            self.val_moves_two_visible,
+            self.val_moves_two_occluded
+        )
+    }
+}
+
+/// What the trainer reports while it runs.
+pub enum Progress<'a> {
+    /// Scene pools are being generated.
+    Generating { level: Level, scenes: usize },
+    /// `done` of `total` training episodes.
+    Episodes { done: usize, total: usize },
+    Row(&'a MetricRow),
+}
+
+/// A finished run.
+pub struct TrainOutcome {
+    pub model: RlModel,
+    pub rows: Vec<MetricRow>,
+    /// Seconds spent in updates (rollouts + gradient steps), pool generation excluded.
+    pub train_seconds: f64,
+    pub pool_seconds: f64,
+}
+
+impl TrainOutcome {
+    pub fn episodes_per_second(&self, episodes: usize) -> f64 {
+        episodes as f64 / self.train_seconds.max(1e-9)
+    }
+}
+
+/// Greedy validation result.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Validation {
+    pub accuracy: f64,
+    pub moves: f64,
+    /// per scene type (one, two visible, two occluded): accuracy, moves
+    pub by_type: [(f64, f64); 3],
+}
+
+fn type_index(t: SceneType) -> usize {
+    match t {
+        SceneType::One => 0,
+        SceneType::TwoVisible => 1,
+        SceneType::TwoOccluded => 2,
+    }
+}
+
+/// Greedy episodes on every scene of `pool`.
+pub fn validate(model: &RlModel, pool: &ScenePool) -> Result<Validation> {
+    let (mut correct, mut moves) = (0usize, 0usize);
+    let mut by = [(0usize, 0usize, 0usize); 3];
+    for chunk in pool.scenes.chunks(512) {
+        let refs: Vec<&CachedScene> = chunk.iter().collect();
+        let r = rollout(model, &refs, Act::Greedy)?;
+        for (i, s) in chunk.iter().enumerate() {
+            let ok = (r.p_yes[i] > 0.5) == s.truth;
+            correct += ok as usize;
+            moves += r.stop[i];
+            let e = &mut by[type_index(s.scene_type)];
+            e.0 += 1;
+            e.1 += ok as usize;
+            e.2 += r.stop[i];
+        }
+    }
+    let n = pool.len().max(1) as f64;
+    let f = |(k, c, m): (usize, usize, usize)| if k == 0 { (0.0, 0.0) } else { (c as f64 / k as f64, m as f64 / k as f64) };
+    Ok(Validation { accuracy: correct as f64 / n, moves: moves as f64 / n, by_type: [f(by[0]), f(by[1]), f(by[2])] })
+}
+
+/// Loss terms of one update, for the log.
+#[derive(Debug, Clone, Copy, Default)]
+struct Losses {
+    p: f64,
+    a: f64,
+    b: f64,
+}
+
+/// CPU-side masks of a rollout, `[B, T]` (and `[B, T, C]`) row-major.
+struct Masks {
+    /// 1 where an action was sampled, one-hot over actions: `[B,T,3]`.
+    taken: Vec<f32>,
+    /// 1 where an action was sampled: `[B,T]`.
+    acted: Vec<f32>,
+    /// 1 for t <= stop (steps with a baseline estimate): `[B,T]`.
+    valid: Vec<f32>,
+    /// 1 at (stop, true label): `[B,T,2]`.
+    label: Vec<f32>,
+}
+
+fn masks(r: &Rollout, truth: &[bool]) -> Masks {
+    let (b, t) = (r.stop.len(), r.steps());
+    let mut m = Masks { taken: vec![0.0; b * t * N_ACTIONS], acted: vec![0.0; b * t], valid: vec![0.0; b * t], label: vec![0.0; b * t * 2] };
+    for i in 0..b {
+        for (s, &a) in r.actions[i].iter().enumerate() {
+            m.taken[(i * t + s) * N_ACTIONS + a] = 1.0;
+            m.acted[i * t + s] = 1.0;
+        }
+        for s in 0..=r.stop[i] {
+            m.valid[i * t + s] = 1.0;
+        }
+        m.label[(i * t + r.stop[i]) * 2 + truth[i] as usize] = 1.0;
+    }
+    m
+}
+
+fn tensor(v: &[f32], shape: &[usize]) -> Result<Tensor> {
+    Tensor::from_slice(v, shape, &Device::Cpu)
+}
+
+/// L_p (eq. 5.5) at the stop step, averaged over episodes.
+fn loss_p(pred_logp: &Tensor, m: &Masks, b: usize, t: usize) -> Result<Tensor> {
+    pred_logp.mul(&tensor(&m.label, &[b, t, 2])?)?.sum_all()? * (-1.0 / b as f64)
+}
+
+/// L_b = mean over valid steps of (R - b_t)^2.
+fn loss_b(base: &Tensor, ret: &[f32], m: &Masks, b: usize, t: usize) -> Result<Tensor> {
+    let r: Vec<f32> = (0..b * t).map(|j| ret[j / t]).collect();
+    let n: f32 = m.valid.iter().sum();
+    let d = (base - tensor(&r, &[b, t])?)?;
+    d.sqr()?.mul(&tensor(&m.valid, &[b, t])?)?.sum_all()? / n.max(1.0) as f64
+}
+
+/// Mean entropy of the action distribution over acting steps.
+fn entropy(action_logp: &Tensor, m: &Masks, b: usize, t: usize) -> Result<Tensor> {
+    let h = (action_logp.exp()? * action_logp)?.sum(D::Minus1)?.neg()?;
+    let n: f32 = m.acted.iter().sum();
+    h.mul(&tensor(&m.acted, &[b, t])?)?.sum_all()? / n.max(1.0) as f64
+}
+
+pub struct Trainer<'g, 'c> {
+    pub config: TrainConfig,
+    generator: &'g Generator<'c>,
+    perception: RayCastPerception,
+}
+
+impl<'g, 'c> Trainer<'g, 'c> {
+    /// `generator` draws the training scenes (with the held-out pairs excluded, if any).
+    pub fn new(config: TrainConfig, generator: &'g Generator<'c>, perception: RayCastPerception) -> Self {
+        Trainer { config, generator, perception }
+    }
+
+    fn pool(&self, level: Level, n: usize, stream: u64) -> ScenePool {
+        let enc = super::features::Encoding::new(self.generator.catalog());
+        ScenePool::generate(self.generator, enc, level, mix(self.config.data_seed, stream), n, self.perception)
+    }
+
+    /// The validation scenes: L4 from the training distribution, disjoint seed stream.
+    pub fn validation_pool(&self) -> ScenePool {
+        self.pool(Level::L4, self.config.val_episodes, 0x7a11d)
+    }
+
+    /// Trains `model` (fresh or a checkpoint to continue) through every stage.
+    pub fn run(&self, model: RlModel, progress: &mut dyn FnMut(Progress)) -> Result<TrainOutcome> {
+        let cfg = &self.config;
+        let started = Instant::now();
+        progress(Progress::Generating { level: Level::L4, scenes: cfg.val_episodes });
+        let val = self.validation_pool();
+        let mut pool_seconds = started.elapsed().as_secs_f64();
+        let mut train_seconds = 0.0;
+        let mut opt = AdamW::new(model.vars(), ParamsAdamW { lr: cfg.lr, weight_decay: 0.0, ..Default::default() })?;
+        let mut rng = ChaCha8Rng::seed_from_u64(mix(cfg.seed, 0xac7));
+        let mut rows = Vec::new();
+        let mut done = 0usize;
+        let mut next_eval = 0usize;
+        let total = cfg.episodes;
+        let (mut acc_r, mut acc_c, mut acc_m, mut acc_n, mut acc_l, mut acc_u) = (0.0, 0.0, 0.0, 0usize, Losses::default(), 0usize);
+        let log_row = |model: &RlModel, done: usize, stage: Level, seconds: f64, rows: &mut Vec<MetricRow>, acc: (f64, f64, f64, usize, Losses, usize), progress: &mut dyn FnMut(Progress)| -> Result<()> {
+            let v = validate(model, &val)?;
+            let (r, c, m, n, l, u) = acc;
+            let nf = n.max(1) as f64;
+            let uf = u.max(1) as f64;
+            let row = MetricRow {
+                episodes: done,
+                stage: stage.name().to_string(),
+                seconds,
+                reward: r / nf,
+                train_accuracy: c / nf,
+                train_moves: m / nf,
+                loss_p: l.p / uf,
+                loss_a: l.a / uf,
+                loss_b: l.b / uf,
+                val_accuracy: v.accuracy,
+                val_moves: v.moves,
+                val_accuracy_one: v.by_type[0].0,
+                val_accuracy_two_visible: v.by_type[1].0,
+                val_accuracy_two_occluded: v.by_type[2].0,
+                val_moves_one: v.by_type[0].1,
+                val_moves_two_visible: v.by_type[1].1,
+                val_moves_two_occluded: v.by_type[2].1,
+            };
+            progress(Progress::Row(&row));
+            rows.push(row);
+            Ok(())
+        };
+        let mut last_level = Level::L1;
+        for (si, stage) in cfg.stages().into_iter().enumerate() {
+            if stage.episodes == 0 {
+                continue;
+            }
+            last_level = stage.level;
+            let t0 = Instant::now();
+            let n_pool = stage.episodes.min(cfg.pool);
+            progress(Progress::Generating { level: stage.level, scenes: n_pool });
+            let pool = self.pool(stage.level, n_pool, 0x7a1 + si as u64);
+            pool_seconds += t0.elapsed().as_secs_f64();
+            let mut stage_done = 0;
+            while stage_done < stage.episodes {
+                if done >= next_eval {
+                    log_row(&model, done, stage.level, train_seconds, &mut rows, (acc_r, acc_c, acc_m, acc_n, acc_l, acc_u), progress)?;
+                    (acc_r, acc_c, acc_m, acc_n, acc_l, acc_u) = (0.0, 0.0, 0.0, 0, Losses::default(), 0);
+                    next_eval += cfg.eval_every;
+                }
+                let b = cfg.batch.min(stage.episodes - stage_done);
+                let batch: Vec<&CachedScene> = (0..b).map(|_| &pool.scenes[rng.gen_range(0..pool.len())]).collect();
+                let t1 = Instant::now();
+                let (stats, losses) = match cfg.algo {
+                    Algo::Reinforce => self.reinforce(&model, &mut opt, &batch, stage.alpha, &mut rng)?,
+                    Algo::Ppo => self.ppo(&model, &mut opt, &batch, stage.alpha, &mut rng)?,
+                };
+                train_seconds += t1.elapsed().as_secs_f64();
+                acc_r += stats.0;
+                acc_c += stats.1;
+                acc_m += stats.2;
+                acc_n += b;
+                acc_l.p += losses.p;
+                acc_l.a += losses.a;
+                acc_l.b += losses.b;
+                acc_u += 1;
+                stage_done += b;
+                done += b;
+                progress(Progress::Episodes { done, total });
+            }
+        }
+        log_row(&model, done, last_level, train_seconds, &mut rows, (acc_r, acc_c, acc_m, acc_n, acc_l, acc_u), progress)?;
+        Ok(TrainOutcome { model, rows, train_seconds, pool_seconds })
+    }
+
+    /// Terminal rewards and (sum reward, correct count, moves) of a rollout.
+    fn returns(&self, r: &Rollout, batch: &[&CachedScene]) -> (Vec<f32>, (f64, f64, f64)) {
+        let mut stats = (0.0, 0.0, 0.0);
+        let ret = batch
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                let q_y = if s.truth { r.p_yes[i] } else { 1.0 - r.p_yes[i] };
+                let rew = self.config.reward.reward(q_y, r.stop[i]);
+                stats.0 += rew as f64;
+                stats.1 += (q_y > 0.5) as usize as f64;
+                stats.2 += r.stop[i] as f64;
+                rew
+            })
+            .collect();
+        (ret, stats)
+    }
+
+    /// One REINFORCE update: L = L_p + alpha L_a + beta L_b (eq. 5.4-5.6).
+    fn reinforce(&self, model: &RlModel, opt: &mut AdamW, batch: &[&CachedScene], alpha: f64, rng: &mut ChaCha8Rng) -> Result<((f64, f64, f64), Losses)> {
+        let r = rollout(model, batch, Act::Sample(rng))?;
+        let (b, t) = (batch.len(), r.steps());
+        let truth: Vec<bool> = batch.iter().map(|s| s.truth).collect();
+        let (ret, stats) = self.returns(&r, batch);
+        let m = masks(&r, &truth);
+        let (action_logp, pred_logp, base) = stacked(&r.outs)?;
+        let base_v: Vec<Vec<f32>> = base.to_vec2()?;
+        // (R_t - b_t), a constant for L_a: R_t is the terminal reward for every t (eq. 5.4).
+        let adv: Vec<f32> = (0..b * t).map(|j| m.acted[j] * (ret[j / t] - base_v[j / t][j % t])).collect();
+        let logp_taken = action_logp.mul(&tensor(&m.taken, &[b, t, N_ACTIONS])?)?.sum(D::Minus1)?;
+        let l_a = (logp_taken.mul(&tensor(&adv, &[b, t])?)?.sum_all()? * (-1.0 / b as f64))?;
+        let l_p = loss_p(&pred_logp, &m, b, t)?;
+        let l_b = loss_b(&base, &ret, &m, b, t)?;
+        let mut total = ((&l_p + (&l_a * alpha)?)? + (&l_b * self.config.beta)?)?;
+        if self.config.entropy > 0.0 {
+            total = (total - (entropy(&action_logp, &m, b, t)? * (alpha * self.config.entropy))?)?;
+        }
+        opt.backward_step(&total)?;
+        Ok((stats, Losses { p: l_p.to_scalar::<f32>()? as f64, a: l_a.to_scalar::<f32>()? as f64, b: l_b.to_scalar::<f32>()? as f64 }))
+    }
+
+    /// One PPO update: a sampled batch, then `epochs` passes of clipped-surrogate minibatch steps
+    /// that replay the recorded actions. L_p and L_b are trained alongside, as in REINFORCE.
+    fn ppo(&self, model: &RlModel, opt: &mut AdamW, batch: &[&CachedScene], alpha: f64, rng: &mut ChaCha8Rng) -> Result<((f64, f64, f64), Losses)> {
+        let pc = self.config.ppo;
+        let r = rollout(model, batch, Act::Sample(rng))?;
+        let (b, t) = (batch.len(), r.steps());
+        let truth: Vec<bool> = batch.iter().map(|s| s.truth).collect();
+        let (ret, stats) = self.returns(&r, batch);
+        let m = masks(&r, &truth);
+        let (action_logp, _, base) = stacked(&r.outs)?;
+        let old_logp: Vec<f32> = action_logp.mul(&tensor(&m.taken, &[b, t, N_ACTIONS])?)?.sum(D::Minus1)?.flatten_all()?.to_vec1()?;
+        let base_v: Vec<f32> = base.flatten_all()?.to_vec1()?;
+        let mut adv: Vec<f32> = (0..b * t).map(|j| m.acted[j] * (ret[j / t] - base_v[j])).collect();
+        // Advantage normalisation over the acting steps.
+        let n: f32 = m.acted.iter().sum::<f32>().max(1.0);
+        let mean = adv.iter().sum::<f32>() / n;
+        let var = adv.iter().zip(&m.acted).map(|(a, w)| w * (a - mean).powi(2)).sum::<f32>() / n;
+        let sd = var.sqrt() + 1e-8;
+        adv.iter_mut().zip(&m.acted).for_each(|(a, w)| *a = w * (*a - mean) / sd);
+        let mut order: Vec<usize> = (0..b).collect();
+        let mut losses = Losses::default();
+        let mut steps = 0;
+        let mb = b.div_ceil(pc.minibatches.max(1));
+        for _ in 0..pc.epochs.max(1) {
+            order.shuffle(rng);
+            for idx in order.chunks(mb) {
+                let sub: Vec<&CachedScene> = idx.iter().map(|&i| batch[i]).collect();
+                let rec: Vec<Vec<usize>> = idx.iter().map(|&i| r.actions[i].clone()).collect();
+                let rr = rollout(model, &sub, Act::Replay(&rec))?;
+                let (sb, st) = (sub.len(), rr.steps());
+                let sub_truth: Vec<bool> = sub.iter().map(|s| s.truth).collect();
+                let sm = masks(&rr, &sub_truth);
+                let pick = |v: &[f32]| -> Vec<f32> { idx.iter().flat_map(|&i| (0..st).map(move |s| v[i * t + s])).collect() };
+                let (o_lp, o_adv) = (pick(&old_logp), pick(&adv));
+                let sub_ret: Vec<f32> = idx.iter().map(|&i| ret[i]).collect();
+                let (a_lp, p_lp, bs) = stacked(&rr.outs)?;
+                let new_lp = a_lp.mul(&tensor(&sm.taken, &[sb, st, N_ACTIONS])?)?.sum(D::Minus1)?;
+                let ratio = (new_lp - tensor(&o_lp, &[sb, st])?)?.exp()?;
+                let adv_t = tensor(&o_adv, &[sb, st])?;
+                let s1 = ratio.mul(&adv_t)?;
+                let s2 = ratio.clamp(1.0 - pc.clip, 1.0 + pc.clip)?.mul(&adv_t)?;
+                let surr = (((&s1 + &s2)? - (&s1 - &s2)?.abs()?)? * 0.5)?;
+                let acted: f32 = sm.acted.iter().sum::<f32>().max(1.0);
+                let l_a = (surr.mul(&tensor(&sm.acted, &[sb, st])?)?.sum_all()? * (-1.0 / acted as f64))?;
+                let l_p = loss_p(&p_lp, &sm, sb, st)?;
+                let l_b = loss_b(&bs, &sub_ret, &sm, sb, st)?;
+                let mut total = ((&l_p + (&l_a * alpha)?)? + (&l_b * self.config.beta)?)?;
+                if self.config.entropy > 0.0 {
+                    total = (total - (entropy(&a_lp, &sm, sb, st)? * (alpha * self.config.entropy))?)?;
+                }
+                opt.backward_step(&total)?;
+                losses.p += l_p.to_scalar::<f32>()? as f64;
+                losses.a += l_a.to_scalar::<f32>()? as f64;
+                losses.b += l_b.to_scalar::<f32>()? as f64;
+                steps += 1;
+            }
+        }
+        let k = steps.max(1) as f64;
+        Ok((stats, Losses { p: losses.p / k, a: losses.a / k, b: losses.b / k }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thesis_curriculum_splits_episodes_9_9_4_4_and_lowers_alpha_last() {
+        let cfg = TrainConfig { episodes: 26_000, ..Default::default() };
+        let s = cfg.stages();
+        assert_eq!(s.iter().map(|s| s.episodes).collect::<Vec<_>>(), vec![9000, 9000, 4000, 4000]);
+        assert_eq!(s.iter().map(|s| s.level).collect::<Vec<_>>(), Level::ALL.to_vec());
+        assert_eq!(s[3].alpha, 1e-4);
+        assert_eq!(s[0].alpha, 1e-2);
+        let cfg = TrainConfig { episodes: 1001, ..Default::default() };
+        assert_eq!(cfg.stages().iter().map(|s| s.episodes).sum::<usize>(), 1001);
+        let own = TrainConfig { stage_episodes: Some([1, 2, 3, 4]), ..Default::default() };
+        assert_eq!(own.stages().iter().map(|s| s.episodes).collect::<Vec<_>>(), vec![1, 2, 3, 4]);
+        let none = TrainConfig { curriculum: Curriculum::None, episodes: 5, ..Default::default() };
+        assert_eq!(none.stages(), vec![Stage { level: Level::L4, episodes: 5, alpha: 1e-2 }]);
+    }
+}

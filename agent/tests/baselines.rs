@@ -1,0 +1,40 @@
+//! The baselines against the thesis's pattern (table 5.4) on moderately sized runs.
+
+use roep_agent::eval::{run_level, teleport_robot, LevelResult};
+use roep_agent::policy::baseline;
+use roep_sim::{Catalog, Generator, GeneratorConfig, Level};
+use roep_vision::RayCastPerception;
+
+fn result(policy: &str, level: Level, n: u64) -> LevelResult {
+    let c = Catalog::embedded();
+    let g = Generator::new(c, GeneratorConfig::default());
+    let robot = teleport_robot(c, RayCastPerception::default());
+    let factory = || baseline(policy, c, Some(2)).unwrap();
+    LevelResult::from_records(level, &run_level(&g, level, n, 77, &factory, &robot, &|| {}).unwrap())
+}
+
+#[test]
+fn ideal_is_near_perfect_with_few_moves() {
+    for level in Level::ALL {
+        let r = result("ideal", level, 1500);
+        assert!(r.accuracy >= 0.995, "{level}: {r:?}");
+        if level == Level::L4 {
+            assert!(r.mean_moves <= 0.5, "{r:?}");
+        }
+        if level == Level::L2 {
+            assert_eq!(r.mean_moves, 0.0, "two visible objects: predict directly");
+        }
+    }
+}
+
+#[test]
+fn passive_fails_on_occlusion_and_exhaustive_does_not() {
+    let passive = result("passive", Level::L3, 1500);
+    let exhaustive = result("exhaustive", Level::L3, 600);
+    assert!(passive.accuracy < 0.85, "{passive:?}");
+    assert!(exhaustive.accuracy >= 0.97, "{exhaustive:?}");
+    assert_eq!(exhaustive.mean_moves, 6.0);
+    assert_eq!(passive.mean_moves, 0.0);
+    let random = result("random", Level::L1, 1500);
+    assert!((random.mean_moves - 1.82).abs() < 0.12, "{random:?}");
+}

@@ -1,0 +1,45 @@
+//! The structured chain with catalog sizes is table 5.2's rule: it must decide as the ideal
+//! policy does, and it must not need a model to do so.
+
+use roep_agent::eval::{run_level, teleport_robot, LevelResult};
+use roep_agent::llm::{Chain, LlmConfig, LlmPolicy, Sizes};
+use roep_agent::policy::{baseline, Policy};
+use roep_agent::Decision;
+use roep_sim::{Catalog, Generator, GeneratorConfig, Level};
+use roep_vision::RayCastPerception;
+
+#[test]
+fn structured_with_catalog_sizes_decides_as_the_ideal_policy_on_200_l4_episodes() {
+    let c = Catalog::embedded();
+    let g = Generator::new(c, GeneratorConfig::default());
+    let robot = teleport_robot(c, RayCastPerception::default());
+    let ideal = || baseline("ideal", c, Some(2)).unwrap();
+    // No backend: any step that asked the model would fail the episode.
+    let structured = || {
+        Box::new(LlmPolicy::new(c, None, LlmConfig::new(Chain::Structured).sizes(Sizes::Catalog).max_objects(Some(2))))
+            as Box<dyn Policy + Send>
+    };
+    let a = run_level(&g, Level::L4, 200, 5, &ideal, &robot, &|| {}).unwrap();
+    let b = run_level(&g, Level::L4, 200, 5, &structured, &robot, &|| {}).unwrap();
+    for (x, y) in a.iter().zip(&b) {
+        let dx: Vec<Decision> = x.trace.steps.iter().map(|s| s.output.decision).collect();
+        let dy: Vec<Decision> = y.trace.steps.iter().map(|s| s.output.decision).collect();
+        assert_eq!(dx, dy, "episode {}: {:?}", x.index, y.trace.steps.last().map(|s| &s.output.reasoning));
+    }
+    let (ra, rb) = (LevelResult::from_records(Level::L4, &a), LevelResult::from_records(Level::L4, &b));
+    assert_eq!(ra.accuracy, rb.accuracy);
+    assert_eq!(ra.mean_moves, rb.mean_moves);
+    assert!(ra.mean_moves > 0.0, "some episodes must move for the comparison to mean much");
+    assert!(b.iter().any(|r| r.trace.steps[0].output.reasoning.contains("could hide")), "a readable chain");
+}
+
+#[test]
+fn without_a_backend_the_model_steps_fail_cleanly() {
+    let c = Catalog::embedded();
+    let g = Generator::new(c, GeneratorConfig::default());
+    let robot = teleport_robot(c, RayCastPerception::default());
+    let asking = || Box::new(LlmPolicy::new(c, None, LlmConfig::new(Chain::Structured).sizes(Sizes::Ask))) as Box<dyn Policy + Send>;
+    // L2 always shows two objects, none of them the target half the time: sizes must be asked.
+    let r = run_level(&g, Level::L2, 20, 5, &asking, &robot, &|| {});
+    assert!(r.is_err());
+}

@@ -1,0 +1,131 @@
+//! The embedded backend on the real SmolLM2-135M-Instruct GGUF.
+
+mod common;
+
+use roep_llm::{CompletionRequest, FinishReason, LlmBackend, LlmError, Message, Prompt};
+
+/// Reference ids from llama.cpp's tokenizer: the `/tokenize` endpoint of the xllamacpp
+/// server (llama.cpp, scripts/requirements.txt) serving the same GGUF, asked with
+/// `{"content": TEXT, "add_special": false, "parse_special": true}` on 2026-12-14.
+const LLAMA_CPP_TOKENS: &[(&str, &[u32])] = &[
+    ("Hello world", &[19556, 905]),
+    ("Is there a red mug on the table?", &[4182, 665, 253, 2382, 283, 1433, 335, 260, 3252, 47]),
+    ("12345 apples", &[33, 34, 35, 36, 37, 13855]),
+    ("café naïve 🤖", &[83, 1939, 2756, 15486, 46494, 15107, 114, 240]),
+    ("  two  spaces\n\nnewlines", &[216, 827, 216, 5600, 198, 198, 2241, 5110]),
+    ("<|im_start|>user\nhi<|im_end|>", &[1, 4093, 198, 6004, 2]),
+];
+
+#[test]
+fn tokenizer_matches_llama_cpp_and_round_trips() {
+    let b = common::embedded();
+    let tok = b.tokenizer();
+    for (text, want) in LLAMA_CPP_TOKENS {
+        let ids = tok.encode(text).unwrap();
+        assert_eq!(&ids, want, "token ids of {text:?}");
+        assert_eq!(tok.decode(&ids), *text, "round trip of {text:?}");
+    }
+    assert_eq!(tok.vocab_size(), 49152);
+    assert!(tok.is_end_of_generation(2), "<|im_end|> ends a turn");
+}
+
+#[test]
+fn chat_template_from_the_gguf_renders_a_two_message_conversation() {
+    let b = common::embedded();
+    let conv = Prompt::Chat(vec![Message::user("Is there a mug?"), Message::assistant("Yes.")]);
+    // SmolLM2's template inserts its default system prompt when none is given.
+    assert_eq!(
+        b.render(&conv).unwrap(),
+        "<|im_start|>system\nYou are a helpful AI assistant named SmolLM, trained by Hugging Face<|im_end|>\n\
+         <|im_start|>user\nIs there a mug?<|im_end|>\n<|im_start|>assistant\nYes.<|im_end|>\n<|im_start|>assistant\n"
+    );
+    let with_system = Prompt::Chat(vec![Message::system("Answer yes or no."), Message::user("Mug?")]);
+    assert_eq!(
+        b.render(&with_system).unwrap(),
+        "<|im_start|>system\nAnswer yes or no.<|im_end|>\n<|im_start|>user\nMug?<|im_end|>\n<|im_start|>assistant\n"
+    );
+}
+
+fn question() -> Prompt {
+    Prompt::Chat(vec![Message::user("Name a fruit.")])
+}
+
+#[test]
+fn greedy_generation_is_deterministic_and_streams_the_same_text() {
+    let mut b = common::embedded();
+    let req = CompletionRequest::new(question()).max_tokens(12);
+    let mut streamed = String::new();
+    let a = b.complete(&req, &mut |t| streamed.push_str(t)).unwrap();
+    let c = b.complete(&req, &mut |_| {}).unwrap();
+    assert_eq!(a.text, c.text);
+    assert_eq!(streamed, a.text);
+    // The same greedy answer as llama.cpp on this GGUF (see http_llamacpp.rs).
+    assert_eq!(a.text, "The fruit I mentioned is the Banana.");
+    assert!(a.completion_tokens >= 1 && a.completion_tokens <= 12);
+    assert!(!a.cached);
+    let t = b.last_timing();
+    assert_eq!(t.prompt_tokens, a.prompt_tokens);
+    eprintln!(
+        "embedded: prompt {} tok at {:.1} tok/s, generation {} tok at {:.1} tok/s",
+        t.prompt_tokens,
+        t.prompt_tps(),
+        t.generated_tokens,
+        t.generation_tps()
+    );
+}
+
+#[test]
+fn max_tokens_gives_finish_length_and_seeded_sampling_repeats() {
+    let mut b = common::embedded();
+    let raw = Prompt::Raw("Once upon a time".into());
+    let req = CompletionRequest::new(raw).max_tokens(5).temperature(0.9).seed(42);
+    let a = b.complete(&req, &mut |_| {}).unwrap();
+    let c = b.complete(&req, &mut |_| {}).unwrap();
+    assert_eq!(a.finish, FinishReason::Length);
+    assert_eq!(a.completion_tokens, 5);
+    assert_eq!(a.text, c.text, "same seed, same sample");
+}
+
+#[test]
+fn stop_sequences_end_generation_before_the_stop_string() {
+    let mut b = common::embedded();
+    let req = CompletionRequest::new(question()).max_tokens(12);
+    let full = b.complete(&req, &mut |_| {}).unwrap().text;
+    let cut = full.find("Banana").expect("greedy answer names a banana");
+    let stopped = b
+        .complete(&req.clone().stop(["Banana", "never appears"]), &mut |t| assert!(!t.contains("Ban")))
+        .unwrap();
+    assert_eq!(stopped.text, full[..cut]);
+    assert_eq!(stopped.finish, FinishReason::Stop);
+}
+
+#[test]
+fn score_choices_prefers_the_obvious_answer() {
+    let mut b = common::embedded();
+    let prompt = Prompt::Raw("The capital of France is".into());
+    let choices = vec![" Paris".to_string(), " a banana".to_string(), " Berlin".to_string()];
+    let s = b.score_choices(&prompt, &choices).unwrap();
+    assert_eq!(s.len(), 3);
+    assert!(s.iter().all(|x| x.is_finite() && *x < 0.0), "{s:?}");
+    assert!(s[0] > s[1] && s[0] > s[2], "{s:?}");
+    // Scoring agrees with generation: the greedy first token is the best single-token choice.
+    let chat = Prompt::Chat(vec![Message::user("Is the sky blue? Answer yes or no.")]);
+    let s = b.score_choices(&chat, &["Yes".into(), "No".into()]).unwrap();
+    let first = b.complete(&CompletionRequest::new(chat).max_tokens(1), &mut |_| {}).unwrap().text;
+    let best = if s[0] > s[1] { "Yes" } else { "No" };
+    assert_eq!(first, best, "scores {s:?}");
+    assert!(matches!(b.score_choices(&prompt, &[String::new()]), Err(LlmError::InvalidRequest(_))));
+}
+
+#[test]
+fn bad_requests_are_errors_not_panics() {
+    let mut b = common::embedded();
+    let neg = CompletionRequest::new(question()).temperature(-1.0);
+    assert!(matches!(b.complete(&neg, &mut |_| {}), Err(LlmError::InvalidRequest(_))));
+    let empty = CompletionRequest::new(Prompt::Raw(String::new()));
+    assert!(matches!(b.complete(&empty, &mut |_| {}), Err(LlmError::InvalidRequest(_))));
+    let long = CompletionRequest::new(Prompt::Raw("word ".repeat(3000)));
+    assert!(matches!(b.complete(&long, &mut |_| {}), Err(LlmError::PromptTooLong { .. })));
+    let missing = roep_llm::EmbeddedConfig { model_path: Some("/nonexistent.gguf".into()), ..Default::default() };
+    assert!(matches!(roep_llm::EmbeddedBackend::load(&missing), Err(LlmError::ModelIo { .. })));
+}

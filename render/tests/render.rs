@@ -1,0 +1,159 @@
+//! End-to-end renderer tests: determinism, golden images, mask and depth sanity.
+//!
+//! Golden images live in tests/golden/; regenerate them with `ROEP_BLESS=1 cargo test -p
+//! roep-render --test render` after a deliberate change to the models or the lighting.
+
+use roep_render::image::{read_rgb, write_rgb};
+use roep_render::{mask_views, Frame, RenderOptions, Renderer};
+use roep_sim::catalog::Catalog;
+use roep_sim::physics::SceneWorld;
+use roep_sim::scene::{PlacedObject, Scene};
+use roep_sim::world::{dot, norm, sub, Camera, CameraModel, PoseIndex, TABLE_HEIGHT};
+use roep_sim::{Generator, GeneratorConfig, Level};
+use std::path::PathBuf;
+use std::sync::{Mutex, OnceLock};
+
+/// One renderer for all tests: device creation is the slow part on a software rasteriser.
+fn renderer() -> std::sync::MutexGuard<'static, Renderer> {
+    static R: OnceLock<Mutex<Renderer>> = OnceLock::new();
+    R.get_or_init(|| Mutex::new(Renderer::new(Catalog::embedded(), &RenderOptions::default()).expect("a renderer (install mesa-vulkan-drivers)")))
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+}
+
+fn place(name: &str, x: f32, y: f32, yaw: f32) -> PlacedObject {
+    PlacedObject { id: Catalog::embedded().by_name(name).unwrap().id, x, y, yaw }
+}
+
+fn demo_scene() -> Scene {
+    Scene { objects: vec![place("laptop", 0.05, 0.08, 0.0), place("mug", 0.25, -0.15, 0.0), place("apple", -0.2, -0.1, 0.0), place("eraser", 0.2, 0.32, 0.3)] }
+}
+
+fn small() -> CameraModel {
+    CameraModel { width: 64, height: 64, ..CameraModel::default() }
+}
+
+#[test]
+fn the_same_scene_and_pose_render_to_identical_bytes() {
+    let mut r = renderer();
+    let p = r.prepare(&demo_scene()).unwrap();
+    let cam = Camera::of_pose(PoseIndex::new(2), CameraModel::default());
+    let a = r.render(&p, &cam).unwrap();
+    // Another frame in between, so state left behind by a different scene would show.
+    let other = r.prepare(&Scene { objects: vec![place("teddy_bear", 0.0, 0.0, 1.0)] }).unwrap();
+    r.render(&other, &Camera::of_pose(PoseIndex::new(7), CameraModel::default())).unwrap();
+    let b = r.render(&p, &cam).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(a.rgb.len(), 256 * 256 * 3);
+}
+
+fn golden(name: &str, frame: &Frame) {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/golden").join(name);
+    if std::env::var_os("ROEP_BLESS").is_some() {
+        write_rgb(&path, frame.width, frame.height, &frame.rgb).unwrap();
+        return;
+    }
+    let (w, h, want) = read_rgb(&path).unwrap_or_else(|e| panic!("{e}; run with ROEP_BLESS=1 to create it"));
+    assert_eq!((w, h), (frame.width, frame.height));
+    // Backends may differ by rounding and at edges: a few levels per channel everywhere,
+    // anything at no more than 2% of the pixels.
+    let mut off = 0;
+    for (a, b) in frame.rgb.chunks(3).zip(want.chunks(3)) {
+        if a.iter().zip(b).any(|(x, y)| x.abs_diff(*y) > 6) {
+            off += 1;
+        }
+    }
+    let n = (w * h) as usize;
+    assert!(off * 50 <= n, "{name}: {off} of {n} pixels differ from the golden image (ROEP_BLESS=1 regenerates it)");
+}
+
+#[test]
+fn views_match_the_golden_images() {
+    let mut r = renderer();
+    let p = r.prepare(&demo_scene()).unwrap();
+    for k in [0, 4, 9] {
+        let f = r.render(&p, &Camera::of_pose(PoseIndex::new(k), small())).unwrap();
+        golden(&format!("demo_pose{k}.png"), &f);
+    }
+}
+
+#[test]
+fn a_visible_laptop_covers_far_more_pixels_than_a_marble() {
+    let mut r = renderer();
+    let scene = Scene { objects: vec![place("laptop", -0.1, 0.1, 0.0), place("marble", 0.25, -0.1, 0.0)] };
+    let p = r.prepare(&scene).unwrap();
+    let f = r.render(&p, &Camera::of_pose(PoseIndex::START, CameraModel::default())).unwrap();
+    let c = f.mask_counts(2);
+    assert!(c[1] > 0, "the marble is in view");
+    assert!(c[0] > 50 * c[1], "laptop {} vs marble {}", c[0], c[1]);
+}
+
+#[test]
+fn an_object_the_generator_hid_at_l3_is_mostly_hidden_in_the_start_view_mask() {
+    let catalog = Catalog::embedded();
+    let g = Generator::new(catalog, GeneratorConfig::default());
+    let mut r = renderer();
+    let cam = Camera::of_pose(PoseIndex::START, CameraModel::default());
+    let (mut hidden, mut small) = (0, 0);
+    let n = 12;
+    for i in 0..n {
+        let s = g.sample(5, Level::L3, i);
+        let world = SceneWorld::new(catalog, &s.scene);
+        let rays = world.views(&cam);
+        // The occluded one is the object the ray casts see least of.
+        let k = if rays[0].fraction < rays[1].fraction { 0 } else { 1 };
+        let p = r.prepare(&s.scene).unwrap();
+        let views = mask_views(&mut r, &p, &cam).unwrap();
+        eprintln!("sample {i}: {} behind {}: mask {:.2} ray {:.2}", catalog.get(s.scene.objects[k].id).name, catalog.get(s.scene.objects[1 - k].id).name, views[k].fraction, rays[k].fraction);
+        hidden += (views[k].fraction < 0.25) as usize;
+        small += (views[k].fraction < 0.5) as usize;
+        assert!(views[1 - k].fraction > 0.9, "sample {i}: the occluder is in full view");
+    }
+    // Models are a little slimmer than their collision solids (a pitcher's handle leaves air
+    // in its cylinder), so a few occluded objects peek out more in the mask than to the rays.
+    assert!(small + 2 >= n as usize, "only {small} of {n} occluded objects are under half visible in the mask");
+    assert!(hidden * 3 >= 2 * n as usize, "only {hidden} of {n} occluded objects are well hidden in the mask");
+}
+
+#[test]
+fn depth_at_the_table_centre_is_the_distance_along_the_view_axis() {
+    let mut r = renderer();
+    let p = r.prepare(&Scene::default()).unwrap();
+    for k in [0, 5] {
+        let cam = Camera::of_pose(PoseIndex::new(k), CameraModel::default());
+        let f = r.render(&p, &cam).unwrap();
+        // The table centre projects to the image centre; depth there is along `forward`.
+        let want = dot(sub([0.0, 0.0, TABLE_HEIGHT], cam.eye), cam.forward);
+        let got = 0.25 * (f.depth_at(127, 127) + f.depth_at(128, 127) + f.depth_at(127, 128) + f.depth_at(128, 128));
+        assert!((got - want).abs() < 0.01, "pose {k}: depth {got}, expected {want}");
+        assert!((want - norm(sub([0.0, 0.0, TABLE_HEIGHT], cam.eye))).abs() < 1e-3);
+        assert!(f.mask.iter().all(|&m| m == 0), "an empty table has no instances");
+        // Floor in the lower corners is farther than the table.
+        assert!(f.depth_at(2, 253) > got || f.depth_at(253, 253) > got);
+    }
+}
+
+#[test]
+fn a_lone_object_is_fully_visible_and_its_box_matches_its_projection() {
+    let mut r = renderer();
+    let catalog = Catalog::embedded();
+    let scene = Scene { objects: vec![place("cracker_box", 0.1, 0.0, 0.4)] };
+    let p = r.prepare(&scene).unwrap();
+    let cam = Camera::of_pose(PoseIndex::new(3), CameraModel::default());
+    let v = mask_views(&mut r, &p, &cam).unwrap();
+    assert_eq!(v[0].fraction, 1.0);
+    let ray = SceneWorld::new(catalog, &scene).view_of(0, &cam);
+    let (mb, rb) = (v[0].bbox.unwrap(), ray.bbox.unwrap());
+    for k in 0..4 {
+        assert!((mb[k] - rb[k]).abs() < 6.0, "mask box {mb:?} vs ray-cast box {rb:?}");
+    }
+}
+
+#[test]
+fn bad_sizes_are_errors_not_panics() {
+    let mut r = renderer();
+    let p = r.prepare(&Scene::default()).unwrap();
+    let cam = Camera::of_pose(PoseIndex::START, CameraModel { width: 0, height: 10, ..CameraModel::default() });
+    let e = r.render(&p, &cam).unwrap_err();
+    assert!(e.to_string().contains("between 1 and"), "{e}");
+}

@@ -1,0 +1,92 @@
+//! Arguments and helpers shared by several subcommands.
+
+use anyhow::{bail, Context};
+use roep_sim::catalog::ObjectSet;
+use roep_sim::generator::{GeneratorConfig, Holdout, PairFilter};
+use roep_sim::visibility::Thresholds;
+use roep_sim::Catalog;
+use std::path::PathBuf;
+
+/// A seed: a non-negative integer.
+pub fn parse_seed(s: &str) -> Result<u64, String> {
+    s.trim().parse::<u64>().map_err(|_| format!("`{s}` is not a seed: expected a non-negative integer such as 0 or 42"))
+}
+
+/// A count of at least one.
+pub fn parse_count(s: &str) -> Result<u64, String> {
+    match s.trim().parse::<u64>() {
+        Ok(0) => Err("must be at least 1".into()),
+        Ok(n) => Ok(n),
+        Err(_) => Err(format!("`{s}` is not a count: expected a positive integer")),
+    }
+}
+
+/// A fraction in [0, 1].
+pub fn parse_fraction(s: &str) -> Result<f32, String> {
+    match s.trim().parse::<f32>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        _ => Err(format!("`{s}` is not a fraction: expected a number between 0 and 1")),
+    }
+}
+
+/// How scenes are generated: object set, visibility thresholds, holdout pairs.
+#[derive(clap::Args, Debug, Clone)]
+pub struct WorldArgs {
+    /// Objects in play: `thesis` (table 5.1's 21, comparable with the thesis) or `all`
+    /// (appendix A's demo objects too).
+    #[arg(long, default_value = "thesis")]
+    pub objects: ObjectSet,
+    /// Visible fraction at or above which an object counts as seen.
+    #[arg(long, default_value = "0.5", value_parser = parse_fraction)]
+    pub visible: f32,
+    /// Visible fraction below which an object counts as occluded (type-3 scenes).
+    #[arg(long, default_value = "0.25", value_parser = parse_fraction)]
+    pub occluded: f32,
+    /// Use a catalog file instead of the embedded one.
+    #[arg(long, value_name = "TOML")]
+    pub catalog: Option<PathBuf>,
+    /// Table 5.5's holdout split: 21 or 42 cross-category pairs.
+    #[arg(long, value_name = "21|42")]
+    pub holdout: Option<usize>,
+    /// Seed that picks the holdout pairs.
+    #[arg(long, default_value = "0", value_parser = parse_seed, allow_hyphen_values = true)]
+    pub holdout_seed: u64,
+    /// With --holdout: `test` uses only the held-out pairs, `train` never uses them.
+    #[arg(long, default_value = "test", value_parser = ["test", "train"])]
+    pub holdout_split: String,
+}
+
+impl WorldArgs {
+    pub fn thresholds(&self) -> anyhow::Result<Thresholds> {
+        let t = Thresholds { visible: self.visible, occluded: self.occluded };
+        t.validate().map_err(anyhow::Error::msg)?;
+        Ok(t)
+    }
+
+    /// The catalog: the embedded one, or the user's file (leaked: it lives for the process).
+    pub fn catalog(&self) -> anyhow::Result<&'static Catalog> {
+        match &self.catalog {
+            None => Ok(Catalog::embedded()),
+            Some(p) => {
+                let c = Catalog::load(p).with_context(|| format!("loading the catalog {}", p.display()))?;
+                Ok(Box::leak(Box::new(c)))
+            }
+        }
+    }
+
+    pub fn generator_config(&self, catalog: &Catalog) -> anyhow::Result<GeneratorConfig> {
+        let pairs = match self.holdout {
+            None => PairFilter::Any,
+            Some(n @ (21 | 42)) => {
+                let h = Holdout::new(catalog, self.objects, n / 3, self.holdout_seed);
+                if self.holdout_split == "train" {
+                    PairFilter::Exclude(h)
+                } else {
+                    PairFilter::Only(h)
+                }
+            }
+            Some(n) => bail!("--holdout {n}: the thesis's splits hold out 21 or 42 pairs"),
+        };
+        Ok(GeneratorConfig { objects: self.objects, thresholds: self.thresholds()?, pairs })
+    }
+}

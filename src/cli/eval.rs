@@ -1,0 +1,267 @@
+//! `roep eval`: accuracy and moves of a policy per level, like the thesis's table 5.4.
+
+use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use std::io::Write;
+use std::path::PathBuf;
+
+use roep_agent::eval::{run_level, run_scenario, teleport_robot, EpisodeRecord, LevelResult, ScenarioResult};
+use roep_agent::policy::{baseline, Policy, BASELINES};
+use roep_sim::generator::Level;
+use roep_sim::{Generator, Scenario};
+use roep_vision::RayCastPerception;
+
+use super::common::{parse_count, parse_seed, WorldArgs};
+
+/// Evaluate policies on generated levels and scenario files.
+///
+/// Examples:
+///   roep eval --policy ideal --level all --episodes 10000
+///   roep eval --policy passive,random,exhaustive,ideal --level L3 --episodes 2000 --json out.json
+///   roep eval --policy ideal --scenarios scenarios --level none
+#[derive(clap::Args, Debug)]
+#[command(verbatim_doc_comment)]
+pub struct Args {
+    /// Policy or comma-separated policies: passive, random, exhaustive, ideal, rl (see --checkpoint).
+    #[arg(long, default_value = "ideal")]
+    pub policy: String,
+    /// Level: L1-1-vis, L2-2-vis, L3-2-occ, L4-overall (or L1..L4), `all`, or `none` for
+    /// scenarios only.
+    #[arg(long, default_value = "all")]
+    pub level: String,
+    /// Episodes per level.
+    #[arg(long, default_value = "1000", value_parser = parse_count)]
+    pub episodes: u64,
+    /// Seed of the generated episodes.
+    #[arg(long, default_value = "0", value_parser = parse_seed, allow_hyphen_values = true)]
+    pub seed: u64,
+    /// Directory of scenario files (*.toml) to run too, e.g. `scenarios`.
+    #[arg(long, value_name = "DIR")]
+    pub scenarios: Option<PathBuf>,
+    /// Write the results as JSON.
+    #[arg(long, value_name = "PATH")]
+    pub json: Option<PathBuf>,
+    /// Write every episode's trace as JSON lines.
+    #[arg(long, value_name = "PATH")]
+    pub traces: Option<PathBuf>,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// With `--policy rl`: the checkpoint directory (default: the shipped agent/models/rl-detections).
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    /// How the robot moves: `teleport` between the 12 poses (the thesis's simulator) or
+    /// `drive` with the simulated base, LiDAR and locomotion controller in the loop.
+    #[arg(long, value_enum, default_value = "teleport")]
+    pub motion: Motion,
+    #[command(flatten)]
+    pub world: WorldArgs,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Motion {
+    Teleport,
+    Drive,
+}
+
+#[derive(Serialize)]
+struct PolicyReport {
+    policy: String,
+    levels: Vec<LevelResult>,
+    scenarios: Vec<ScenarioSummary>,
+}
+
+#[derive(Serialize)]
+struct ScenarioSummary {
+    file: String,
+    correct: bool,
+    moves: usize,
+    answer: &'static str,
+    truth: &'static str,
+}
+
+fn yes_no(b: bool) -> &'static str {
+    if b {
+        "yes"
+    } else {
+        "no"
+    }
+}
+
+pub fn parse_levels(s: &str) -> anyhow::Result<Vec<Level>> {
+    match s {
+        "all" => Ok(Level::ALL.to_vec()),
+        "none" => Ok(Vec::new()),
+        _ => s.split(',').map(|l| l.trim().parse::<Level>().map_err(anyhow::Error::msg)).collect(),
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let catalog = args.world.catalog()?;
+    let config = args.world.generator_config(catalog)?;
+    let thresholds = config.thresholds;
+    let levels = parse_levels(&args.level)?;
+    let policies: Vec<String> = args.policy.split(',').map(|p| p.trim().to_string()).collect();
+    for p in &policies {
+        if !BASELINES.contains(&p.as_str()) && p != "rl" {
+            bail!("unknown policy `{p}`: expected one of {}, rl", BASELINES.join(", "));
+        }
+    }
+    let rl_model = match policies.iter().any(|p| p == "rl") {
+        true => {
+            let dir = args.checkpoint.clone().unwrap_or_else(roep_agent::rl::default_checkpoint_dir);
+            Some(roep_agent::rl::checkpoint::load(&dir, catalog).with_context(|| format!("loading the RL checkpoint {}", dir.display()))?.0)
+        }
+        false => None,
+    };
+    let make = |name: &str, max_objects: Option<usize>| -> Box<dyn Policy + Send> {
+        match (name, &rl_model) {
+            ("rl", Some(m)) => Box::new(roep_agent::rl::RlPolicy::new(catalog, m.clone())),
+            _ => baseline(name, catalog, max_objects).expect("checked above"),
+        }
+    };
+    let scenarios = match &args.scenarios {
+        Some(dir) => Scenario::load_dir(dir, catalog).with_context(|| format!("loading scenarios from {}", dir.display()))?,
+        None => Vec::new(),
+    };
+    if levels.is_empty() && scenarios.is_empty() {
+        bail!("nothing to evaluate: --level none needs --scenarios DIR");
+    }
+    if let Some(t) = args.threads {
+        rayon::ThreadPoolBuilder::new().num_threads(t.max(1)).build_global().ok();
+    }
+    let generator = Generator::new(catalog, config);
+    let perception = RayCastPerception::new(thresholds);
+    let robot: Box<roep_agent::eval::RobotFactory> = match args.motion {
+        Motion::Teleport => Box::new(teleport_robot(catalog, perception)),
+        Motion::Drive => Box::new(
+            roep_agent::drive_robot::drive_robot(catalog, perception, roep_agent::locomotion::DriveConfig::jittered(), args.seed)
+                .context("configuring the drive simulation")?,
+        ),
+    };
+    let mut traces_out = match &args.traces {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
+        None => None,
+    };
+
+    let total = args.episodes * levels.len() as u64 * policies.len() as u64;
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(total) };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {msg:24} [{bar:40}] {pos}/{len} episodes ({per_sec}, eta {eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    let mut reports = Vec::new();
+    for name in &policies {
+        // The generated levels hold at most two objects; the task says so, the ideal uses it.
+        let factory = || make(name.as_str(), Some(2));
+        let mut levels_out = Vec::new();
+        for &level in &levels {
+            bar.set_message(format!("{name} {level}"));
+            let tick = || bar.inc(1);
+            let records = run_level(&generator, level, args.episodes, args.seed, &factory, &robot, &tick)?;
+            if let Some(w) = traces_out.as_mut() {
+                write_traces(w, &records)?;
+            }
+            levels_out.push(LevelResult::from_records(level, &records));
+        }
+        let mut scen_out = Vec::new();
+        for s in &scenarios {
+            let mut pol: Box<dyn Policy + Send> = make(name.as_str(), None);
+            let r: ScenarioResult = run_scenario(catalog, s, pol.as_mut(), &robot, args.seed)?;
+            if let Some(w) = traces_out.as_mut() {
+                serde_json::to_writer(&mut *w, &r)?;
+                writeln!(w)?;
+            }
+            scen_out.push(r);
+        }
+        reports.push((name.clone(), levels_out, scen_out));
+    }
+    bar.finish_and_clear();
+
+    print_table(&reports, args.episodes, args.seed, &args.world, args.motion);
+    if let Some(path) = &args.json {
+        let json: Vec<PolicyReport> = reports
+            .iter()
+            .map(|(p, l, s)| PolicyReport {
+                policy: p.clone(),
+                levels: l.clone(),
+                scenarios: s
+                    .iter()
+                    .map(|r| ScenarioSummary { file: r.file.clone(), correct: r.correct, moves: r.moves, answer: yes_no(r.answer), truth: yes_no(r.truth) })
+                    .collect(),
+            })
+            .collect();
+        let text = if json.len() == 1 { serde_json::to_string_pretty(&json[0])? } else { serde_json::to_string_pretty(&json)? };
+        std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
+    }
+    if let Some(mut w) = traces_out {
+        w.flush()?;
+    }
+    Ok(())
+}
+
+fn write_traces(w: &mut impl Write, records: &[EpisodeRecord]) -> anyhow::Result<()> {
+    for r in records {
+        serde_json::to_writer(&mut *w, r)?;
+        writeln!(w)?;
+    }
+    Ok(())
+}
+
+fn print_table(reports: &[(String, Vec<LevelResult>, Vec<ScenarioResult>)], episodes: u64, seed: u64, world: &WorldArgs, motion: Motion) {
+    if reports.iter().any(|(_, l, _)| !l.is_empty()) {
+        println!(
+            "Accuracy (95% interval) and mean moves; {episodes} episodes per level, seed {seed}, objects {:?}, ray-cast perception, {} motion",
+            world.objects,
+            format!("{motion:?}").to_lowercase()
+        );
+        let mut header = format!("| {:<11} |", "Test data");
+        let mut rule = format!("|{}|", "-".repeat(13));
+        for (p, _, _) in reports {
+            header += &format!(" {:^30} |", p);
+            rule += &format!("{}|", "-".repeat(32));
+        }
+        println!("{header}\n{rule}");
+        let n_levels = reports[0].1.len();
+        for i in 0..n_levels {
+            let mut row = format!("| {:<11} |", reports[0].1[i].level.name());
+            for (_, l, _) in reports {
+                let r = &l[i];
+                row += &format!(
+                    " {:>6.2}% [{:>5.1}, {:>5.1}] {:>4.2} mv |",
+                    100.0 * r.accuracy,
+                    100.0 * r.ci95[0],
+                    100.0 * r.ci95[1],
+                    r.mean_moves
+                );
+            }
+            println!("{row}");
+        }
+    }
+    for (p, _, scen) in reports {
+        if scen.is_empty() {
+            continue;
+        }
+        println!("\nScenarios, policy {p}:");
+        for r in scen {
+            let actions: Vec<&str> = r.trace.steps.iter().map(|s| s.output.decision.action_name()).collect();
+            println!(
+                "  {} {:<26} \"{}\" -> {} (truth {}), {} move(s): {}",
+                if r.correct { "ok  " } else { "MISS" },
+                std::path::Path::new(&r.file).file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default(),
+                r.question,
+                yes_no(r.answer),
+                yes_no(r.truth),
+                r.moves,
+                actions.join(" -> ")
+            );
+        }
+    }
+}

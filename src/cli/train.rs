@@ -1,0 +1,352 @@
+//! `roep train`: train the RL baseline (section 5.5) and evaluate it like table 5.3/5.4.
+
+use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use roep_agent::eval::{run_level, teleport_robot, LevelResult};
+use roep_agent::policy::Policy;
+use roep_agent::rl::checkpoint::{self, CheckpointConfig, ObsKind};
+use roep_agent::rl::plot::{line_chart, Series};
+use roep_agent::rl::train::{Algo, Curriculum, MetricRow, Progress, TrainConfig, Trainer};
+use roep_agent::rl::{features::Encoding, ModelConfig, RewardKind, RlModel, RlPolicy};
+use roep_sim::generator::{GeneratorConfig, Holdout, Level, PairFilter};
+use roep_sim::{Catalog, Generator, ObjectSet};
+use roep_vision::RayCastPerception;
+
+use super::common::{parse_count, parse_seed};
+
+/// Train the recurrent RL agent with REINFORCE or PPO, then evaluate it on L1-L4.
+///
+/// Writes DIR/model.safetensors, DIR/config.json, DIR/metrics.csv (training curve),
+/// DIR/metrics.json (final evaluation) and DIR/curves.svg.
+///
+/// Examples:
+///   roep train --algo reinforce --reward ch5 --curriculum thesis --episodes 300000 --out runs/rl
+///   roep train --algo ppo --reward clipped-linear --curriculum none --episodes 50000 --seed 2 --out runs/ppo
+///   roep train --holdout 21 --holdout-seed 0 --episodes 300000 --out runs/holdout21
+#[derive(clap::Args, Debug)]
+#[command(verbatim_doc_comment)]
+pub struct Args {
+    /// reinforce (eq. 5.4-5.6) or ppo.
+    #[arg(long, default_value = "reinforce")]
+    pub algo: Algo,
+    /// ch5 (r_acc + r_lat), accuracy, log, clipped-log, linear or clipped-linear.
+    #[arg(long, default_value = "ch5")]
+    pub reward: RewardKind,
+    /// thesis (L1 -> L2 -> L3 -> L4, 9:9:4:4) or none (L4 only).
+    #[arg(long, default_value = "thesis")]
+    pub curriculum: Curriculum,
+    /// detections (the detector's output) or pixels (rendered views).
+    #[arg(long, default_value = "detections")]
+    pub obs: ObsKind,
+    /// Training episodes over all stages.
+    #[arg(long, default_value = "300000", value_parser = parse_count)]
+    pub episodes: u64,
+    /// Seed of the initialisation and the action sampling.
+    #[arg(long, default_value = "0", value_parser = parse_seed, allow_hyphen_values = true)]
+    pub seed: u64,
+    /// Seed of the training and validation scenes.
+    #[arg(long, default_value = "0", value_parser = parse_seed, allow_hyphen_values = true)]
+    pub data_seed: u64,
+    /// Output directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Hold out 21 or 42 cross-category pairs from training (table 5.5).
+    #[arg(long, value_name = "21|42")]
+    pub holdout: Option<usize>,
+    /// Seed that picks the held-out pairs.
+    #[arg(long, default_value = "0", value_parser = parse_seed, allow_hyphen_values = true)]
+    pub holdout_seed: u64,
+    /// Episodes per update.
+    #[arg(long, default_value_t = 256)]
+    pub batch: usize,
+    /// Adam learning rate (the thesis: 1e-4 over 2.6M episodes).
+    #[arg(long, default_value_t = 1e-3)]
+    pub lr: f64,
+    /// Entropy bonus weight (0 as in the thesis).
+    #[arg(long, default_value_t = 0.0)]
+    pub entropy: f64,
+    /// Cached scenes per curriculum stage at most.
+    #[arg(long, default_value_t = 30_000)]
+    pub pool: usize,
+    /// Episodes between validation rows in metrics.csv.
+    #[arg(long, default_value_t = 10_000)]
+    pub eval_every: usize,
+    /// Validation episodes per row.
+    #[arg(long, default_value_t = 1500)]
+    pub val_episodes: usize,
+    /// Final evaluation: episodes per level through `run_level` (0 skips it).
+    #[arg(long, default_value_t = 2000)]
+    pub eval_episodes: u64,
+    /// Seed of the final evaluation's episodes (`roep eval`'s default is 0).
+    #[arg(long, default_value = "0", value_parser = parse_seed, allow_hyphen_values = true)]
+    pub eval_seed: u64,
+    /// Episodes of the four thesis-curriculum stages, e.g. 20000,20000,100000,140000 (overrides
+    /// the 9:9:4:4 split of --episodes, which then is their sum).
+    #[arg(long, value_delimiter = ',')]
+    pub stage_episodes: Option<Vec<usize>>,
+    /// PPO: update epochs per batch.
+    #[arg(long, default_value_t = 4)]
+    pub ppo_epochs: usize,
+    /// PPO: minibatches per epoch.
+    #[arg(long, default_value_t = 4)]
+    pub ppo_minibatches: usize,
+    /// Continue from a checkpoint directory instead of a fresh model.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Instead of training: average the runs under DIR (subdirectories named NAME-sSEED) into
+    /// OUT-accuracy.svg and OUT-moves.svg (mean ± sd over seeds) and print a table.
+    #[arg(long, value_name = "DIR")]
+    pub summarize: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Serialize)]
+struct FinalMetrics {
+    algo: String,
+    reward: String,
+    curriculum: String,
+    seed: u64,
+    episodes: usize,
+    train_seconds: f64,
+    pool_seconds: f64,
+    episodes_per_second: f64,
+    threads: usize,
+    eval_seed: u64,
+    levels: Vec<LevelResult>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    holdout: Option<HoldoutMetrics>,
+}
+
+#[derive(Serialize)]
+struct HoldoutMetrics {
+    pairs: usize,
+    seed: u64,
+    /// L3 with only the held-out pairs.
+    l3_holdout: LevelResult,
+}
+
+fn holdout(catalog: &Catalog, n: Option<usize>, seed: u64) -> anyhow::Result<Option<Holdout>> {
+    match n {
+        None => Ok(None),
+        Some(n @ (21 | 42)) => Ok(Some(Holdout::new(catalog, ObjectSet::Thesis, n / 3, seed))),
+        Some(n) => bail!("--holdout {n}: the thesis's splits hold out 21 or 42 pairs"),
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(dir) = &args.summarize {
+        return summarize(dir, &args.out);
+    }
+    if args.obs == ObsKind::Pixels {
+        bail!(
+            "--obs pixels is not available: roep-render (render/) is not yet a workspace member roep can \
+             link, and no pretrained image backbone ships with roep. Use --obs detections."
+        );
+    }
+    let catalog = Catalog::embedded();
+    let held = holdout(catalog, args.holdout, args.holdout_seed)?;
+    let train_gen = Generator::new(
+        catalog,
+        GeneratorConfig { pairs: held.clone().map(PairFilter::Exclude).unwrap_or_default(), ..Default::default() },
+    );
+    let stage_episodes = match &args.stage_episodes {
+        Some(v) if v.len() != 4 => bail!("--stage-episodes needs four counts (L1,L2,L3,L4), got {}", v.len()),
+        Some(v) if args.curriculum == Curriculum::Thesis => Some([v[0], v[1], v[2], v[3]]),
+        Some(_) => bail!("--stage-episodes needs --curriculum thesis"),
+        None => None,
+    };
+    let episodes = stage_episodes.map(|s| s.iter().sum::<usize>() as u64).unwrap_or(args.episodes);
+    let config = TrainConfig {
+        algo: args.algo,
+        reward: args.reward,
+        curriculum: args.curriculum,
+        episodes: episodes as usize,
+        stage_episodes,
+        ppo: roep_agent::rl::train::PpoConfig { epochs: args.ppo_epochs.max(1), minibatches: args.ppo_minibatches.max(1), ..Default::default() },
+        seed: args.seed,
+        data_seed: args.data_seed,
+        batch: args.batch.max(1),
+        lr: args.lr,
+        entropy: args.entropy,
+        pool: args.pool.max(1),
+        val_episodes: args.val_episodes.max(1),
+        eval_every: args.eval_every.max(1),
+        holdout: args.holdout.map(|n| (n, args.holdout_seed)),
+        ..Default::default()
+    };
+    let enc = Encoding::new(catalog);
+    let model = match &args.init {
+        Some(dir) => checkpoint::load(dir, catalog).with_context(|| format!("loading {}", dir.display()))?.0,
+        None => RlModel::new(ModelConfig::thesis(enc, catalog.len()), args.seed)?,
+    };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let csv_path = args.out.join("metrics.csv");
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?);
+    writeln!(csv, "{}", MetricRow::CSV_HEADER)?;
+
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(config.episodes as u64) };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {msg:40} [{bar:30}] {pos}/{len} episodes ({per_sec}, eta {eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    let trainer = Trainer::new(config.clone(), &train_gen, RayCastPerception::default());
+    let mut csv_err = None;
+    let outcome = trainer.run(model, &mut |p| match p {
+        Progress::Generating { level, scenes } => bar.set_message(format!("caching {scenes} {level} scenes")),
+        Progress::Episodes { done, .. } => bar.set_position(done as u64),
+        Progress::Row(r) => {
+            bar.set_message(format!("{} val acc {:.3} moves {:.2}", r.stage, r.val_accuracy, r.val_moves));
+            if let Err(e) = writeln!(csv, "{}", r.csv()).and_then(|_| csv.flush()) {
+                csv_err.get_or_insert(e);
+            }
+        }
+    })?;
+    if let Some(e) = csv_err {
+        return Err(e).context("writing metrics.csv");
+    }
+    csv.flush()?;
+    bar.finish_and_clear();
+    let ck = CheckpointConfig {
+        obs: ObsKind::Detections,
+        model: outcome.model.config,
+        train: config.clone(),
+        classes: catalog.objects().iter().map(|o| o.name.clone()).collect(),
+        episodes: config.episodes,
+    };
+    checkpoint::save(&args.out, &outcome.model, &ck)?;
+    std::fs::write(args.out.join("curves.svg"), curves_svg(&outcome.rows))?;
+    let eps = outcome.episodes_per_second(config.episodes);
+    eprintln!(
+        "trained {} episodes in {:.1} s of updates ({:.0} episodes/s) + {:.1} s caching scenes; {} parameters",
+        config.episodes,
+        outcome.train_seconds,
+        eps,
+        outcome.pool_seconds,
+        outcome.model.parameter_count()
+    );
+
+    // Evaluate the saved (F16) checkpoint through the same path as every other policy.
+    let mut levels = Vec::new();
+    let mut hold = None;
+    if args.eval_episodes > 0 {
+        let test_gen = Generator::new(catalog, GeneratorConfig::default());
+        levels = evaluate(&test_gen, &args.out, catalog, &Level::ALL, args.eval_episodes, args.eval_seed)?;
+        if let Some(h) = held {
+            let n = h.pairs.len();
+            let gen = Generator::new(catalog, GeneratorConfig { pairs: PairFilter::Only(h), ..Default::default() });
+            let r = evaluate(&gen, &args.out, catalog, &[Level::L3], args.eval_episodes, args.eval_seed)?;
+            hold = r.into_iter().next().map(|l3| HoldoutMetrics { pairs: n, seed: args.holdout_seed, l3_holdout: l3 });
+        }
+        println!("{:<12} {:>9} {:>8}", "level", "accuracy", "moves");
+        for l in &levels {
+            println!("{:<12} {:>8.1}% {:>8.2}", l.level.name(), 100.0 * l.accuracy, l.mean_moves);
+        }
+        if let Some(h) = &hold {
+            println!("{:<12} {:>8.1}% {:>8.2}   ({} held-out pairs)", "L3-holdout", 100.0 * h.l3_holdout.accuracy, h.l3_holdout.mean_moves, h.pairs);
+        }
+    }
+    let metrics = FinalMetrics {
+        algo: config.algo.to_string(),
+        reward: config.reward.to_string(),
+        curriculum: config.curriculum.to_string(),
+        seed: config.seed,
+        episodes: config.episodes,
+        train_seconds: outcome.train_seconds,
+        pool_seconds: outcome.pool_seconds,
+        episodes_per_second: eps,
+        threads: rayon::current_num_threads(),
+        eval_seed: args.eval_seed,
+        levels,
+        holdout: hold,
+    };
+    std::fs::write(args.out.join("metrics.json"), serde_json::to_string_pretty(&metrics)? + "\n")?;
+    eprintln!("wrote {}", args.out.display());
+    Ok(())
+}
+
+fn evaluate(gen: &Generator, dir: &Path, catalog: &'static Catalog, levels: &[Level], n: u64, seed: u64) -> anyhow::Result<Vec<LevelResult>> {
+    let (model, _) = checkpoint::load(dir, catalog).with_context(|| format!("loading {}", dir.display()))?;
+    let factory = || Box::new(RlPolicy::new(catalog, model.clone())) as Box<dyn Policy + Send>;
+    let robot = teleport_robot(catalog, RayCastPerception::default());
+    let mut out = Vec::new();
+    for &level in levels {
+        let records = run_level(gen, level, n, seed, &factory, &robot, &|| {})?;
+        out.push(LevelResult::from_records(level, &records));
+    }
+    Ok(out)
+}
+
+fn curves_svg(rows: &[MetricRow]) -> String {
+    let pts = |f: fn(&MetricRow) -> f64| rows.iter().map(|r| (r.episodes as f64, f(r))).collect::<Vec<_>>();
+    let s = |name: &str, f: fn(&MetricRow) -> f64| Series { name: name.into(), points: pts(f), band: vec![] };
+    let acc = line_chart(
+        "validation accuracy (L4 mix) vs training episodes",
+        "episodes",
+        "accuracy",
+        &[
+            s("L4 overall", |r| r.val_accuracy),
+            s("one object", |r| r.val_accuracy_one),
+            s("two visible", |r| r.val_accuracy_two_visible),
+            s("two occluded", |r| r.val_accuracy_two_occluded),
+        ],
+        Some((0.4, 1.0)),
+    );
+    acc
+}
+
+/// Groups `dir/NAME-sSEED/metrics.csv` by NAME and plots mean ± sd curves.
+fn summarize(dir: &Path, out: &Path) -> anyhow::Result<()> {
+    use roep_agent::rl::plot::{mean_sd, read_curve};
+    use std::collections::BTreeMap;
+    let mut groups: BTreeMap<String, Vec<Vec<(f64, f64, f64)>>> = BTreeMap::new();
+    let mut entries: Vec<_> = std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))?.flatten().collect();
+    entries.sort_by_key(|e| e.file_name());
+    for e in entries {
+        let name = e.file_name().to_string_lossy().to_string();
+        let csv = e.path().join("metrics.csv");
+        if !csv.exists() {
+            continue;
+        }
+        let group = match name.rsplit_once("-s") {
+            Some((g, seed)) if seed.chars().all(|c| c.is_ascii_digit()) => g.to_string(),
+            _ => name.clone(),
+        };
+        let text = std::fs::read_to_string(&csv).with_context(|| format!("reading {}", csv.display()))?;
+        groups.entry(group).or_default().push(read_curve(&text).map_err(anyhow::Error::msg).with_context(|| csv.display().to_string())?);
+    }
+    anyhow::ensure!(!groups.is_empty(), "no NAME-sSEED/metrics.csv under {}", dir.display());
+    let series = |k: usize| -> Vec<Series> {
+        groups
+            .iter()
+            .map(|(g, runs)| {
+                let r: Vec<Vec<(f64, f64)>> = runs.iter().map(|c| c.iter().map(|p| (p.0, if k == 1 { p.1 } else { p.2 })).collect()).collect();
+                mean_sd(&format!("{g} ({})", runs.len()), &r)
+            })
+            .collect()
+    };
+    let base = out.to_string_lossy().to_string();
+    if let Some(parent) = out.parent() {
+        std::fs::create_dir_all(parent).ok();
+    }
+    std::fs::write(format!("{base}-accuracy.svg"), line_chart("validation accuracy (L4 mix), mean ± sd over seeds", "training episodes", "accuracy", &series(1), Some((0.4, 1.0))))?;
+    std::fs::write(format!("{base}-moves.svg"), line_chart("validation mean moves (L4 mix), mean ± sd over seeds", "training episodes", "mean moves", &series(2), Some((0.0, 6.0))))?;
+    println!("| run | seeds | final val accuracy | final val moves |");
+    println!("|---|---|---|---|");
+    for (g, runs) in &groups {
+        let last: Vec<(f64, f64)> = runs.iter().filter_map(|c| c.last().map(|p| (p.1, p.2))).collect();
+        let n = last.len() as f64;
+        let (ma, mm) = (last.iter().map(|p| p.0).sum::<f64>() / n, last.iter().map(|p| p.1).sum::<f64>() / n);
+        let sa = (last.iter().map(|p| (p.0 - ma).powi(2)).sum::<f64>() / n).sqrt();
+        let sm = (last.iter().map(|p| (p.1 - mm).powi(2)).sum::<f64>() / n).sqrt();
+        println!("| {g} | {} | {:.1}% ± {:.1} | {:.2} ± {:.2} |", runs.len(), 100.0 * ma, 100.0 * sa, mm, sm);
+    }
+    eprintln!("wrote {base}-accuracy.svg and {base}-moves.svg");
+    Ok(())
+}

@@ -1,0 +1,99 @@
+//! End-to-end: the `roep` binary's eval and scene commands, and its errors on bad input.
+
+use std::process::Command;
+
+fn roep(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_roep")).args(args).current_dir(env!("CARGO_MANIFEST_DIR")).output().expect("roep runs")
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    let d = std::env::temp_dir().join(format!("roep-test-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+#[test]
+fn eval_writes_the_documented_json_and_solves_table_a1() {
+    let json = tmp("eval.json");
+    let traces = tmp("traces.jsonl");
+    let out = roep(&[
+        "eval", "--policy", "ideal", "--level", "all", "--episodes", "300", "--seed", "5", "--scenarios", "scenarios",
+        "--json", json.to_str().unwrap(), "--traces", traces.to_str().unwrap(), "--quiet",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(v["policy"], "ideal");
+    let levels = v["levels"].as_array().unwrap();
+    assert_eq!(levels.len(), 4);
+    assert_eq!(levels[3]["level"], "L4-overall");
+    for l in levels {
+        assert_eq!(l["episodes"], 300);
+        assert!(l["accuracy"].as_f64().unwrap() >= 0.98, "{l}");
+        assert!(l["mean_moves"].as_f64().unwrap() <= 1.0);
+    }
+    let scen = v["scenarios"].as_array().unwrap();
+    assert_eq!(scen.len(), 3);
+    assert!(scen.iter().all(|s| s["correct"] == true), "{scen:?}");
+    // Scenario 2: the eraser is found after one rotation.
+    assert_eq!(scen[1]["moves"], 1);
+    let lines = std::fs::read_to_string(&traces).unwrap();
+    assert_eq!(lines.lines().count(), 4 * 300 + 3);
+    let first: serde_json::Value = serde_json::from_str(lines.lines().next().unwrap()).unwrap();
+    assert!(first["trace"]["steps"].as_array().is_some_and(|s| !s.is_empty()));
+    assert!(first.get("truth").is_some() && first["trace"].get("truth").is_none(), "truth stays outside the policy's trace");
+}
+
+#[test]
+fn the_same_seed_gives_the_same_episodes() {
+    let run = |seed: &str| {
+        let t = tmp(&format!("t{seed}.jsonl"));
+        let out = roep(&["eval", "--policy", "random", "--level", "L4", "--episodes", "50", "--seed", seed, "--traces", t.to_str().unwrap(), "--quiet"]);
+        assert!(out.status.success());
+        std::fs::read_to_string(t).unwrap()
+    };
+    assert_eq!(run("9"), run("9"));
+    assert_ne!(run("9"), run("10"));
+}
+
+#[test]
+fn bad_input_gets_clear_errors_not_panics() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["eval", "--policy", "clever"], "passive, random, exhaustive, ideal"),
+        (&["eval", "--level", "L7"], "L1-1-vis"),
+        (&["eval", "--episodes", "0"], "at least 1"),
+        (&["eval", "--seed", "-3"], "non-negative"),
+        (&["scene", "--scenario", "no/such/file.toml"], "no/such/file.toml"),
+        (&["eval", "--visible", "0.2", "--occluded", "0.4"], "occluded <= visible"),
+    ];
+    for (args, needle) in cases {
+        let out = roep(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} should fail");
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    }
+}
+
+#[test]
+fn a_malformed_scenario_names_file_and_line() {
+    let bad = tmp("bad.toml");
+    std::fs::write(&bad, "question = \"Is there a mug on the table?\"\n[[object]]\nname = \"mugg\"\nx = 0.0\ny = 0.0\n").unwrap();
+    let out = roep(&["scene", "--scenario", bad.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("bad.toml:3") && err.contains("mugg"), "{err}");
+}
+
+#[test]
+fn scene_json_lists_objects_and_twelve_poses() {
+    let svg = tmp("scene.svg");
+    let out = roep(&["scene", "--seed", "3", "--level", "L3", "--json", "--svg", svg.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["objects"].as_array().unwrap().len(), 2);
+    assert_eq!(v["poses"].as_array().unwrap().len(), 12);
+    // The second object is the occluded one: not visible from the start pose.
+    let hidden = v["objects"][1]["name"].as_str().unwrap();
+    assert!(!v["poses"][0]["visible"].as_array().unwrap().iter().any(|n| n == hidden));
+    assert!(std::fs::read_to_string(svg).unwrap().starts_with("<svg"));
+}

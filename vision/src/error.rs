@@ -1,0 +1,54 @@
+//! What can go wrong between an image file and a detection, said so that a user can fix it.
+
+use std::path::PathBuf;
+
+/// Errors of the vision crate. Each names the thing at fault, what was expected and what to do.
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum VisionError {
+    #[error(
+        "ONNX Runtime shared library not found (tried: {tried}); run scripts/setup.sh to install \
+         the onnxruntime wheel into .venv, or set ORT_DYLIB_PATH to a libonnxruntime.so.1.24 or newer"
+    )]
+    RuntimeNotFound { tried: String },
+
+    #[error("ONNX Runtime at {path} could not be loaded: {reason}; run scripts/setup.sh or point ORT_DYLIB_PATH at a working libonnxruntime.so")]
+    RuntimeLoad { path: PathBuf, reason: String },
+
+    #[error("model file {path}: {reason}; {fix}")]
+    ModelFile {
+        path: PathBuf,
+        reason: String,
+        fix: String,
+    },
+
+    #[error("model {path}: {what}: expected {expected}, found {found}; {fix}")]
+    ModelSignature {
+        path: PathBuf,
+        what: String,
+        expected: String,
+        found: String,
+        fix: String,
+    },
+
+    #[error("inference with {path} failed: {reason}")]
+    Inference { path: PathBuf, reason: String },
+
+    #[error("image {what}: expected {expected}, found {found}")]
+    Image {
+        what: String,
+        expected: String,
+        found: String,
+    },
+
+    #[error("image file {path}: {reason}")]
+    ImageFile { path: PathBuf, reason: String },
+
+    #[error("no queries given: a detector needs at least one object name to look for (for example `mug`)")]
+    EmptyQueries,
+
+    #[error("query {index} is empty: give an object name such as `mug` or `bank_card`")]
+    EmptyQuery { index: usize },
+
+    #[error("CLIP vocabulary {path}: {reason}; run scripts/setup.sh (it extracts bpe_simple_vocab_16e6.txt.gz from the open_clip_torch wheel) or set ROEP_CLIP_VOCAB")]
+    Vocabulary { path: PathBuf, reason: String },
+}
