@@ -4,7 +4,7 @@ use std::path::Path;
 
 use roep_agent::eval::teleport_robot;
 use roep_agent::llm::{Chain, LlmConfig, LlmPolicy, Sizes};
-use roep_agent::{EpisodeView, Policy, Question, Robot};
+use roep_agent::{EpisodeView, Policy, Question};
 use roep_llm::{Cached, EmbeddedBackend, EmbeddedConfig, LlmBackend};
 use roep_sim::{Catalog, Scenario};
 use roep_vision::RayCastPerception;

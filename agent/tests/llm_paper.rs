@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex};
 
 use roep_agent::eval::teleport_robot;
 use roep_agent::llm::{Chain, LlmConfig, LlmPolicy, PromptSet};
-use roep_agent::{run_episode, Decision, Question, Robot};
+use roep_agent::{run_episode, Decision, Question};
 use roep_llm::{BackendId, Completion, CompletionRequest, FinishReason, LlmBackend, LlmError, Message, Prompt};
 use roep_sim::{Catalog, Scenario};
 use roep_vision::{describe, RayCastPerception};
