@@ -19,8 +19,6 @@ use super::prompts::fill;
 use super::{LlmPolicy, LlmStats, Sizes};
 use crate::policy::{answer_from_sightings, Decision, EpisodeView, PolicyError, PolicyOutput};
 
-/// Image width the rule assumes for box centres when a detection has no box (as the ideal).
-const IMAGE_CENTRE: f32 = 128.0;
 
 /// How an observed object compares in size with the target.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -198,7 +196,7 @@ impl<'c> LlmPolicy<'c> {
             .observations
             .windows(2)
             .find_map(|w| (w[0].pose != w[1].pose).then(|| if w[1].pose == w[0].pose.after(Direction::Left) { Direction::Left } else { Direction::Right }))
-            .unwrap_or_else(|| side_for(occluder));
+            .unwrap_or_else(|| crate::policy::Ideal::side_for(occluder));
         chain.push(format!("{} could hide {}, so I {} to look behind it.", capitalise(&occ.phrase), target.phrase, side.action_name()));
         Ok(PolicyOutput { decision: Decision::Rotate(side), reasoning: chain.join(" ") })
     }
@@ -206,16 +204,6 @@ impl<'c> LlmPolicy<'c> {
 
 fn score_larger(j: &SizeJudgement) -> f64 {
     j.scores.map(|s| s[0]).unwrap_or(0.0)
-}
-
-/// The side of the picture the occluder stands on: the ideal policy's turning rule.
-fn side_for(occluder: &Detection) -> Direction {
-    let u = occluder.bbox.map(|b| b.center().0).unwrap_or(IMAGE_CENTRE);
-    if u < IMAGE_CENTRE {
-        Direction::Left
-    } else {
-        Direction::Right
-    }
 }
 
 fn capitalise(s: &str) -> String {

@@ -42,7 +42,7 @@ impl<'c> Ideal<'c> {
     /// measurement shows the two sides nearly equal (which side hides the object depends on
     /// where behind the occluder it lies, which no observation tells), so the rule only has
     /// to be consistent, and it is not the thesis RL model's fixed `circle_left`.
-    fn side_for(occluder: &Detection) -> Direction {
+    pub fn side_for(occluder: &Detection) -> Direction {
         let u = occluder.bbox.map(|b| b.center().0).unwrap_or(IMAGE_CENTRE);
         if u < IMAGE_CENTRE {
             Direction::Left
