@@ -29,6 +29,16 @@ enum Command {
     Render(cli::render::Args),
     /// Write rendered views with COCO annotations for detector training.
     Dataset(cli::dataset::Args),
+    /// Run the agent or the simulator as ROS 2 nodes over DDS.
+    Ros2(cli::ros2::Args),
+    /// Ask one question about a scene; the robot looks around and answers.
+    Ask(cli::ask::Args),
+    /// Chat with the robot about a scene.
+    Chat(cli::chat::Args),
+    /// Re-run recorded traces with the recorded model outputs; check the same actions follow.
+    Replay(cli::replay::Args),
+    /// Show the LLM prompts as the agent assembles them.
+    Prompt(cli::prompt::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -40,7 +50,8 @@ fn main() -> std::process::ExitCode {
     }
     let cli = Cli::parse();
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(&cli.log));
+        // RustDDS logs routine discovery events as warnings; keep them out unless asked for.
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(if cli.log.contains("rustdds") { cli.log.clone() } else { format!("{},rustdds=error", cli.log) }));
     tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
     let result: anyhow::Result<()> = match cli.command {
         Command::Eval(a) => cli::eval::run(a),
@@ -50,6 +61,11 @@ fn main() -> std::process::ExitCode {
         Command::Train(a) => cli::train::run(a),
         Command::Render(a) => cli::render::run(a),
         Command::Dataset(a) => cli::dataset::run(a),
+        Command::Ros2(a) => cli::ros2::run(a),
+        Command::Ask(a) => cli::ask::run(a),
+        Command::Chat(a) => cli::chat::run(a),
+        Command::Replay(a) => cli::replay::run(a),
+        Command::Prompt(a) => cli::prompt::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -5,20 +5,20 @@
 use roep_sim::physics::SceneWorld;
 use roep_sim::world::{Camera, CameraModel, Direction, PoseIndex};
 use roep_sim::{Catalog, Scene};
-use roep_vision::RayCastPerception;
+
+use crate::perception::{Eyes, Sensing};
 
 use crate::locomotion::{DriveConfig, DriveError, DriveSim, MoveRecord};
-use crate::robot::{MoveReport, Observation, Robot, RobotError};
+use crate::robot::{Broken, MoveReport, Observation, Robot, RobotError};
 
 /// A simulated robot that drives. Same seed, same scene, same config: same episode.
 pub struct DriveRobot<'c> {
-    catalog: &'c Catalog,
     scene: Scene,
     sim: DriveSim,
     /// The pose the robot believes it is at: START plus the moves that succeeded.
     pose: PoseIndex,
     camera: CameraModel,
-    perception: RayCastPerception,
+    eyes: Eyes<'c>,
     moves: Vec<MoveRecord>,
 }
 
@@ -26,13 +26,14 @@ impl<'c> DriveRobot<'c> {
     pub fn new(
         catalog: &'c Catalog,
         scene: Scene,
-        perception: RayCastPerception,
+        sensing: Sensing<'c>,
         cfg: DriveConfig,
         seed: u64,
     ) -> Result<Self, DriveError> {
         let world = SceneWorld::new(catalog, &scene);
         let sim = DriveSim::new(cfg, world, PoseIndex::START.base_pose(), seed)?;
-        Ok(DriveRobot { catalog, scene, sim, pose: PoseIndex::START, camera: CameraModel::default(), perception, moves: Vec::new() })
+        let eyes = Eyes::new(catalog, &scene, sensing).map_err(|e| DriveError::Perception(e.to_string()))?;
+        Ok(DriveRobot { scene, sim, pose: PoseIndex::START, camera: CameraModel::default(), eyes, moves: Vec::new() })
     }
 
     pub fn pose(&self) -> PoseIndex {
@@ -53,13 +54,13 @@ impl Robot for DriveRobot<'_> {
     fn observe(&mut self) -> Result<Observation, RobotError> {
         let truth = self.sim.true_pose();
         let camera = Camera::at(truth, self.camera);
-        let detections = self.perception.detect(self.catalog, &self.scene, self.sim.scene(), &camera);
+        let sight = self.eyes.look(&self.scene, self.sim.scene(), &camera)?;
         Ok(Observation {
             pose: self.pose,
-            detections,
+            detections: sight.detections,
             base: Some(truth),
             scan: self.sim.last_scan().cloned(),
-            image_path: None,
+            image_path: sight.image_path,
         })
     }
 
@@ -83,50 +84,21 @@ impl Robot for DriveRobot<'_> {
 /// once, so building a robot cannot fail later.
 pub fn drive_robot<'c>(
     catalog: &'c Catalog,
-    perception: RayCastPerception,
+    sensing: Sensing<'c>,
     cfg: DriveConfig,
     seed: u64,
-) -> Result<impl Fn(Scene) -> Box<dyn Robot + 'c> + Sync, DriveError> {
+) -> Result<impl Fn(Scene) -> Box<dyn Robot + 'c> + Sync + 'c, DriveError> {
     cfg.validate()?;
     Ok(move |scene: Scene| -> Box<dyn Robot + 'c> {
-        let s = seed ^ scene_hash(&scene);
-        match DriveRobot::new(catalog, scene, perception, cfg.clone(), s) {
+        let s = seed ^ scene.fingerprint();
+        match DriveRobot::new(catalog, scene, sensing, cfg.clone(), s) {
             Ok(r) => Box::new(r),
-            // Unreachable after `validate`; reported through the robot rather than a panic.
+            // A renderer that could not be had; reported through the robot rather than a panic.
             Err(e) => Box::new(Broken(e.to_string())),
         }
     })
 }
 
-/// A robot that could not be built: every call reports why.
-struct Broken(String);
-
-impl Robot for Broken {
-    fn observe(&mut self) -> Result<Observation, RobotError> {
-        Err(RobotError::Connection(self.0.clone()))
-    }
-    fn execute(&mut self, _: Direction) -> Result<MoveReport, RobotError> {
-        Err(RobotError::Connection(self.0.clone()))
-    }
-}
-
-/// FNV-1a over the scene's objects: a stable per-scene seed.
-fn scene_hash(scene: &Scene) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut eat = |bytes: &[u8]| {
-        for b in bytes {
-            h ^= *b as u64;
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-    };
-    for o in &scene.objects {
-        eat(format!("{:?}", o.id).as_bytes());
-        for v in [o.x, o.y, o.yaw] {
-            eat(&v.to_bits().to_le_bytes());
-        }
-    }
-    h
-}
 
 #[cfg(test)]
 mod tests {
@@ -142,7 +114,7 @@ mod tests {
     fn drives_and_looks_from_where_it_really_is_and_replays_from_the_seed() {
         let c = Catalog::embedded();
         let run = |seed| {
-            let mut r = DriveRobot::new(c, scene(c), RayCastPerception::new(Thresholds::default()), DriveConfig::jittered(), seed).unwrap();
+            let mut r = DriveRobot::new(c, scene(c), Sensing::ray_cast(roep_vision::RayCastPerception::new(Thresholds::default())), DriveConfig::jittered(), seed).unwrap();
             let o0 = r.observe().unwrap();
             r.execute(Direction::Left).unwrap();
             r.execute(Direction::Left).unwrap();

@@ -1,6 +1,6 @@
 //! The episode runner: observe, decide, act, until the policy answers or the moves run out.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::policy::{Decision, EpisodeView, Policy, PolicyError, PolicyOutput, Question};
 use crate::robot::{Observation, Robot, RobotError};
@@ -8,14 +8,14 @@ use roep_sim::world::{PoseIndex, MAX_MOVES};
 use roep_sim::Catalog;
 
 /// One decision in a trace: what the robot saw, what it decided and why.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Step {
     pub observation: Observation,
     pub output: PolicyOutput,
 }
 
 /// Something the runner had to step in for.
-#[derive(Debug, Clone, Serialize, PartialEq, Eq)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]
 pub enum Intervention {
     /// The policy asked to move with no moves left; the runner answered from the sightings.
@@ -23,9 +23,15 @@ pub enum Intervention {
 }
 
 /// A finished episode as the robot lived it. Ground truth is added by whoever knows it.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Trace {
     pub policy: String,
+    /// The policy's settings ([`Policy::config`]).
+    #[serde(default)]
+    pub config: serde_json::Value,
+    /// The episode's seed (stochastic policies draw from it).
+    #[serde(default)]
+    pub seed: u64,
     pub question: Question,
     pub steps: Vec<Step>,
     pub answer: bool,
@@ -65,6 +71,7 @@ pub fn run_episode(
             output = PolicyOutput {
                 decision: Decision::Answer(seen),
                 reasoning: format!("{} (No moves left: answering from what I saw.)", output.reasoning),
+                calls: std::mem::take(&mut output.calls),
             };
         }
         let decision = output.decision;
@@ -75,6 +82,8 @@ pub fn run_episode(
                 let final_pose = observations.last().map(|o| o.pose).unwrap_or(PoseIndex::START);
                 return Ok(Trace {
                     policy: policy.name().to_string(),
+                    config: policy.config(),
+                    seed,
                     question: question.clone(),
                     steps,
                     answer,

@@ -12,7 +12,8 @@ use roep_vision::RayCastPerception;
 
 use crate::episode::{run_episode, EpisodeError, Trace};
 use crate::policy::{Policy, Question};
-use crate::robot::Robot;
+use crate::perception::Sensing;
+use crate::robot::{Broken, Robot};
 use crate::sim_robot::SimRobot;
 
 /// Builds a fresh policy for a worker thread.
@@ -111,6 +112,14 @@ pub fn run_level<'a>(
 /// The default robot for evaluation: teleporting simulator with ray-cast perception.
 pub fn teleport_robot<'c>(catalog: &'c Catalog, perception: RayCastPerception) -> impl Fn(roep_sim::Scene) -> Box<dyn Robot + 'c> + Sync {
     move |scene| Box::new(SimRobot::new(catalog, scene, perception)) as Box<dyn Robot + 'c>
+}
+
+/// A teleporting simulator with any perception (ray casts or rendered masks).
+pub fn sensing_robot<'c>(catalog: &'c Catalog, sensing: Sensing<'c>) -> impl Fn(roep_sim::Scene) -> Box<dyn Robot + 'c> + Sync + 'c {
+    move |scene| match SimRobot::with_sensing(catalog, scene, sensing) {
+        Ok(r) => Box::new(r) as Box<dyn Robot + 'c>,
+        Err(e) => Box::new(Broken(e.to_string())),
+    }
 }
 
 /// The result of one hand-written scenario.

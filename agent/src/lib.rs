@@ -6,6 +6,7 @@ pub mod episode;
 pub mod eval;
 pub mod llm;
 pub mod locomotion;
+pub mod perception;
 pub mod policy;
 pub mod rl;
 pub mod robot;

@@ -3,10 +3,10 @@
 use roep_msgs::LaserScan;
 use roep_sim::world::{BasePose, Direction, PoseIndex};
 use roep_vision::Detection;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// What the robot perceives at one stop.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Observation {
     /// The pose the robot believes it is at (its nominal place on the circle).
     pub pose: PoseIndex,
@@ -48,4 +48,17 @@ pub trait Robot {
     fn observe(&mut self) -> Result<Observation, RobotError>;
     /// Circle the table by one step (30 degrees).
     fn execute(&mut self, direction: Direction) -> Result<MoveReport, RobotError>;
+}
+
+/// A robot that could not be built (no renderer, bad config): every call reports why, so a
+/// factory that cannot return an error still never panics.
+pub(crate) struct Broken(pub String);
+
+impl Robot for Broken {
+    fn observe(&mut self) -> Result<Observation, RobotError> {
+        Err(RobotError::Perception(self.0.clone()))
+    }
+    fn execute(&mut self, _: Direction) -> Result<MoveReport, RobotError> {
+        Err(RobotError::Perception(self.0.clone()))
+    }
 }

@@ -10,6 +10,7 @@ use candle_core::quantized::gguf_file;
 use candle_core::{Device, Tensor};
 use candle_transformers::generation::{LogitsProcessor, Sampling};
 use candle_transformers::models::quantized_llama::{ModelWeights, MAX_SEQ_LEN};
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
@@ -60,7 +61,21 @@ pub struct EmbeddedBackend {
     context: usize,
     device: Device,
     last_timing: EmbeddedTiming,
+    /// KV-cache snapshots of recent prompts, newest first (see [`EmbeddedBackend::prefill`]).
+    prefixes: VecDeque<Prefix>,
 }
+
+/// The model's state right after a prompt: its KV cache and the logits of the next token.
+struct Prefix {
+    ids: Vec<u32>,
+    model: ModelWeights,
+    logits: Vec<f32>,
+}
+
+/// Snapshots kept per backend (each holds about 46 KB per token for SmolLM2-135M).
+const PREFIXES: usize = 8;
+/// A shared beginning at least this long gets its own snapshot.
+const MIN_SHARED: usize = 32;
 
 static THREADS: OnceLock<Option<usize>> = OnceLock::new();
 
@@ -80,6 +95,10 @@ fn set_threads(threads: Option<usize>) {
 
 fn inference(e: candle_core::Error) -> LlmError {
     LlmError::Inference(e.to_string())
+}
+
+fn common_prefix(a: &[u32], b: &[u32]) -> usize {
+    a.iter().zip(b).take_while(|(x, y)| x == y).count()
 }
 
 fn log_softmax_at(logits: &[f32], id: u32) -> f64 {
@@ -135,6 +154,7 @@ impl EmbeddedBackend {
             context,
             device,
             last_timing: EmbeddedTiming::default(),
+            prefixes: VecDeque::new(),
         })
     }
 
@@ -148,6 +168,11 @@ impl EmbeddedBackend {
 
     pub fn model_path(&self) -> &Path {
         &self.path
+    }
+
+    /// Drops the kept prompt states, so the next call reads its whole prompt.
+    pub fn forget_prefixes(&mut self) {
+        self.prefixes.clear();
     }
 
     /// Timing of the last `complete` call.
@@ -172,6 +197,50 @@ impl EmbeddedBackend {
             return Err(LlmError::PromptTooLong { prompt: ids.len(), context: self.context });
         }
         Ok(ids)
+    }
+
+    /// The model after reading `ids`, and the logits of the next token. Agent prompts repeat
+    /// long beginnings (the same instructions every episode, the same conversation every
+    /// turn), so the state after earlier prompts is kept and only the new tokens are read.
+    /// When a prompt shares a beginning with an earlier one, that beginning is read as a
+    /// separate chunk and kept too, so the next prompt with it starts from there. Row by row
+    /// the model computes the same numbers in one chunk or two (a test checks the logits bit
+    /// for bit), so reuse never changes an answer.
+    fn prefill(&mut self, ids: &[u32]) -> Result<(ModelWeights, Vec<f32>), LlmError> {
+        let best = (0..self.prefixes.len())
+            .filter(|&k| ids.starts_with(&self.prefixes[k].ids))
+            .max_by_key(|&k| self.prefixes[k].ids.len());
+        if let Some(k) = best {
+            let p = self.prefixes.remove(k).expect("index in range");
+            let found = (p.ids.len() == ids.len()).then(|| (p.model.clone(), p.logits.clone()));
+            self.prefixes.push_front(p);
+            if let Some(hit) = found {
+                return Ok(hit);
+            }
+        }
+        let (mut model, mut pos) = match best {
+            Some(_) => (self.prefixes[0].model.clone(), self.prefixes[0].ids.len()),
+            None => {
+                let mut m = self.model.clone();
+                m.clear_kv_cache();
+                (m, 0)
+            }
+        };
+        let shared = self.prefixes.iter().map(|p| common_prefix(&p.ids, ids)).max().unwrap_or(0);
+        if shared >= pos + MIN_SHARED && shared < ids.len() {
+            let logits = Self::forward(&mut model, &self.device, &ids[pos..shared], pos)?;
+            self.remember(ids[..shared].to_vec(), &model, logits);
+            pos = shared;
+        }
+        let logits = Self::forward(&mut model, &self.device, &ids[pos..], pos)?;
+        self.remember(ids.to_vec(), &model, logits.clone());
+        Ok((model, logits))
+    }
+
+    fn remember(&mut self, ids: Vec<u32>, model: &ModelWeights, logits: Vec<f32>) {
+        self.prefixes.retain(|p| p.ids != ids);
+        self.prefixes.push_front(Prefix { ids, model: model.clone(), logits });
+        self.prefixes.truncate(PREFIXES);
     }
 
     /// Logits of the token after `ids`, which start at position `pos` of the KV cache.
@@ -214,7 +283,6 @@ impl LlmBackend for EmbeddedBackend {
             }
         };
 
-        self.model.clear_kv_cache();
         let mut finish = FinishReason::Length;
         let mut generated = 0usize;
         let mut prompt_time = Duration::ZERO;
@@ -222,7 +290,7 @@ impl LlmBackend for EmbeddedBackend {
         if budget == 0 {
             gen_start = Instant::now();
         } else {
-            let mut logits = Self::forward(&mut self.model, &self.device, &ids, 0)?;
+            let (mut model, mut logits) = self.prefill(&ids)?;
             prompt_time = start.elapsed();
             gen_start = Instant::now();
             loop {
@@ -242,7 +310,7 @@ impl LlmBackend for EmbeddedBackend {
                 if generated >= budget {
                     break;
                 }
-                logits = Self::forward(&mut self.model, &self.device, &[next], ids.len() + generated - 1)?;
+                logits = Self::forward(&mut model, &self.device, &[next], ids.len() + generated - 1)?;
             }
         }
         if !stops.stopped() {
@@ -282,9 +350,7 @@ impl LlmBackend for EmbeddedBackend {
     /// the sum of the model's log-softmax at each of the choice's tokens.
     fn score_choices(&mut self, prompt: &Prompt, choices: &[String]) -> Result<Vec<f64>, LlmError> {
         let ids = self.prompt_ids(prompt)?;
-        self.model.clear_kv_cache();
-        let first_logits = Self::forward(&mut self.model, &self.device, &ids, 0)?;
-        let after_prompt = self.model.clone();
+        let (after_prompt, first_logits) = self.prefill(&ids)?;
         let mut scores = Vec::with_capacity(choices.len());
         for choice in choices {
             let c = self.tokenizer.encode(choice)?;

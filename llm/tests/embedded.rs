@@ -129,3 +129,32 @@ fn bad_requests_are_errors_not_panics() {
     let missing = roep_llm::EmbeddedConfig { model_path: Some("/nonexistent.gguf".into()), ..Default::default() };
     assert!(matches!(roep_llm::EmbeddedBackend::load(&missing), Err(LlmError::ModelIo { .. })));
 }
+
+/// Two prompts with the same long beginning, as an agent's episodes have.
+fn shared_beginning(question: &str) -> Prompt {
+    let rules = "You are a robot standing by a round table. You can rotate left, rotate right, or stop \
+                 and answer. Objects can hide behind larger objects. Answer only with yes or no.";
+    Prompt::Chat(vec![Message::system(rules), Message::user(question)])
+}
+
+#[test]
+fn reusing_a_kept_prompt_state_changes_no_number() {
+    let choices = vec!["Yes".to_string(), "No".to_string()];
+    let later = shared_beginning("Is there a mug on the table? I see a laptop and a pear.");
+    let req = CompletionRequest::new(later.clone()).max_tokens(10);
+
+    let mut fresh = common::embedded();
+    fresh.forget_prefixes();
+    let s_fresh = fresh.score_choices(&later, &choices).unwrap();
+    fresh.forget_prefixes();
+    let t_fresh = fresh.complete(&req, &mut |_| {}).unwrap().text;
+
+    let mut warm = common::embedded();
+    warm.forget_prefixes();
+    // Reading this first keeps the shared beginning as its own state; `later` starts from it.
+    warm.complete(&CompletionRequest::new(shared_beginning("Is there a coin?")).max_tokens(4), &mut |_| {}).unwrap();
+    let s_warm = warm.score_choices(&later, &choices).unwrap();
+    let t_warm = warm.complete(&req, &mut |_| {}).unwrap().text;
+    assert_eq!(s_fresh, s_warm, "log-probabilities must match bit for bit");
+    assert_eq!(t_fresh, t_warm);
+}

@@ -208,6 +208,58 @@ pub struct Image {
     pub data: Vec<u8>,
 }
 
+/// `vision_msgs/msg/Point2D`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Point2D {
+    pub x: f64,
+    pub y: f64,
+}
+
+/// `vision_msgs/msg/Pose2D` (vision_msgs 4.x, ROS 2 Humble and later).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Pose2D {
+    pub position: Point2D,
+    pub theta: f64,
+}
+
+/// `vision_msgs/msg/BoundingBox2D`: centre and size in pixels.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct BoundingBox2D {
+    pub center: Pose2D,
+    pub size_x: f64,
+    pub size_y: f64,
+}
+
+/// `vision_msgs/msg/ObjectHypothesis`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ObjectHypothesis {
+    pub class_id: String,
+    pub score: f64,
+}
+
+/// `vision_msgs/msg/ObjectHypothesisWithPose`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct ObjectHypothesisWithPose {
+    pub hypothesis: ObjectHypothesis,
+    pub pose: PoseWithCovariance,
+}
+
+/// `vision_msgs/msg/Detection2D`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Detection2D {
+    pub header: Header,
+    pub results: Vec<ObjectHypothesisWithPose>,
+    pub bbox: BoundingBox2D,
+    pub id: String,
+}
+
+/// `vision_msgs/msg/Detection2DArray`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Detection2DArray {
+    pub header: Header,
+    pub detections: Vec<Detection2D>,
+}
+
 /// ROS's `uint8[]` is a CDR sequence of octets; serde's default for `Vec<u8>` is the same
 /// sequence, written out here so that the intent survives a change of serializer.
 mod bytes_as_seq {
@@ -263,6 +315,7 @@ pub mod type_names {
     pub const LASER_SCAN: &str = "sensor_msgs::msg::dds_::LaserScan_";
     pub const IMAGE: &str = "sensor_msgs::msg::dds_::Image_";
     pub const ODOMETRY: &str = "nav_msgs::msg::dds_::Odometry_";
+    pub const DETECTION_2D_ARRAY: &str = "vision_msgs::msg::dds_::Detection2DArray_";
 }
 
 #[cfg(test)]

@@ -12,9 +12,11 @@ pub mod look;
 pub mod mesh;
 pub mod models;
 pub mod perception;
+pub mod pool;
 pub mod renderer;
 
 pub use error::RenderError;
 pub use look::{Look, Randomization};
 pub use perception::{mask_boxes, mask_views, views_from};
+pub use pool::{Lease, RendererPool};
 pub use renderer::{look_at, Backend, Frame, PreparedScene, RenderOptions, Renderer};

@@ -150,6 +150,12 @@ impl OmniBase {
         self.command = [vx, vy, wz.clamp(-l.max_angular, l.max_angular)];
     }
 
+    /// Emergency stop: zero command and the wheels braked at once, past the acceleration limits.
+    pub fn halt(&mut self) {
+        self.command = [0.0; 3];
+        self.velocity = [0.0; 3];
+    }
+
     /// Advances one tick of `1 / rate_hz` seconds.
     pub fn step(&mut self) {
         let dt = self.dt();

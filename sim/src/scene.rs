@@ -27,6 +27,24 @@ impl Scene {
     pub fn contains(&self, id: ObjectId) -> bool {
         self.objects.iter().any(|o| o.id == id)
     }
+
+    /// FNV-1a over the objects' ids and exact poses: a stable per-scene seed.
+    pub fn fingerprint(&self) -> u64 {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |bytes: &[u8]| {
+            for b in bytes {
+                h ^= *b as u64;
+                h = h.wrapping_mul(0x0100_0000_01b3);
+            }
+        };
+        for o in &self.objects {
+            eat(format!("{:?}", o.id).as_bytes());
+            for v in [o.x, o.y, o.yaw] {
+                eat(&v.to_bits().to_le_bytes());
+            }
+        }
+        h
+    }
 }
 
 /// Whether two placed objects' footprints (bounding circles) keep `gap` metres apart.

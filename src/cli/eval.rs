@@ -6,12 +6,15 @@ use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
 
-use roep_agent::eval::{run_level, run_scenario, teleport_robot, EpisodeRecord, LevelResult, ScenarioResult};
-use roep_agent::policy::{baseline, Policy, BASELINES};
+use std::sync::Arc;
+
+use roep_agent::eval::{run_level, run_scenario, sensing_robot, EpisodeRecord, LevelResult, ScenarioResult};
+use roep_agent::llm::{LlmStats, LlmStatsSnapshot};
+use roep_agent::policy::Policy;
 use roep_sim::generator::Level;
 use roep_sim::{Generator, Scenario};
-use roep_vision::RayCastPerception;
 
+use super::agent_args::{check_policies, rule_policy, LlmArgs, PerceptionArgs, Unavailable};
 use super::common::{parse_count, parse_seed, WorldArgs};
 
 /// Evaluate policies on generated levels and scenario files.
@@ -20,10 +23,16 @@ use super::common::{parse_count, parse_seed, WorldArgs};
 ///   roep eval --policy ideal --level all --episodes 10000
 ///   roep eval --policy passive,random,exhaustive,ideal --level L3 --episodes 2000 --json out.json
 ///   roep eval --policy ideal --scenarios scenarios --level none
+///   roep eval --policy llm --chain structured --sizes catalog --level L4 --episodes 1000
+///   roep eval --policy llm --chain paper --scenarios scenarios --level none --traces t.jsonl
+///   roep eval --policy llm --backend http --base-url http://127.0.0.1:8080 --model smollm2
+///   roep eval --policy ideal --perception mask --level L4 --episodes 200
+///   roep eval --policy ideal --miss-rate 0.1 --confusion-rate 0.05 --level L4
 #[derive(clap::Args, Debug)]
 #[command(verbatim_doc_comment)]
 pub struct Args {
-    /// Policy or comma-separated policies: passive, random, exhaustive, ideal, rl (see --checkpoint).
+    /// Policy or comma-separated policies: passive, random, exhaustive, ideal, rl (see
+    /// --checkpoint), llm (see --chain, --sizes, --backend).
     #[arg(long, default_value = "ideal")]
     pub policy: String,
     /// Level: L1-1-vis, L2-2-vis, L3-2-occ, L4-overall (or L1..L4), `all`, or `none` for
@@ -60,6 +69,10 @@ pub struct Args {
     pub motion: Motion,
     #[command(flatten)]
     pub world: WorldArgs,
+    #[command(flatten)]
+    pub perception: PerceptionArgs,
+    #[command(flatten)]
+    pub llm: LlmArgs,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -73,6 +86,17 @@ struct PolicyReport {
     policy: String,
     levels: Vec<LevelResult>,
     scenarios: Vec<ScenarioSummary>,
+    /// LLM counters per level (and `scenarios`), for `--policy llm`.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    llm: Vec<(String, LlmStatsSnapshot)>,
+}
+
+/// One policy's results.
+struct Report {
+    name: String,
+    levels: Vec<LevelResult>,
+    scenarios: Vec<ScenarioResult>,
+    llm: Vec<(String, LlmStatsSnapshot)>,
 }
 
 #[derive(Serialize)]
@@ -106,11 +130,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let thresholds = config.thresholds;
     let levels = parse_levels(&args.level)?;
     let policies: Vec<String> = args.policy.split(',').map(|p| p.trim().to_string()).collect();
-    for p in &policies {
-        if !BASELINES.contains(&p.as_str()) && p != "rl" {
-            bail!("unknown policy `{p}`: expected one of {}, rl", BASELINES.join(", "));
-        }
-    }
+    check_policies(&policies)?;
     let rl_model = match policies.iter().any(|p| p == "rl") {
         true => {
             let dir = args.checkpoint.clone().unwrap_or_else(roep_agent::rl::default_checkpoint_dir);
@@ -118,10 +138,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         false => None,
     };
-    let make = |name: &str, max_objects: Option<usize>| -> Box<dyn Policy + Send> {
+    if policies.iter().any(|p| p == "llm") && args.llm.needs_model() {
+        // Load once here so that a missing model or server is one clear error, not one per worker.
+        args.llm.backend()?;
+    }
+    let llm_stats = Arc::new(LlmStats::default());
+    let make = |name: &str, max_objects: Option<usize>| -> Box<dyn Policy + Send + '_> {
         match (name, &rl_model) {
             ("rl", Some(m)) => Box::new(roep_agent::rl::RlPolicy::new(catalog, m.clone())),
-            _ => baseline(name, catalog, max_objects).expect("checked above"),
+            ("llm", _) => match args.llm.policy(catalog, max_objects, llm_stats.clone()) {
+                Ok(p) => Box::new(p),
+                Err(e) => Box::new(Unavailable(format!("{e:#}"))),
+            },
+            _ => rule_policy(name, catalog, max_objects),
         }
     };
     let scenarios = match &args.scenarios {
@@ -135,11 +164,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         rayon::ThreadPoolBuilder::new().num_threads(t.max(1)).build_global().ok();
     }
     let generator = Generator::new(catalog, config);
-    let perception = RayCastPerception::new(thresholds);
+    let pool = args.perception.pool(catalog)?;
+    let sensing = args.perception.sensing(thresholds, pool.as_ref(), args.seed)?;
     let robot: Box<roep_agent::eval::RobotFactory> = match args.motion {
-        Motion::Teleport => Box::new(teleport_robot(catalog, perception)),
+        Motion::Teleport => Box::new(sensing_robot(catalog, sensing)),
         Motion::Drive => Box::new(
-            roep_agent::drive_robot::drive_robot(catalog, perception, roep_agent::locomotion::DriveConfig::jittered(), args.seed)
+            roep_agent::drive_robot::drive_robot(catalog, sensing, roep_agent::locomotion::DriveConfig::jittered(), args.seed)
                 .context("configuring the drive simulation")?,
         ),
     };
@@ -150,7 +180,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => None,
     };
 
-    let total = args.episodes * levels.len() as u64 * policies.len() as u64;
+    let total = (args.episodes * levels.len() as u64 + scenarios.len() as u64) * policies.len() as u64;
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(total) };
     bar.set_style(
         ProgressStyle::with_template("{spinner} {msg:24} [{bar:40}] {pos}/{len} episodes ({per_sec}, eta {eta})")
@@ -161,38 +191,50 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for name in &policies {
         // The generated levels hold at most two objects; the task says so, the ideal uses it.
         let factory = || make(name.as_str(), Some(2));
-        let mut levels_out = Vec::new();
+        let label = if name == "llm" { args.llm.label() } else { name.clone() };
+        let mut report = Report { name: label, levels: Vec::new(), scenarios: Vec::new(), llm: Vec::new() };
         for &level in &levels {
             bar.set_message(format!("{name} {level}"));
+            let before = llm_stats.snapshot();
             let tick = || bar.inc(1);
             let records = run_level(&generator, level, args.episodes, args.seed, &factory, &robot, &tick)?;
             if let Some(w) = traces_out.as_mut() {
                 write_traces(w, &records)?;
             }
-            levels_out.push(LevelResult::from_records(level, &records));
+            report.levels.push(LevelResult::from_records(level, &records));
+            if name == "llm" {
+                report.llm.push((level.name().to_string(), delta(&llm_stats.snapshot(), &before)));
+            }
         }
-        let mut scen_out = Vec::new();
+        let before = llm_stats.snapshot();
         for s in &scenarios {
+            bar.set_message(format!("{name} scenarios"));
             let mut pol: Box<dyn Policy + Send> = make(name.as_str(), None);
             let r: ScenarioResult = run_scenario(catalog, s, pol.as_mut(), &robot, args.seed)?;
+            bar.inc(1);
             if let Some(w) = traces_out.as_mut() {
                 serde_json::to_writer(&mut *w, &r)?;
                 writeln!(w)?;
             }
-            scen_out.push(r);
+            report.scenarios.push(r);
         }
-        reports.push((name.clone(), levels_out, scen_out));
+        if name == "llm" && !scenarios.is_empty() {
+            report.llm.push(("scenarios".to_string(), delta(&llm_stats.snapshot(), &before)));
+        }
+        reports.push(report);
     }
     bar.finish_and_clear();
 
-    print_table(&reports, args.episodes, args.seed, &args.world, args.motion);
+    print_table(&reports, args.episodes, args.seed, &args.world, args.motion, &args.perception.describe());
     if let Some(path) = &args.json {
         let json: Vec<PolicyReport> = reports
             .iter()
-            .map(|(p, l, s)| PolicyReport {
-                policy: p.clone(),
-                levels: l.clone(),
-                scenarios: s
+            .map(|r| PolicyReport {
+                policy: r.name.clone(),
+                levels: r.levels.clone(),
+                llm: r.llm.clone(),
+                scenarios: r
+                    .scenarios
                     .iter()
                     .map(|r| ScenarioSummary { file: r.file.clone(), correct: r.correct, moves: r.moves, answer: yes_no(r.answer), truth: yes_no(r.truth) })
                     .collect(),
@@ -215,25 +257,40 @@ fn write_traces(w: &mut impl Write, records: &[EpisodeRecord]) -> anyhow::Result
     Ok(())
 }
 
-fn print_table(reports: &[(String, Vec<LevelResult>, Vec<ScenarioResult>)], episodes: u64, seed: u64, world: &WorldArgs, motion: Motion) {
-    if reports.iter().any(|(_, l, _)| !l.is_empty()) {
+/// Counters of `after` minus `before`.
+fn delta(after: &LlmStatsSnapshot, before: &LlmStatsSnapshot) -> LlmStatsSnapshot {
+    LlmStatsSnapshot {
+        decisions: after.decisions - before.decisions,
+        completions: after.completions - before.completions,
+        scorings: after.scorings - before.scorings,
+        invalid_replies: after.invalid_replies - before.invalid_replies,
+        fallbacks: after.fallbacks - before.fallbacks,
+        model_targets: after.model_targets - before.model_targets,
+        prompt_tokens: after.prompt_tokens - before.prompt_tokens,
+        completion_tokens: after.completion_tokens - before.completion_tokens,
+        model_micros: after.model_micros - before.model_micros,
+    }
+}
+
+fn print_table(reports: &[Report], episodes: u64, seed: u64, world: &WorldArgs, motion: Motion, perception: &str) {
+    if reports.iter().any(|r| !r.levels.is_empty()) {
         println!(
-            "Accuracy (95% interval) and mean moves; {episodes} episodes per level, seed {seed}, objects {:?}, ray-cast perception, {} motion",
+            "Accuracy (95% interval) and mean moves; {episodes} episodes per level, seed {seed}, objects {:?}, {perception}, {} motion",
             world.objects,
             format!("{motion:?}").to_lowercase()
         );
         let mut header = format!("| {:<11} |", "Test data");
         let mut rule = format!("|{}|", "-".repeat(13));
-        for (p, _, _) in reports {
-            header += &format!(" {:^30} |", p);
+        for r in reports {
+            header += &format!(" {:^30} |", r.name);
             rule += &format!("{}|", "-".repeat(32));
         }
         println!("{header}\n{rule}");
-        let n_levels = reports[0].1.len();
+        let n_levels = reports[0].levels.len();
         for i in 0..n_levels {
-            let mut row = format!("| {:<11} |", reports[0].1[i].level.name());
-            for (_, l, _) in reports {
-                let r = &l[i];
+            let mut row = format!("| {:<11} |", reports[0].levels[i].level.name());
+            for rep in reports {
+                let r = &rep.levels[i];
                 row += &format!(
                     " {:>6.2}% [{:>5.1}, {:>5.1}] {:>4.2} mv |",
                     100.0 * r.accuracy,
@@ -245,12 +302,34 @@ fn print_table(reports: &[(String, Vec<LevelResult>, Vec<ScenarioResult>)], epis
             println!("{row}");
         }
     }
-    for (p, _, scen) in reports {
-        if scen.is_empty() {
+    for rep in reports {
+        if rep.llm.is_empty() {
             continue;
         }
+        println!("\nLLM calls, policy {}:", rep.name);
+        println!("| {:<11} | decisions | completions | scorings | invalid | fallbacks | ms/decision | tokens/s |", "set");
+        println!("|-------------|-----------|-------------|----------|---------|-----------|-------------|----------|");
+        for (set, st) in &rep.llm {
+            println!(
+                "| {:<11} | {:>9} | {:>11} | {:>8} | {:>6.1}% | {:>9} | {:>11.1} | {:>8.1} |",
+                set,
+                st.decisions,
+                st.completions,
+                st.scorings,
+                100.0 * st.invalid_rate(),
+                st.fallbacks,
+                st.ms_per_decision(),
+                st.tokens_per_second()
+            );
+        }
+    }
+    for rep in reports {
+        if rep.scenarios.is_empty() {
+            continue;
+        }
+        let p = &rep.name;
         println!("\nScenarios, policy {p}:");
-        for r in scen {
+        for r in &rep.scenarios {
             let actions: Vec<&str> = r.trace.steps.iter().map(|s| s.output.decision.action_name()).collect();
             println!(
                 "  {} {:<26} \"{}\" -> {} (truth {}), {} move(s): {}",

@@ -14,6 +14,6 @@ pub use description::{describe, PhraseTable, Phrases};
 pub use detection::{BBox, Detection};
 pub use detector::{Detector, Query};
 pub use error::VisionError;
-pub use ground_truth::RayCastPerception;
+pub use ground_truth::{Corruption, GroundTruthDetector, RayCastPerception};
 pub use image::RgbImage;
 pub use owl::{OwlConfig, OwlDetector};

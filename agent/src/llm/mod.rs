@@ -4,23 +4,25 @@
 
 pub mod parse;
 pub mod prompts;
+pub mod record;
 mod paper;
 mod structured;
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-use roep_llm::{LlmBackend, Message};
+use roep_llm::{Completion, CompletionRequest, LlmBackend, Message, Prompt};
 use roep_sim::Catalog;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::policy::{EpisodeView, Policy, PolicyError, PolicyOutput};
 pub use parse::{parse_action, ParseError};
 pub use prompts::PromptSet;
+pub use record::{ModelCall, ReplayBackend};
 pub use structured::{Relation, SizeJudgement};
 
 /// Which prompt chain decides.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Chain {
     Paper,
@@ -28,7 +30,7 @@ pub enum Chain {
 }
 
 /// Where the structured chain's size comparisons come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Sizes {
     /// Ask the model, with no size information in the prompt.
@@ -39,7 +41,7 @@ pub enum Sizes {
     Catalog,
 }
 
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LlmConfig {
     pub chain: Chain,
     pub sizes: Sizes,
@@ -52,11 +54,15 @@ pub struct LlmConfig {
     /// Moves after which the space behind an occluder counts as looked into (structured
     /// chain; the ideal policy's default).
     pub reveal_moves: usize,
+    /// Sampling temperature of the paper chain's replies; 0 is greedy. Above 0 each episode
+    /// samples with its own seed, so seeds give different but reproducible episodes.
+    #[serde(default)]
+    pub temperature: f32,
 }
 
 impl LlmConfig {
     pub fn new(chain: Chain) -> Self {
-        LlmConfig { chain, sizes: Sizes::Ask, max_retries: 2, max_tokens: 96, max_objects: None, reveal_moves: 2 }
+        LlmConfig { chain, sizes: Sizes::Ask, max_retries: 2, max_tokens: 96, max_objects: None, reveal_moves: 2, temperature: 0.0 }
     }
     pub fn sizes(mut self, sizes: Sizes) -> Self {
         self.sizes = sizes;
@@ -80,6 +86,10 @@ pub struct LlmStats {
     pub fallbacks: AtomicU64,
     /// Targets found by asking the model because the catalog lookup found none.
     pub model_targets: AtomicU64,
+    pub prompt_tokens: AtomicU64,
+    pub completion_tokens: AtomicU64,
+    /// Time spent in the backend, microseconds.
+    pub model_micros: AtomicU64,
 }
 
 /// A copy of [`LlmStats`] for reports.
@@ -91,6 +101,24 @@ pub struct LlmStatsSnapshot {
     pub invalid_replies: u64,
     pub fallbacks: u64,
     pub model_targets: u64,
+    pub prompt_tokens: u64,
+    pub completion_tokens: u64,
+    pub model_micros: u64,
+}
+
+impl LlmStatsSnapshot {
+    /// Replies the parser rejected, per completion.
+    pub fn invalid_rate(&self) -> f64 {
+        self.invalid_replies as f64 / self.completions.max(1) as f64
+    }
+    /// Mean time in the model per decision, milliseconds.
+    pub fn ms_per_decision(&self) -> f64 {
+        self.model_micros as f64 / 1000.0 / self.decisions.max(1) as f64
+    }
+    /// Generated tokens per second of model time (completions only; scorings generate none).
+    pub fn tokens_per_second(&self) -> f64 {
+        (self.prompt_tokens + self.completion_tokens) as f64 / (self.model_micros as f64 / 1e6).max(1e-9)
+    }
 }
 
 impl LlmStats {
@@ -103,6 +131,9 @@ impl LlmStats {
             invalid_replies: g(&self.invalid_replies),
             fallbacks: g(&self.fallbacks),
             model_targets: g(&self.model_targets),
+            prompt_tokens: g(&self.prompt_tokens),
+            completion_tokens: g(&self.completion_tokens),
+            model_micros: g(&self.model_micros),
         }
     }
     fn bump(a: &AtomicU64) {
@@ -126,6 +157,12 @@ pub struct LlmPolicy<'c> {
     reported: usize,
     /// The structured chain's per-episode memory.
     memory: structured::Memory,
+    /// Model calls of the decision being taken.
+    calls: Vec<ModelCall>,
+    /// The current episode's seed.
+    seed: u64,
+    /// Sees the paper chain's replies as they stream (for `roep chat`).
+    on_token: Option<Box<dyn FnMut(&str) + Send + 'c>>,
 }
 
 impl<'c> LlmPolicy<'c> {
@@ -148,7 +185,16 @@ impl<'c> LlmPolicy<'c> {
             messages: Vec::new(),
             reported: 0,
             memory: structured::Memory::default(),
+            calls: Vec::new(),
+            on_token: None,
+            seed: 0,
         }
+    }
+
+    /// Streams every generated piece of text to `sink` as it arrives.
+    pub fn with_token_sink(mut self, sink: impl FnMut(&str) + Send + 'c) -> Self {
+        self.on_token = Some(Box::new(sink));
+        self
     }
 
     /// Uses these templates instead of [`PromptSet::load`].
@@ -181,6 +227,39 @@ impl<'c> LlmPolicy<'c> {
             .as_deref_mut()
             .ok_or_else(|| PolicyError::Backend("this policy has no LLM backend, and this step needs one".into()))
     }
+
+    /// A completion, counted and recorded; `on_token` sees the text as it streams.
+    fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, PolicyError> {
+        let c = self.backend()?.complete(req, on_token).map_err(|e| PolicyError::Backend(e.to_string()))?;
+        LlmStats::bump(&self.stats.completions);
+        self.stats.prompt_tokens.fetch_add(c.prompt_tokens as u64, Ordering::Relaxed);
+        self.stats.completion_tokens.fetch_add(c.completion_tokens as u64, Ordering::Relaxed);
+        self.stats.model_micros.fetch_add(c.elapsed.as_micros() as u64, Ordering::Relaxed);
+        self.calls.push(ModelCall::Complete {
+            request: req.clone(),
+            text: c.text.clone(),
+            prompt_tokens: c.prompt_tokens,
+            completion_tokens: c.completion_tokens,
+            finish: c.finish,
+            ms: c.elapsed.as_secs_f64() * 1e3,
+            cached: c.cached,
+        });
+        Ok(c)
+    }
+
+    /// Log-probabilities of `choices`, counted and recorded.
+    fn score(&mut self, prompt: &Prompt, choices: &[String]) -> Result<Vec<f64>, PolicyError> {
+        let t = std::time::Instant::now();
+        let s = self.backend()?.score_choices(prompt, choices).map_err(|e| PolicyError::Backend(e.to_string()))?;
+        let elapsed = t.elapsed();
+        LlmStats::bump(&self.stats.scorings);
+        self.stats.model_micros.fetch_add(elapsed.as_micros() as u64, Ordering::Relaxed);
+        if s.len() != choices.len() {
+            return Err(PolicyError::Backend(format!("{} scores for {} choices", s.len(), choices.len())));
+        }
+        self.calls.push(ModelCall::Score { prompt: prompt.clone(), choices: choices.to_vec(), scores: s.clone(), ms: elapsed.as_secs_f64() * 1e3 });
+        Ok(s)
+    }
 }
 
 impl Policy for LlmPolicy<'_> {
@@ -188,17 +267,26 @@ impl Policy for LlmPolicy<'_> {
         &self.name
     }
 
-    fn reset(&mut self, _seed: u64) {
+    fn config(&self) -> serde_json::Value {
+        serde_json::to_value(&self.config).unwrap_or_default()
+    }
+
+    fn reset(&mut self, seed: u64) {
+        self.seed = seed;
         self.messages.clear();
         self.reported = 0;
         self.memory = structured::Memory::default();
+        self.calls.clear();
     }
 
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
         LlmStats::bump(&self.stats.decisions);
-        match self.config.chain {
+        self.calls.clear();
+        let mut out = match self.config.chain {
             Chain::Paper => self.decide_paper(view),
             Chain::Structured => self.decide_structured(view),
-        }
+        }?;
+        out.calls = std::mem::take(&mut self.calls);
+        Ok(out)
     }
 }

@@ -17,9 +17,19 @@ impl LlmPolicy<'_> {
         for tries in 0..=self.config.max_retries {
             let req = CompletionRequest::new(Prompt::Chat(attempt.clone()))
                 .max_tokens(self.config.max_tokens)
+                .temperature(self.config.temperature)
+                // Greedy replies do not depend on the seed; leaving it 0 lets the cache hit
+                // across episodes with the same prompt.
+                .seed(if self.config.temperature > 0.0 { self.seed.wrapping_add(tries as u64) } else { 0 })
                 .stop(STOP_SEQUENCES);
-            let completion = self.backend()?.complete(&req, &mut |_: &str| {}).map_err(|e| PolicyError::Backend(e.to_string()))?;
-            LlmStats::bump(&self.stats.completions);
+            let mut sink = self.on_token.take();
+            let completion = self.complete(&req, &mut |t: &str| {
+                if let Some(s) = sink.as_mut() {
+                    s(t)
+                }
+            });
+            self.on_token = sink;
+            let completion = completion?;
             let reply = completion.text.trim().to_string();
             match parse_action(&reply) {
                 Ok(decision) => {
@@ -30,10 +40,13 @@ impl LlmPolicy<'_> {
                     if !notes.is_empty() {
                         reasoning = format!("{reasoning} [{} invalid replies before this one: {}]", tries, notes.join("; "));
                     }
-                    return Ok(PolicyOutput { decision, reasoning });
+                    return Ok(PolicyOutput { calls: Vec::new(), decision, reasoning });
                 }
                 Err(problem) => {
                     LlmStats::bump(&self.stats.invalid_replies);
+                    if let Some(sink) = self.on_token.as_mut() {
+                        sink(&format!("\n  [no readable action ({problem}); asking again]\n"));
+                    }
                     notes.push(format!("{problem}: \"{}\"", clip(&reply, 80)));
                     attempt.push(Message::assistant(reply));
                     attempt.push(self.prompts.correction(&problem.to_string()));
@@ -45,7 +58,7 @@ impl LlmPolicy<'_> {
         let decision = Decision::Answer(seen);
         let reply = format!("Action: stop_and_predict => Answer: {}", if seen { "yes" } else { "no" });
         self.messages.push(Message::assistant(reply));
-        Ok(PolicyOutput {
+        Ok(PolicyOutput { calls: Vec::new(),
             decision,
             reasoning: format!(
                 "Fallback after {} unreadable replies ({}): answering from what I saw, {}.",

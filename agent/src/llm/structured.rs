@@ -97,15 +97,6 @@ impl<'c> LlmPolicy<'c> {
         Ok(SizeJudgement { object: object.name.clone(), relation: Relation::ALL[best], scores: Some(scores) })
     }
 
-    fn score(&mut self, prompt: &Prompt, choices: &[String]) -> Result<Vec<f64>, PolicyError> {
-        let s = self.backend()?.score_choices(prompt, choices).map_err(|e| PolicyError::Backend(e.to_string()))?;
-        LlmStats::bump(&self.stats.scorings);
-        if s.len() != choices.len() {
-            return Err(PolicyError::Backend(format!("{} scores for {} choices", s.len(), choices.len())));
-        }
-        Ok(s)
-    }
-
     /// The catalog object the question asks about (see the module comment for the order).
     fn structured_target(&mut self, view: &EpisodeView) -> Result<&'c ObjectSpec, PolicyError> {
         let catalog = self.catalog;
@@ -138,7 +129,7 @@ impl<'c> LlmPolicy<'c> {
         if view.seen(&target.name) || view.moves_left == 0 {
             let out = answer_from_sightings(view, target);
             chain.push(out.reasoning);
-            return Ok(PolicyOutput { decision: out.decision, reasoning: chain.join(" ") });
+            return Ok(PolicyOutput { calls: Vec::new(), decision: out.decision, reasoning: chain.join(" ") });
         }
         chain.push(format!("I have not seen {}.", target.phrase));
         // Table 5.2 reads the first view: what could hide the target from where we started.
@@ -180,17 +171,17 @@ impl<'c> LlmPolicy<'c> {
         let Some((occluder, _)) = occluder else {
             let what = if first.is_empty() { "nothing" } else { "nothing larger than it" };
             chain.push(format!("I see {what} that could hide {}, so the answer is no.", target.phrase));
-            return Ok(PolicyOutput { decision: Decision::Answer(false), reasoning: chain.join(" ") });
+            return Ok(PolicyOutput { calls: Vec::new(), decision: Decision::Answer(false), reasoning: chain.join(" ") });
         };
         let occ = catalog.by_name(&occluder.label).expect("known");
         let current = view.current().detections.len();
         if self.config.max_objects.is_some_and(|m| current >= m) {
             chain.push(format!("I see {current} objects, as many as the table holds, so the answer is no."));
-            return Ok(PolicyOutput { decision: Decision::Answer(false), reasoning: chain.join(" ") });
+            return Ok(PolicyOutput { calls: Vec::new(), decision: Decision::Answer(false), reasoning: chain.join(" ") });
         }
         if view.moves >= self.config.reveal_moves {
             chain.push(format!("I have looked behind {} and {} is not there, so the answer is no.", occ.phrase, target.phrase));
-            return Ok(PolicyOutput { decision: Decision::Answer(false), reasoning: chain.join(" ") });
+            return Ok(PolicyOutput { calls: Vec::new(), decision: Decision::Answer(false), reasoning: chain.join(" ") });
         }
         let side = view
             .observations
@@ -198,7 +189,7 @@ impl<'c> LlmPolicy<'c> {
             .find_map(|w| (w[0].pose != w[1].pose).then(|| if w[1].pose == w[0].pose.after(Direction::Left) { Direction::Left } else { Direction::Right }))
             .unwrap_or_else(|| crate::policy::Ideal::side_for(occluder));
         chain.push(format!("{} could hide {}, so I {} to look behind it.", capitalise(&occ.phrase), target.phrase, side.action_name()));
-        Ok(PolicyOutput { decision: Decision::Rotate(side), reasoning: chain.join(" ") })
+        Ok(PolicyOutput { calls: Vec::new(), decision: Decision::Rotate(side), reasoning: chain.join(" ") })
     }
 }
 

@@ -65,6 +65,8 @@ pub enum DriveError {
     Lidar(#[from] LidarError),
     #[error("drive config: {0}")]
     Config(String),
+    #[error("perception: {0}")]
+    Perception(String),
 }
 
 /// One tick of a recorded trajectory.

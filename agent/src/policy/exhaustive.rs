@@ -24,7 +24,7 @@ impl Policy for Exhaustive<'_> {
         if view.moves_left == 0 {
             return Ok(answer_from_sightings(view, target));
         }
-        Ok(PolicyOutput {
+        Ok(PolicyOutput { calls: Vec::new(),
             decision: Decision::Rotate(Direction::Left),
             reasoning: format!("I look from every side before answering: move {} of 6.", view.moves + 1),
         })

@@ -57,6 +57,10 @@ impl Policy for Ideal<'_> {
         "ideal"
     }
 
+    fn config(&self) -> serde_json::Value {
+        serde_json::json!({ "max_objects": self.max_objects, "reveal_moves": self.reveal_moves })
+    }
+
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
         let target = target_of(self.catalog, view)?;
         if view.seen(&target.name) || view.moves_left == 0 {
@@ -71,7 +75,7 @@ impl Policy for Ideal<'_> {
             .max_by_key(|d| self.catalog.by_name(&d.label).map(|o| o.category));
         let Some(occluder) = largest.filter(|d| self.catalog.by_name(&d.label).is_some_and(|o| o.category > target.category)) else {
             let what = if first.detections.is_empty() { "nothing".to_string() } else { "nothing larger than it".to_string() };
-            return Ok(PolicyOutput {
+            return Ok(PolicyOutput { calls: Vec::new(),
                 decision: Decision::Answer(false),
                 reasoning: format!("I see {what} that could hide {}, so the answer is no.", target.phrase),
             });
@@ -79,7 +83,7 @@ impl Policy for Ideal<'_> {
         let occ = self.catalog.by_name(&occluder.label).expect("filtered to known labels");
         let current = view.current().detections.len();
         if self.max_objects.is_some_and(|m| current >= m) {
-            return Ok(PolicyOutput {
+            return Ok(PolicyOutput { calls: Vec::new(),
                 decision: Decision::Answer(false),
                 reasoning: format!(
                     "I see {current} objects, as many as the table holds, and none is {}: the answer is no.",
@@ -88,7 +92,7 @@ impl Policy for Ideal<'_> {
             });
         }
         if view.moves >= self.reveal_moves {
-            return Ok(PolicyOutput {
+            return Ok(PolicyOutput { calls: Vec::new(),
                 decision: Decision::Answer(false),
                 reasoning: format!("I have looked behind {} and {} is not there: the answer is no.", occ.phrase, target.phrase),
             });
@@ -99,7 +103,7 @@ impl Policy for Ideal<'_> {
             .windows(2)
             .find_map(|w| (w[0].pose != w[1].pose).then(|| if w[1].pose == w[0].pose.after(Direction::Left) { Direction::Left } else { Direction::Right }))
             .unwrap_or_else(|| Self::side_for(occluder));
-        Ok(PolicyOutput {
+        Ok(PolicyOutput { calls: Vec::new(),
             decision: Decision::Rotate(side),
             reasoning: format!(
                 "I see {}. {} is smaller than {} and could be hidden behind it, so I {} to look behind it.",

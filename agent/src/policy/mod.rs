@@ -16,12 +16,12 @@ pub use random::RandomPolicy;
 
 use roep_sim::world::Direction;
 use roep_sim::{Catalog, ObjectSpec};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::robot::Observation;
 
 /// The user's question.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Question {
     pub text: String,
 }
@@ -38,6 +38,28 @@ impl Question {
     pub fn target<'c>(&self, catalog: &'c Catalog) -> Option<&'c ObjectSpec> {
         catalog.find_in_text(&self.text)
     }
+
+    /// The object of a question the robot can answer: whether an object is on the table.
+    /// Anything else (colours, counts, places, an object it does not know) gets the reason,
+    /// so a user is told what it can do instead of hearing a guess.
+    pub fn answerable<'c>(&self, catalog: &'c Catalog) -> Result<&'c ObjectSpec, Unanswerable> {
+        let t = format!(" {} ", self.text.to_lowercase().replace(|c: char| !c.is_alphanumeric() && c != '\'', " "));
+        const OTHER: [&str; 9] = [" what ", " which ", " how ", " where ", " why ", " who ", " when ", " colour ", " color "];
+        const EXISTS: [&str; 8] = [" is there ", " are there ", " is a ", " is an ", " see ", " find ", " any ", " have "];
+        if OTHER.iter().any(|w| t.contains(w)) || !EXISTS.iter().any(|w| t.contains(w)) {
+            return Err(Unanswerable::NotExistence);
+        }
+        self.target(catalog).ok_or_else(|| Unanswerable::UnknownObject(catalog.objects().iter().map(|o| o.noun().to_string()).collect()))
+    }
+}
+
+/// Why a question is not one the robot answers.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Unanswerable {
+    #[error("I can only answer whether an object is on the table, for example \"Is there a mug on the table?\". I cannot tell colours, counts or places.")]
+    NotExistence,
+    #[error("I do not know that object. I can look for: {}.", .0.join(", "))]
+    UnknownObject(Vec<String>),
 }
 
 /// What a policy may look at when it decides.
@@ -64,7 +86,7 @@ impl EpisodeView<'_> {
 
 /// A decision: circle the table, or stop and answer. An answer is part of stopping, so a
 /// stop without an answer cannot be expressed.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Decision {
     Rotate(Direction),
@@ -81,10 +103,19 @@ impl Decision {
 }
 
 /// A decision with the reasoning behind it, for traces and text-to-speech.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PolicyOutput {
     pub decision: Decision,
     pub reasoning: String,
+    /// Every model call behind this decision, prompt and output, for traces and replay.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub calls: Vec<crate::llm::ModelCall>,
+}
+
+impl PolicyOutput {
+    pub fn new(decision: Decision, reasoning: impl Into<String>) -> Self {
+        PolicyOutput { decision, reasoning: reasoning.into(), calls: Vec::new() }
+    }
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -99,6 +130,10 @@ pub enum PolicyError {
 /// are reproducible per episode.
 pub trait Policy {
     fn name(&self) -> &str;
+    /// The settings that, with the name, rebuild this policy (for traces and `roep replay`).
+    fn config(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
     fn reset(&mut self, _seed: u64) {}
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError>;
 }
@@ -111,7 +146,7 @@ pub(crate) fn answer_from_sightings(view: &EpisodeView, target: &ObjectSpec) -> 
     } else {
         format!("I have not seen {}, so the answer is no.", target.phrase)
     };
-    PolicyOutput { decision: Decision::Answer(seen), reasoning }
+    PolicyOutput { calls: Vec::new(), decision: Decision::Answer(seen), reasoning }
 }
 
 pub(crate) fn target_of<'c>(catalog: &'c Catalog, view: &EpisodeView) -> Result<&'c ObjectSpec, PolicyError> {
@@ -130,4 +165,19 @@ pub fn baseline<'c>(name: &str, catalog: &'c Catalog, max_objects: Option<usize>
         "ideal" => Box::new(Ideal::new(catalog, max_objects)),
         _ => return None,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_existence_questions_about_known_objects_are_answerable() {
+        let c = Catalog::embedded();
+        assert_eq!(Question::new("Is there an eraser on the table?").answerable(c).unwrap().name, "eraser");
+        assert_eq!(Question::new("do you see a laptop computer").answerable(c).unwrap().name, "laptop");
+        assert_eq!(Question::new("What colour is the mug?").answerable(c).unwrap_err(), Unanswerable::NotExistence);
+        assert_eq!(Question::new("How many mugs are there?").answerable(c).unwrap_err(), Unanswerable::NotExistence);
+        assert!(matches!(Question::new("Is there a giraffe on the table?").answerable(c), Err(Unanswerable::UnknownObject(_))));
+    }
 }

@@ -33,6 +33,6 @@ impl Policy for RandomPolicy<'_> {
             return Ok(answer_from_sightings(view, target));
         }
         let d = if pick == 0 { Direction::Left } else { Direction::Right };
-        Ok(PolicyOutput { decision: Decision::Rotate(d), reasoning: format!("I pick {} at random.", d.action_name()) })
+        Ok(PolicyOutput { calls: Vec::new(), decision: Decision::Rotate(d), reasoning: format!("I pick {} at random.", d.action_name()) })
     }
 }

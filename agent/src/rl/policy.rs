@@ -76,6 +76,6 @@ impl Policy for RlPolicy<'_> {
             ROTATE_RIGHT => Decision::Rotate(Direction::Right),
             _ => Decision::Answer(p_yes > 0.5),
         };
-        Ok(PolicyOutput { decision, reasoning })
+        Ok(PolicyOutput { calls: Vec::new(), decision, reasoning })
     }
 }

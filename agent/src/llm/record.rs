@@ -1,0 +1,143 @@
+//! Every model call a policy makes, kept in the trace with its prompt and output, and a
+//! backend that answers from such a record so an episode can be re-run without the model.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use roep_llm::{BackendId, Completion, CompletionRequest, FinishReason, LlmBackend, LlmError, Prompt};
+use serde::{Deserialize, Serialize};
+
+/// One call to the model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum ModelCall {
+    Complete {
+        request: CompletionRequest,
+        text: String,
+        prompt_tokens: usize,
+        completion_tokens: usize,
+        finish: FinishReason,
+        ms: f64,
+        cached: bool,
+    },
+    Score {
+        prompt: Prompt,
+        choices: Vec<String>,
+        scores: Vec<f64>,
+        ms: f64,
+    },
+}
+
+impl ModelCall {
+    pub fn ms(&self) -> f64 {
+        match self {
+            ModelCall::Complete { ms, .. } | ModelCall::Score { ms, .. } => *ms,
+        }
+    }
+}
+
+/// Answers from recorded calls, in order, and refuses any call that differs from the record:
+/// a changed prompt template or a different decision path shows up as an error, not as a
+/// silently different episode.
+pub struct ReplayBackend {
+    id: BackendId,
+    calls: VecDeque<ModelCall>,
+    served: usize,
+}
+
+impl ReplayBackend {
+    pub fn new(model: impl Into<String>, calls: impl IntoIterator<Item = ModelCall>) -> Self {
+        ReplayBackend { id: BackendId { kind: "replay".into(), model: model.into() }, calls: calls.into_iter().collect(), served: 0 }
+    }
+
+    /// Recorded calls not asked for (a replay that used all of them has 0).
+    pub fn left(&self) -> usize {
+        self.calls.len()
+    }
+
+    fn next(&mut self, what: &str) -> Result<ModelCall, LlmError> {
+        self.served += 1;
+        self.calls.pop_front().ok_or_else(|| {
+            LlmError::InvalidRequest(format!("replay: call {} ({what}) is not in the trace: the policy asked the model more often than recorded", self.served))
+        })
+    }
+}
+
+/// Where two texts first differ, with a little context, for divergence messages.
+pub fn first_difference(a: &str, b: &str) -> String {
+    let at = a.chars().zip(b.chars()).take_while(|(x, y)| x == y).count();
+    let around = |s: &str| s.chars().skip(at.saturating_sub(20)).take(50).collect::<String>();
+    format!("at character {at}: recorded \"{}\" vs now \"{}\"", around(a), around(b))
+}
+
+impl LlmBackend for ReplayBackend {
+    fn id(&self) -> BackendId {
+        self.id.clone()
+    }
+
+    fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, LlmError> {
+        let n = self.served + 1;
+        match self.next("completion")? {
+            ModelCall::Complete { request, text, prompt_tokens, completion_tokens, finish, .. } => {
+                if &request != req {
+                    let (a, b) = (serde_json::to_string(&request).unwrap_or_default(), serde_json::to_string(req).unwrap_or_default());
+                    return Err(LlmError::InvalidRequest(format!("replay: call {n} differs from the trace {}", first_difference(&a, &b))));
+                }
+                on_token(&text);
+                Ok(Completion { text, prompt_tokens, completion_tokens, finish, elapsed: Duration::ZERO, cached: true })
+            }
+            ModelCall::Score { .. } => Err(LlmError::InvalidRequest(format!("replay: call {n} was a scoring in the trace, now a completion"))),
+        }
+    }
+
+    fn score_choices(&mut self, prompt: &Prompt, choices: &[String]) -> Result<Vec<f64>, LlmError> {
+        let n = self.served + 1;
+        match self.next("scoring")? {
+            ModelCall::Score { prompt: p, choices: c, scores, .. } => {
+                if &p != prompt || c != choices {
+                    let (a, b) = (serde_json::to_string(&(&p, &c)).unwrap_or_default(), serde_json::to_string(&(prompt, choices)).unwrap_or_default());
+                    return Err(LlmError::InvalidRequest(format!("replay: call {n} differs from the trace {}", first_difference(&a, &b))));
+                }
+                Ok(scores)
+            }
+            ModelCall::Complete { .. } => Err(LlmError::InvalidRequest(format!("replay: call {n} was a completion in the trace, now a scoring"))),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use roep_llm::Message;
+
+    fn call(text: &str) -> ModelCall {
+        ModelCall::Complete {
+            request: CompletionRequest::new(Prompt::Chat(vec![Message::user("hi")])),
+            text: text.into(),
+            prompt_tokens: 3,
+            completion_tokens: 2,
+            finish: FinishReason::Stop,
+            ms: 1.0,
+            cached: false,
+        }
+    }
+
+    #[test]
+    fn replays_in_order_and_refuses_a_different_prompt() {
+        let mut b = ReplayBackend::new("m", [call("one"), call("two")]);
+        let req = CompletionRequest::new(Prompt::Chat(vec![Message::user("hi")]));
+        assert_eq!(b.complete(&req, &mut |_| {}).unwrap().text, "one");
+        let other = CompletionRequest::new(Prompt::Chat(vec![Message::user("ho")]));
+        let e = b.complete(&other, &mut |_| {}).unwrap_err().to_string();
+        assert!(e.contains("call 2 differs"), "{e}");
+        let e = b.complete(&req, &mut |_| {}).unwrap_err().to_string();
+        assert!(e.contains("not in the trace"), "{e}");
+    }
+
+    #[test]
+    fn a_call_round_trips_through_json() {
+        let c = call("Action: rotate_left");
+        let back: ModelCall = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+    }
+}

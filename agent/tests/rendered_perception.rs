@@ -1,0 +1,45 @@
+//! The simulated robot perceiving through rendered instance masks instead of ray casts.
+
+use roep_agent::perception::Sensing;
+use roep_agent::robot::Robot;
+use roep_agent::SimRobot;
+use roep_render::{RenderOptions, RendererPool};
+use roep_sim::world::Direction;
+use roep_sim::{Catalog, Scenario};
+use roep_vision::GroundTruthDetector;
+
+fn labels(robot: &mut SimRobot) -> Vec<String> {
+    robot.observe().unwrap().detections.into_iter().map(|d| d.label).collect()
+}
+
+#[test]
+fn the_eraser_behind_the_laptop_appears_after_one_move_in_the_masks() {
+    std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    let c = Catalog::embedded();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/table_a1_2.toml");
+    let s = Scenario::load(&path, c).unwrap();
+    let pool = RendererPool::new(c, RenderOptions::default()).unwrap();
+    let mut robot = SimRobot::with_sensing(c, s.scene.clone(), Sensing::rendered(GroundTruthDetector::default(), &pool)).unwrap();
+    let dir = std::env::temp_dir().join(format!("roep-rendered-{}", std::process::id()));
+    robot.keep_views(dir.clone(), "v".into()).unwrap();
+    let start = labels(&mut robot);
+    assert!(start.contains(&"laptop".to_string()) && !start.contains(&"eraser".to_string()), "{start:?}");
+    robot.execute(Direction::Right).unwrap();
+    let after = labels(&mut robot);
+    assert!(after.contains(&"eraser".to_string()), "{after:?}");
+    assert!(dir.join("v00.png").is_file() && dir.join("v01.png").is_file());
+    // The renderer went back to the pool with the robot.
+    drop(robot);
+    let again = SimRobot::with_sensing(c, s.scene, Sensing::rendered(GroundTruthDetector::default(), &pool));
+    assert!(again.is_ok());
+}
+
+#[test]
+fn ray_casts_keep_no_views() {
+    let c = Catalog::embedded();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/table_a1_1.toml");
+    let s = Scenario::load(&path, c).unwrap();
+    let mut robot = SimRobot::new(c, s.scene, roep_vision::RayCastPerception::default());
+    let e = robot.keep_views(std::env::temp_dir(), "x".into()).unwrap_err().to_string();
+    assert!(e.contains("only be kept when rendering"), "{e}");
+}

@@ -1,0 +1,103 @@
+//! `roep ask`: one question, one episode, for people and scripts.
+
+
+use anyhow::Context;
+use roep_agent::policy::Question;
+use roep_render::{RenderOptions, RendererPool};
+use serde::Serialize;
+
+use super::narrate::{actions, SessionArgs};
+use super::scene_pick::ScenePick;
+
+/// Ask one question about a scene and get the answer.
+///
+/// The robot renders its view, detects objects (ground truth from the rendered masks), lets
+/// the policy reason and move, and answers yes or no. Views are saved as PNGs.
+///
+/// Examples:
+///   roep ask "Is there an eraser on the table?" --scenario scenarios/table_a1_2.toml
+///   roep ask --scenario scenarios/table_a1_1.toml --chain paper
+///   roep ask "Is there a mug on the table?" --seed 3 --level L3 --json
+///   roep ask "Is there a mug?" --policy ideal --views /tmp/views
+#[derive(clap::Args, Debug)]
+#[command(verbatim_doc_comment)]
+pub struct Args {
+    /// The question (default: the scenario's or the generated sample's question).
+    pub question: Option<String>,
+    #[command(flatten)]
+    pub scene: ScenePick,
+    #[command(flatten)]
+    pub session: SessionArgs,
+    /// Print one JSON object: answer, moves, actions, reasoning, views.
+    #[arg(long)]
+    pub json: bool,
+    /// Episode seed.
+    #[arg(long, default_value_t = 0)]
+    pub episode_seed: u64,
+}
+
+#[derive(Serialize)]
+struct AskJson {
+    question: String,
+    answer: &'static str,
+    moves: usize,
+    actions: Vec<&'static str>,
+    reasoning: String,
+    views: Vec<String>,
+    policy: String,
+    /// The scenario's or generator's truth, when known.
+    truth: &'static str,
+    correct: bool,
+}
+
+fn yes_no(b: bool) -> &'static str {
+    if b {
+        "yes"
+    } else {
+        "no"
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let catalog = roep_sim::Catalog::embedded();
+    let picked = args.scene.pick(catalog)?;
+    let question = Question::new(args.question.clone().unwrap_or_else(|| picked.question.clone()));
+    if let Err(why) = question.answerable(catalog) {
+        if args.json {
+            println!("{}", serde_json::json!({ "question": question.text, "answer": null, "error": why.to_string() }));
+        } else {
+            println!("{why}");
+        }
+        return Ok(());
+    }
+    let pool = RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer")?;
+    let runner = args.session.runner(catalog, &pool, !args.json)?;
+    if !args.json {
+        println!("Scene: {}\nQuestion: {}", picked.title, question.text);
+    }
+    let trace = runner.run(&picked.scene, &question, "ask-", args.episode_seed)?;
+    // A question the file did not ask has no known truth.
+    let truth_known = args.question.is_none() || question.target(catalog).map(|t| t.id) == roep_agent::Question::new(picked.question.clone()).target(catalog).map(|t| t.id);
+    if args.json {
+        let j = AskJson {
+            question: question.text.clone(),
+            answer: yes_no(trace.answer),
+            moves: trace.moves,
+            actions: actions(&trace),
+            reasoning: trace.steps.iter().map(|s| s.output.reasoning.as_str()).collect::<Vec<_>>().join("\n"),
+            views: trace.steps.iter().filter_map(|s| s.observation.image_path.clone()).collect(),
+            policy: trace.policy.clone(),
+            truth: if truth_known { yes_no(picked.truth) } else { "unknown" },
+            correct: truth_known && trace.answer == picked.truth,
+        };
+        println!("{}", serde_json::to_string_pretty(&j)?);
+    } else {
+        print!("Answer: {} after {} move(s)", yes_no(trace.answer), trace.moves);
+        if truth_known {
+            println!(" ({}; the truth is {})", if trace.answer == picked.truth { "correct" } else { "wrong" }, yes_no(picked.truth));
+        } else {
+            println!();
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,110 @@
+//! `roep chat`: ask questions about a scene in plain language and watch the robot look.
+
+use std::io::{BufRead, Write};
+
+use anyhow::Context;
+use roep_agent::policy::Question;
+use roep_render::{RenderOptions, RendererPool};
+use roep_sim::Level;
+
+use super::narrate::{preview, SessionArgs};
+use super::scene_pick::{generated, ScenePick};
+
+/// Chat with the robot: ask whether something is on the table; it reasons, looks around and
+/// answers. Each view is saved as a PNG and previewed in the terminal.
+///
+/// Commands:
+///   /new [SEED]   a new generated scene (level L4), from SEED or the next seed
+///   /scene        the objects really on the table (the truth; for you, not the robot)
+///   /view         the robot's current view from the start pose
+///   /help         this list
+///   /quit         leave (also Ctrl-D)
+///
+/// Examples:
+///   roep chat
+///   roep chat --scenario scenarios/table_a1_2.toml --chain paper --speak
+///   roep chat --backend http --base-url http://127.0.0.1:8080
+#[derive(clap::Args, Debug)]
+#[command(verbatim_doc_comment)]
+pub struct Args {
+    #[command(flatten)]
+    pub scene: ScenePick,
+    #[command(flatten)]
+    pub session: SessionArgs,
+}
+
+const HELP: &str = "Ask: \"Is there a mug on the table?\"\n/new [SEED]  new scene   /scene  what is on the table   /view  the start view   /help   /quit";
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let catalog = roep_sim::Catalog::embedded();
+    let mut picked = args.scene.pick(catalog)?;
+    let mut seed = args.scene.seed;
+    let pool = RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer")?;
+    let runner = args.session.runner(catalog, &pool, true)?;
+    if args.session.policy == "llm" && args.session.llm.needs_model() {
+        args.session.llm.backend()?;
+    }
+    println!("roep chat: {} ({}). {HELP}", picked.title, args.session.policy);
+    let stdin = std::io::stdin();
+    let mut asked = 0u64;
+    loop {
+        print!("\nyou> ");
+        std::io::stdout().flush().ok();
+        let mut line = String::new();
+        if stdin.lock().read_line(&mut line)? == 0 {
+            println!();
+            return Ok(());
+        }
+        let line = line.trim();
+        if line.is_empty() {
+            continue;
+        }
+        let mut words = line.split_whitespace();
+        match words.next().unwrap_or("") {
+            "/quit" | "/exit" => return Ok(()),
+            "/help" => println!("{HELP}"),
+            "/new" => {
+                seed = match words.next() {
+                    Some(s) => match super::common::parse_seed(s) {
+                        Ok(v) => v,
+                        Err(e) => {
+                            println!("/new {s}: {e}");
+                            continue;
+                        }
+                    },
+                    None => seed.wrapping_add(1),
+                };
+                picked = generated(catalog, seed, Level::L4, 0)?;
+                println!("New scene: {}", picked.title);
+            }
+            "/scene" => {
+                let names: Vec<String> = picked.scene.objects.iter().map(|o| catalog.get(o.id).phrase.clone()).collect();
+                println!("On the table (the robot does not get this): {}", names.join(", "));
+            }
+            "/view" => {
+                let trace_dir = args.session.views.join("chat-start.png");
+                let mut r = pool.take()?;
+                let prepared = r.prepare(&picked.scene)?;
+                let cam = roep_sim::world::Camera::of_pose(roep_sim::world::PoseIndex::START, roep_sim::world::CameraModel::default());
+                let f = r.render(&prepared, &cam)?;
+                std::fs::create_dir_all(&args.session.views).ok();
+                roep_render::image::write_rgb(&trace_dir, f.width, f.height, &f.rgb)?;
+                println!("Start view: {}", trace_dir.display());
+                preview(&trace_dir);
+            }
+            w if w.starts_with('/') => println!("unknown command {w}. {HELP}"),
+            _ => {
+                let question = Question::new(line);
+                if let Err(why) = question.answerable(catalog) {
+                    println!("robot> {why}");
+                    continue;
+                }
+                asked += 1;
+                match runner.run(&picked.scene, &question, &format!("chat-{asked:03}-"), asked) {
+                    Ok(t) => println!("robot> {} (after {} move(s))", if t.answer { "Yes." } else { "No." }, t.moves),
+                    Err(e) => println!("robot> something went wrong: {e:#}"),
+                }
+            }
+        }
+    }
+}

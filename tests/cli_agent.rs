@@ -1,0 +1,165 @@
+//! End-to-end: `roep ask`, `roep replay`, `roep prompt show` and `roep eval` with the LLM
+//! policy and rendered perception, through the real binary, renderer and embedded model.
+
+use std::path::PathBuf;
+use std::process::Command;
+
+fn roep(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_roep"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .output()
+        .expect("roep runs")
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("roep-agent-test-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn ok(out: &std::process::Output) -> String {
+    assert!(out.status.success(), "stdout:\n{}\nstderr:\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[test]
+fn ask_finds_the_hidden_eraser_through_rendered_views() {
+    let views = tmp("views-ask");
+    let out = roep(&[
+        "ask", "--scenario", "scenarios/table_a1_2.toml", "--chain", "structured", "--sizes", "catalog", "--json",
+        "--views", views.to_str().unwrap(),
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&ok(&out)).unwrap();
+    assert_eq!(v["answer"], "yes");
+    assert_eq!(v["correct"], true);
+    let actions: Vec<&str> = v["actions"].as_array().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
+    assert!(actions[0].starts_with("rotate_"), "{actions:?}");
+    assert_eq!(*actions.last().unwrap(), "stop_and_predict");
+    assert_eq!(v["moves"].as_u64().unwrap() as usize, actions.len() - 1);
+    assert!(v["reasoning"].as_str().unwrap().contains("eraser"));
+    // One rendered PNG per view.
+    let files = v["views"].as_array().unwrap();
+    assert_eq!(files.len(), actions.len());
+    for f in files {
+        let bytes = std::fs::read(f.as_str().unwrap()).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+    }
+}
+
+#[test]
+fn ask_states_what_it_can_answer_instead_of_guessing() {
+    let out = roep(&["ask", "What colour is the mug?", "--scenario", "scenarios/table_a1_1.toml", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(&ok(&out)).unwrap();
+    assert!(v["answer"].is_null());
+    assert!(v["error"].as_str().unwrap().contains("whether an object is on the table"));
+    let out = roep(&["ask", "Is there a giraffe on the table?", "--scenario", "scenarios/table_a1_1.toml"]);
+    assert!(ok(&out).contains("I do not know that object"));
+}
+
+#[test]
+fn model_traces_replay_to_the_same_actions_and_a_changed_record_is_caught() {
+    let traces = tmp("llm-traces.jsonl");
+    let cache = tmp("llm-cache");
+    // The real embedded model asks the size questions (scored choices).
+    let out = roep(&[
+        "eval", "--policy", "llm", "--chain", "structured", "--sizes", "ask", "--level", "none", "--scenarios", "scenarios",
+        "--traces", traces.to_str().unwrap(), "--cache", cache.to_str().unwrap(), "--quiet",
+    ]);
+    let text = ok(&out);
+    assert!(text.contains("LLM calls, policy llm-structured-ask"), "{text}");
+    let lines: Vec<String> = std::fs::read_to_string(&traces).unwrap().lines().map(String::from).collect();
+    assert_eq!(lines.len(), 3);
+    let replay = ok(&roep(&["replay", traces.to_str().unwrap()]));
+    assert!(replay.contains("3 episodes replayed"), "{replay}");
+    assert!(replay.contains("3 the same, 0 different"), "{replay}");
+
+    // Change one recorded scoring's choices: the replay must refuse it, naming the call.
+    let mut tampered = Vec::new();
+    let mut changed = false;
+    for l in &lines {
+        let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+        if !changed {
+            for step in v["trace"]["steps"].as_array_mut().unwrap() {
+                // `get_mut`, not indexing: indexing a missing key would insert a null.
+                let calls = step.get_mut("output").and_then(|o| o.get_mut("calls")).and_then(|c| c.as_array_mut());
+                if let Some(call) = calls.and_then(|c| c.first_mut()) {
+                    if call["kind"] == "score" {
+                        call["choices"][0] = serde_json::json!("Bigger");
+                        changed = true;
+                        break;
+                    }
+                }
+            }
+        }
+        tampered.push(serde_json::to_string(&v).unwrap());
+    }
+    assert!(changed, "scenario 2 asks the model about sizes");
+    let bad = tmp("tampered.jsonl");
+    std::fs::write(&bad, tampered.join("\n")).unwrap();
+    let out = roep(&["replay", bad.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("DIFFERS") && text.contains("differs from the trace"), "{text}");
+}
+
+#[test]
+fn eval_with_rendered_masks_and_a_corrupted_detector() {
+    let clean = roep(&["eval", "--policy", "ideal", "--perception", "mask", "--level", "L3", "--episodes", "30", "--quiet", "--json", tmp("mask.json").to_str().unwrap()]);
+    let text = ok(&clean);
+    assert!(text.contains("rendered-mask perception"), "{text}");
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(tmp("mask.json")).unwrap()).unwrap();
+    let acc = v["levels"][0]["accuracy"].as_f64().unwrap();
+    assert!(acc >= 0.9, "ideal on rendered masks: {acc}");
+
+    // Missing every object: the robot never sees the target and always answers no.
+    let blind = roep(&["eval", "--policy", "passive", "--miss-rate", "1", "--level", "L1", "--episodes", "200", "--quiet", "--json", tmp("blind.json").to_str().unwrap()]);
+    ok(&blind);
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(tmp("blind.json")).unwrap()).unwrap();
+    let acc = v["levels"][0]["accuracy"].as_f64().unwrap();
+    assert!((0.3..0.7).contains(&acc), "a blind robot is right only on the no-questions: {acc}");
+    let bad = roep(&["eval", "--policy", "ideal", "--miss-rate", "1.5", "--level", "L1", "--episodes", "1"]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("miss rate 1.5 is not a probability"));
+}
+
+#[test]
+fn prompt_show_prints_the_assembled_initial_prompt() {
+    let out = ok(&roep(&["prompt", "show", "--scenario", "scenarios/table_a1_2.toml"]));
+    assert!(out.contains("=== system ==="), "{out}");
+    assert!(out.contains("rotate_left") && out.contains("stop_and_predict"));
+    assert!(out.contains("Question: Is there an eraser on the table?"));
+    assert!(out.contains("Observation: I see a pencil, a laptop and a mug."), "{out}");
+}
+
+#[test]
+fn chat_answers_questions_and_its_commands() {
+    use std::io::Write;
+    let views = tmp("views-chat");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_roep"))
+        .args(["chat", "--scenario", "scenarios/table_a1_2.toml", "--sizes", "catalog", "--no-preview", "--views", views.to_str().unwrap()])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(b"/help\n/scene\nWhat colour is the laptop?\nIs there an eraser on the table?\n/bogus\n/view\n/new 5\n/quit\n")
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    let text = ok(&out);
+    assert!(text.contains("/new [SEED]"), "{text}");
+    assert!(text.contains("On the table (the robot does not get this): a laptop, an eraser"), "{text}");
+    assert!(text.contains("robot> I can only answer whether an object is on the table"), "{text}");
+    assert!(text.contains("Action: rotate_"), "{text}");
+    assert!(text.contains("robot> Yes. (after 1 move(s))"), "{text}");
+    assert!(text.contains("unknown command /bogus"), "{text}");
+    assert!(text.contains("Start view:") && views.join("chat-start.png").is_file(), "{text}");
+    assert!(text.contains("New scene: L4-overall seed 5 index 0"), "{text}");
+}
