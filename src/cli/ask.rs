@@ -75,7 +75,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.json {
         println!("Scene: {}\nQuestion: {}", picked.title, question.text);
     }
-    let trace = runner.run(&picked.scene, &question, "ask-", args.episode_seed)?;
+    // Views are named after the scenario file, so one directory can hold several runs.
+    let prefix = match &args.scene.scenario {
+        Some(p) => format!("{}-", p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()),
+        None => format!("{}-s{}-i{}-", args.scene.level, args.scene.seed, args.scene.index),
+    };
+    let trace = runner.run(&picked.scene, &question, &prefix, args.episode_seed)?;
     // A question the file did not ask has no known truth.
     let truth_known = args.question.is_none() || question.target(catalog).map(|t| t.id) == roep_agent::Question::new(picked.question.clone()).target(catalog).map(|t| t.id);
     if args.json {

@@ -164,6 +164,10 @@ impl Policy for Told<'_, '_> {
         if self.show.live {
             if self.streams {
                 println!();
+                // The streamed text is the model's; a fallback decision is the runner's own.
+                if out.reasoning.starts_with("Fallback") {
+                    println!("  [{}]", out.reasoning);
+                }
             } else {
                 println!("Thought: {}", out.reasoning);
             }
