@@ -142,10 +142,7 @@ impl LlmArgs {
 
     /// The policy's name in reports.
     pub fn label(&self) -> String {
-        match self.chain {
-            ChainArg::Paper => "llm-paper".into(),
-            ChainArg::Structured => format!("llm-structured-{}", format!("{:?}", self.sizes).to_lowercase()),
-        }
+        self.config(None).policy_name()
     }
 }
 

@@ -72,6 +72,18 @@ impl LlmConfig {
         self.max_objects = m;
         self
     }
+
+    /// The name of a policy with this config in reports and traces, e.g. `llm-structured-hint`.
+    pub fn policy_name(&self) -> String {
+        match self.chain {
+            Chain::Paper => "llm-paper".to_string(),
+            Chain::Structured => format!("llm-structured-{}", match self.sizes {
+                Sizes::Ask => "ask",
+                Sizes::Hint => "hint",
+                Sizes::Catalog => "catalog",
+            }),
+        }
+    }
 }
 
 /// Counters over every episode a policy (and its clones sharing the same [`Arc`]) decided.
@@ -167,14 +179,7 @@ pub struct LlmPolicy<'c> {
 
 impl<'c> LlmPolicy<'c> {
     pub fn new(catalog: &'c Catalog, backend: Option<Box<dyn LlmBackend + 'c>>, config: LlmConfig) -> Self {
-        let name = match config.chain {
-            Chain::Paper => "llm-paper".to_string(),
-            Chain::Structured => format!("llm-structured-{}", match config.sizes {
-                Sizes::Ask => "ask",
-                Sizes::Hint => "hint",
-                Sizes::Catalog => "catalog",
-            }),
-        };
+        let name = config.policy_name();
         LlmPolicy {
             catalog,
             backend,
