@@ -74,6 +74,18 @@ fn main() {
         reps,
     ));
 
+    // The same weights as two graphs: after the first view only the image graph runs.
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let mut split = OwlConfig::split(fixtures.join("owl_tiny_text.onnx"), fixtures.join("owl_tiny_image.onnx"));
+    split.runtime = RuntimeOptions { threads };
+    let mut split = OwlDetector::new(split).expect("the split fixture loads");
+    rows.push((
+        format!("OWL detect, split graphs, text embeddings cached, {threads} threads (fixture)"),
+        median(|| drop(std::hint::black_box(split.detect(&image, &queries).expect("detect"))), 3, reps),
+        reps,
+    ));
+    assert_eq!(split.text_encodings(), Some((3, 1)), "three queries encoded once");
+
     let table = PhraseTable::default()
         .with("mug", "a mug", "mugs", &["cup"])
         .with("laptop", "a laptop", "laptops", &[])

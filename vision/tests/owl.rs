@@ -224,3 +224,96 @@ fn a_missing_model_and_an_empty_query_list_are_errors() {
         Err(VisionError::EmptyQuery { index: 0 })
     ));
 }
+
+fn split(text: &str) -> OwlConfig {
+    let mut c = OwlConfig::split(fixture(text), fixture("owl_tiny_image.onnx"));
+    c.runtime = RuntimeOptions { threads: 2 };
+    c
+}
+
+#[test]
+fn the_split_graphs_give_the_joint_graphs_numbers() {
+    let exp = expected();
+    let mut det = OwlDetector::new(split("owl_tiny_text.onnx")).unwrap();
+    let queries: Vec<Query> = exp.queries.iter().map(Query::new).collect();
+    let raw = det.raw(&test_image(), &queries).unwrap();
+    assert_eq!(raw.num_boxes, 16);
+    for i in 0..16 {
+        for j in 0..2 {
+            let (got, want) = (raw.logits[i * 2 + j], exp.logits[i][j]);
+            assert!((got - want).abs() < 1e-4, "logit [{i},{j}]: {got} vs {want}");
+        }
+        for k in 0..4 {
+            assert!((raw.pred_boxes[i * 4 + k] - exp.pred_boxes[i][k]).abs() < 1e-4, "box [{i},{k}]");
+        }
+    }
+}
+
+#[test]
+fn each_query_is_encoded_once_and_cached_embeddings_change_nothing() {
+    let image = RgbImage::from_fn(256, 256, |x, y| [x as u8, y as u8, (x ^ y) as u8]).unwrap();
+    let mut joint = OwlDetector::new(config("owl_tiny.onnx")).unwrap();
+    assert_eq!(joint.text_encodings(), None);
+    let mut det = OwlDetector::new(split("owl_tiny_text.onnx")).unwrap();
+    assert_eq!(det.text_encodings(), Some((0, 0)));
+    let first: Vec<Query> = ["mug", "bank_card"].map(Query::new).to_vec();
+    let second: Vec<Query> = ["mug", "laptop", "mug"].map(Query::new).to_vec();
+    let a = det.raw(&image, &first).unwrap();
+    assert_eq!(det.text_encodings(), Some((2, 1)));
+    let b = det.raw(&image, &second).unwrap();
+    // Only "laptop" was new; the repeated "mug" is one embedding.
+    assert_eq!(det.text_encodings(), Some((3, 2)));
+    let again = det.raw(&image, &first).unwrap();
+    assert_eq!(det.text_encodings(), Some((3, 2)));
+    assert_eq!(again, a, "cached embeddings give bit-identical outputs");
+    for (q, raw) in [(&first, &a), (&second, &b)] {
+        let j = joint.raw(&image, q).unwrap();
+        assert_eq!(j.num_boxes, raw.num_boxes);
+        for (x, y) in j.logits.iter().zip(&raw.logits) {
+            assert!((x - y).abs() < 1e-4, "{x} vs {y}");
+        }
+    }
+    assert_eq!(det.detect(&image, &second).unwrap(), joint.detect(&image, &second).unwrap());
+}
+
+#[test]
+fn a_text_graph_with_a_fixed_query_count_encodes_in_chunks() {
+    let image = RgbImage::from_fn(64, 48, |x, y| [(3 * x) as u8, (2 * y) as u8, 7]).unwrap();
+    let mut det = OwlDetector::new(split("owl_tiny_text_q2.onnx")).unwrap();
+    let mut joint = OwlDetector::new(config("owl_tiny.onnx")).unwrap();
+    let queries: Vec<Query> = ["mug", "laptop", "eraser", "pencil", "apple"].map(Query::new).to_vec();
+    let raw = det.raw(&image, &queries).unwrap();
+    assert_eq!(det.text_encodings(), Some((5, 3)), "5 queries in chunks of 2");
+    let j = joint.raw(&image, &queries).unwrap();
+    for (x, y) in j.logits.iter().zip(&raw.logits) {
+        assert!((x - y).abs() < 1e-4);
+    }
+}
+
+#[test]
+fn an_export_directory_with_both_graphs_loads_as_split() {
+    let dir = std::env::temp_dir().join(format!("roep-owl-split-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::copy(fixture("owl_tiny_text.onnx"), dir.join("text_model.onnx")).unwrap();
+    std::fs::copy(fixture("owl_tiny_image.onnx"), dir.join("image_model.onnx")).unwrap();
+    let c = OwlConfig::from_dir(&dir);
+    assert_eq!(c.text_model.as_deref(), Some(dir.join("text_model.onnx").as_path()));
+    let det = OwlDetector::new(c).unwrap();
+    assert_eq!(det.text_encodings(), Some((0, 0)));
+    std::fs::remove_file(dir.join("text_model.onnx")).unwrap();
+    assert_eq!(OwlConfig::from_dir(&dir).model, dir.join("model.onnx"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn swapped_split_graphs_are_rejected_naming_the_missing_tensor() {
+    // The joint graph in the text graph's place, and the text graph in the image graph's.
+    let mut c = OwlConfig::split(fixture("owl_tiny.onnx"), fixture("owl_tiny_image.onnx"));
+    c.runtime = RuntimeOptions { threads: 1 };
+    let e = OwlDetector::new(c).err().expect("an error").to_string();
+    assert!(e.contains("text_embeds"), "{e}");
+    let mut c = OwlConfig::split(fixture("owl_tiny_text.onnx"), fixture("owl_tiny_text.onnx"));
+    c.runtime = RuntimeOptions { threads: 1 };
+    let e = OwlDetector::new(c).err().expect("an error").to_string();
+    assert!(e.contains("text_embeds") || e.contains("pixel_values"), "{e}");
+}
