@@ -100,7 +100,8 @@ impl<'c> Eyes<'c> {
                     .map_err(|e| RobotError::Perception(format!("rendering: {e}")))?;
                 if let Some((dir, prefix)) = &self.keep {
                     let path = dir.join(format!("{prefix}{k:02}.png"));
-                    roep_render::image::write_rgb(&path, frame.width, frame.height, &frame.rgb)
+                    let record = roep_render::provenance::ViewRecord::new(self.catalog, scene, camera);
+                    roep_render::image::write_rgb_view(&path, frame.width, frame.height, &frame.rgb, &record)
                         .map_err(|e| RobotError::Perception(format!("saving the view: {e}")))?;
                     image_path = Some(path.display().to_string());
                 }

@@ -12,13 +12,15 @@ use roep_sim::scene::{apart, PlacedObject, Scene};
 use roep_sim::world::{Camera, CameraModel, PoseIndex, PLACEMENT_RADIUS};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc;
 
 use crate::error::RenderError;
-use crate::image::encode_png;
+use crate::image::encode_rgb_view;
+use crate::provenance::ViewRecord;
 use crate::look::{Look, Randomization};
 use crate::perception::views_from;
-use crate::renderer::Renderer;
+use crate::pool::RendererPool;
 
 /// What to write.
 #[derive(Debug, Clone)]
@@ -35,7 +37,9 @@ pub struct DatasetConfig {
     /// At most this many objects per image (at least one).
     pub max_objects: usize,
     pub objects: ObjectSet,
-    /// PNG encoder threads beside the rendering thread.
+    /// Rendering threads, each with its own renderer.
+    pub renderers: usize,
+    /// PNG encoder threads beside the rendering threads.
     pub encoders: usize,
 }
 
@@ -50,6 +54,7 @@ impl Default for DatasetConfig {
             randomize: false,
             max_objects: 4,
             objects: ObjectSet::All,
+            renderers: 2,
             encoders: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(2).clamp(1, 8),
         }
     }
@@ -168,84 +173,95 @@ pub struct Summary {
 
 /// Renders and writes `cfg.n` images to `dir/images/` and their annotations to
 /// `dir/annotations.json`; `progress` is called with the number of images done.
-pub fn write(renderer: &mut Renderer, catalog: &Catalog, cfg: &DatasetConfig, dir: &Path, progress: &(dyn Fn(u64) + Sync)) -> Result<Summary, RenderError> {
+///
+/// `cfg.renderers` threads each render every `cfg.renderers`-th image on a renderer of their
+/// own from `pool` (one software rasteriser's fences and read-backs leave the CPU idle that
+/// another one fills); PNGs are encoded on `cfg.encoders` more threads. The files and the
+/// annotations do not depend on the thread counts.
+pub fn write(pool: &RendererPool, cfg: &DatasetConfig, dir: &Path, progress: &(dyn Fn(u64) + Sync)) -> Result<Summary, RenderError> {
     if cfg.max_objects == 0 {
         return Err(RenderError::BadOption("the dataset needs at least one object per image (max_objects >= 1)".into()));
     }
+    let catalog = pool.catalog();
     let images_dir = dir.join("images");
     std::fs::create_dir_all(&images_dir).map_err(|source| RenderError::Io { path: images_dir.clone(), source })?;
-    let (tx, rx) = mpsc::sync_channel::<(PathBuf, Vec<u8>)>(32);
+    let (tx, rx) = mpsc::sync_channel::<(PathBuf, Vec<u8>, ViewRecord)>(32);
     let rx = std::sync::Mutex::new(rx);
     let (w, h) = (cfg.width, cfg.height);
-    let mut images = Vec::with_capacity(cfg.n as usize);
-    let mut annotations = Vec::new();
-    let result: Result<(), RenderError> = std::thread::scope(|s| {
-        let mut workers = Vec::new();
+    let done = AtomicU64::new(0);
+    let stop = AtomicBool::new(false);
+    let renderers = cfg.renderers.clamp(1, 8) as u64;
+    let result: Result<Vec<(Vec<CocoImage>, Vec<CocoAnnotation>)>, RenderError> = std::thread::scope(|s| {
+        let mut encoders = Vec::new();
         for _ in 0..cfg.encoders.max(1) {
             let rx = &rx;
-            workers.push(s.spawn(move || -> Result<(), RenderError> {
+            encoders.push(s.spawn(move || -> Result<(), RenderError> {
                 loop {
                     let job = rx.lock().map_err(|_| RenderError::BadOption("an encoder thread panicked".into()))?.recv();
-                    let Ok((path, rgb)) = job else { return Ok(()) };
-                    let png = encode_png(w, h, png::ColorType::Rgb, png::BitDepth::Eight, &rgb, true)
+                    let Ok((path, rgb, record)) = job else { return Ok(()) };
+                    let png = encode_rgb_view(w, h, &rgb, &record, true)
                         .map_err(|e| RenderError::Png { path: path.clone(), reason: e.to_string() })?;
                     std::fs::write(&path, png).map_err(|source| RenderError::Io { path, source })?;
                 }
             }));
         }
-        let mut render_all = || -> Result<(), RenderError> {
-            for k in 0..cfg.n {
-                let index = cfg.first + k;
-                let p = plan(catalog, cfg, index);
-                let prepared = renderer.prepare_with(&p.scene, &p.look)?;
-                let (frame, alone) = renderer.render_with_alone(&prepared, &p.camera, true)?;
-                let views = views_from(&frame.mask, &alone, w);
-                let file_name = format!("{index:07}.png");
-                for (i, v) in views.iter().enumerate() {
-                    let Some(b) = v.bbox else { continue };
-                    let o = p.scene.objects[i];
-                    annotations.push(CocoAnnotation {
-                        id: index * 16 + i as u64 + 1,
-                        image_id: index,
-                        category_id: o.id.index() + 1,
-                        bbox: [b[0], b[1], b[2] - b[0], b[3] - b[1]],
-                        area: v.seen,
-                        iscrowd: 0,
-                        visible_fraction: v.fraction,
-                        visible_pixels: v.seen,
-                        unoccluded_pixels: v.unoccluded,
-                        x: o.x,
-                        y: o.y,
-                        yaw: o.yaw,
+        let mut workers = Vec::new();
+        for r in 0..renderers {
+            let (tx, done, stop, images_dir) = (tx.clone(), &done, &stop, &images_dir);
+            workers.push(s.spawn(move || -> Result<(Vec<CocoImage>, Vec<CocoAnnotation>), RenderError> {
+                let mut renderer = pool.take()?;
+                let (mut images, mut annotations) = (Vec::new(), Vec::new());
+                for k in (r..cfg.n).step_by(renderers as usize) {
+                    if stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    let index = cfg.first + k;
+                    let p = plan(catalog, cfg, index);
+                    let rendered = renderer.prepare_with(&p.scene, &p.look).and_then(|prepared| renderer.render_with_alone(&prepared, &p.camera, true));
+                    let (frame, alone) = match rendered {
+                        Ok(f) => f,
+                        Err(e) => {
+                            stop.store(true, Ordering::Relaxed);
+                            return Err(e);
+                        }
+                    };
+                    let file_name = format!("{index:07}.png");
+                    annotate(&p, &frame.mask, &alone, w, &mut annotations);
+                    images.push(CocoImage {
+                        id: index,
+                        file_name: format!("images/{file_name}"),
+                        width: w,
+                        height: h,
+                        seed: cfg.seed,
+                        pose: p.pose.index(),
+                        jittered: p.jittered,
+                        randomized: cfg.randomize,
+                        eye: p.camera.eye,
+                        forward: p.camera.forward,
                     });
+                    let record = ViewRecord::new(catalog, &p.scene, &p.camera);
+                    if tx.send((images_dir.join(&file_name), frame.rgb, record)).is_err() {
+                        break;
+                    }
+                    progress(done.fetch_add(1, Ordering::Relaxed) + 1);
                 }
-                images.push(CocoImage {
-                    id: index,
-                    file_name: format!("images/{file_name}"),
-                    width: w,
-                    height: h,
-                    seed: cfg.seed,
-                    pose: p.pose.index(),
-                    jittered: p.jittered,
-                    randomized: cfg.randomize,
-                    eye: p.camera.eye,
-                    forward: p.camera.forward,
-                });
-                if tx.send((images_dir.join(&file_name), frame.rgb)).is_err() {
-                    break;
-                }
-                progress(k + 1);
-            }
-            Ok(())
-        };
-        let rendered = render_all();
+                Ok((images, annotations))
+            }));
+        }
         drop(tx);
-        for wk in workers {
+        let rendered: Vec<_> = workers.into_iter().map(|wk| wk.join().map_err(|_| RenderError::BadOption("a rendering thread panicked".into()))?).collect();
+        for wk in encoders {
             wk.join().map_err(|_| RenderError::BadOption("a PNG encoder thread panicked".into()))??;
         }
-        rendered
+        rendered.into_iter().collect()
     });
-    result?;
+    let (mut images, mut annotations): (Vec<CocoImage>, Vec<CocoAnnotation>) = (Vec::with_capacity(cfg.n as usize), Vec::new());
+    for (i, a) in result? {
+        images.extend(i);
+        annotations.extend(a);
+    }
+    images.sort_by_key(|i| i.id);
+    annotations.sort_by_key(|a| a.id);
     let categories: Vec<CocoCategory> = catalog
         .objects()
         .iter()
@@ -258,7 +274,7 @@ pub fn write(renderer: &mut Renderer, catalog: &Catalog, cfg: &DatasetConfig, di
             "seed": cfg.seed,
             "first_image": cfg.first,
             "randomized": cfg.randomize,
-            "renderer": renderer.adapter(),
+            "renderer": pool.adapter(),
         },
         "images": images,
         "annotations": annotations,
@@ -268,6 +284,28 @@ pub fn write(renderer: &mut Renderer, catalog: &Catalog, cfg: &DatasetConfig, di
     let text = serde_json::to_string(&doc).map_err(|e| RenderError::BadOption(format!("serialising annotations: {e}")))?;
     std::fs::write(&path, text).map_err(|source| RenderError::Io { path: path.clone(), source })?;
     Ok(Summary { images: cfg.n, annotations: n_ann, annotations_file: path })
+}
+
+/// The annotations of one rendered image: a box and visible fraction per object in view.
+fn annotate(p: &ImagePlan, mask: &[u16], alone: &[u32], width: u32, out: &mut Vec<CocoAnnotation>) {
+    for (i, v) in views_from(mask, alone, width).iter().enumerate() {
+        let Some(b) = v.bbox else { continue };
+        let o = p.scene.objects[i];
+        out.push(CocoAnnotation {
+            id: p.index * 16 + i as u64 + 1,
+            image_id: p.index,
+            category_id: o.id.index() + 1,
+            bbox: [b[0], b[1], b[2] - b[0], b[3] - b[1]],
+            area: v.seen,
+            iscrowd: 0,
+            visible_fraction: v.fraction,
+            visible_pixels: v.seen,
+            unoccluded_pixels: v.unoccluded,
+            x: o.x,
+            y: o.y,
+            yaw: o.yaw,
+        });
+    }
 }
 
 #[cfg(test)]

@@ -4,6 +4,7 @@ use std::fs::File;
 use std::path::Path;
 
 use crate::error::RenderError;
+use crate::provenance::ViewRecord;
 use crate::renderer::Frame;
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RenderError + '_ {
@@ -16,9 +17,30 @@ fn png_err(path: &Path) -> impl FnOnce(png::EncodingError) -> RenderError + '_ {
 
 /// Encodes an image to PNG bytes; `fast` trades size for speed (the dataset writer).
 pub fn encode_png(width: u32, height: u32, color: png::ColorType, depth: png::BitDepth, data: &[u8], fast: bool) -> Result<Vec<u8>, png::EncodingError> {
+    encode_png_with(width, height, color, depth, data, fast, None)
+}
+
+/// An RGB image with its view record (scene and camera) in a `tEXt` chunk.
+pub fn encode_rgb_view(width: u32, height: u32, rgb: &[u8], record: &ViewRecord, fast: bool) -> Result<Vec<u8>, png::EncodingError> {
+    encode_png_with(width, height, png::ColorType::Rgb, png::BitDepth::Eight, rgb, fast, Some(record))
+}
+
+/// [`write_rgb`] with the view record.
+pub fn write_rgb_view(path: &Path, width: u32, height: u32, rgb: &[u8], record: &ViewRecord) -> Result<(), RenderError> {
+    let bytes = encode_rgb_view(width, height, rgb, record, false).map_err(png_err(path))?;
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    }
+    std::fs::write(path, bytes).map_err(io_err(path))
+}
+
+fn encode_png_with(width: u32, height: u32, color: png::ColorType, depth: png::BitDepth, data: &[u8], fast: bool, record: Option<&ViewRecord>) -> Result<Vec<u8>, png::EncodingError> {
     let mut out = Vec::with_capacity(data.len() / 2 + 1024);
     {
         let mut enc = png::Encoder::new(&mut out, width, height);
+        if let Some(r) = record {
+            enc.add_text_chunk(crate::provenance::KEYWORD.to_string(), r.to_json())?;
+        }
         enc.set_color(color);
         enc.set_depth(depth);
         enc.set_compression(if fast { png::Compression::Fastest } else { png::Compression::Balanced });

@@ -13,6 +13,7 @@ pub mod mesh;
 pub mod models;
 pub mod perception;
 pub mod pool;
+pub mod provenance;
 pub mod renderer;
 
 pub use error::RenderError;

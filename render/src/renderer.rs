@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use crate::error::RenderError;
 use crate::look::Look;
-use crate::mesh::{Mesh, Vertex};
+use crate::mesh::{Mesh, Vertex, V3};
 use crate::models;
 
 const NEAR: f32 = 0.05;
@@ -120,6 +120,9 @@ pub struct PreparedScene {
     draws: Vec<(MeshRange, u64, Option<usize>)>,
     n_objects: usize,
     look: Look,
+    /// Per object, a world-space box that holds its model: the alone atlas draws only the
+    /// pixels it projects to.
+    bounds: Vec<[V3; 2]>,
 }
 
 impl PreparedScene {
@@ -181,6 +184,8 @@ pub struct Renderer {
     indices: wgpu::Buffer,
     /// Per catalog object (by id index): its model and its contact shadow.
     object_meshes: Vec<MeshRange>,
+    /// Per catalog object: (radius around its vertical axis, lowest z, highest z) of its model.
+    object_extents: Vec<[f32; 3]>,
     shadow_meshes: Vec<MeshRange>,
     room: [MeshRange; 3],
     targets: Option<Targets>,
@@ -247,12 +252,14 @@ impl Renderer {
             MeshRange { first, count }
         };
         let mut object_meshes = Vec::with_capacity(catalog.len());
+        let mut object_extents = Vec::with_capacity(catalog.len());
         for spec in catalog.objects() {
             let m = models::object_mesh(spec).ok_or_else(|| RenderError::UnknownModel {
                 object: spec.name.clone(),
                 model: spec.model.clone(),
                 known: models::MODELS.join(", "),
             })?;
+            object_extents.push(extent(&m));
             object_meshes.push(push(m, &mut all));
         }
         let shadow_meshes: Vec<MeshRange> = catalog.objects().iter().map(|spec| push(models::shadow_mesh(spec), &mut all)).collect();
@@ -378,6 +385,7 @@ impl Renderer {
             vertices,
             indices,
             object_meshes,
+            object_extents,
             shadow_meshes,
             room,
             targets: None,
@@ -407,6 +415,7 @@ impl Renderer {
             inst.push(instance(0.0, 0.0, 0.0, 0.0, tints[k], 0));
         }
         let mut objects = Vec::with_capacity(scene.objects.len());
+        let mut bounds = Vec::with_capacity(scene.objects.len());
         for (i, o) in scene.objects.iter().enumerate() {
             let idx = o.id.index();
             let range = *self.object_meshes.get(idx).ok_or(RenderError::UnknownObject { index: i, id: idx, catalog_len: self.catalog_len })?;
@@ -419,6 +428,9 @@ impl Renderer {
             sh.tint[3] = 0.0;
             inst.push(sh);
             objects.push((range, i, o));
+            let [r, z0, z1] = self.object_extents[idx];
+            let z = roep_sim::world::TABLE_HEIGHT;
+            bounds.push([[o.x - r, o.y - r, z + z0], [o.x + r, o.y + r, z + z1]]);
         }
         for (range, i, o) in objects {
             let tint = look.object_tints.get(i).copied().unwrap_or([1.0; 3]);
@@ -431,7 +443,7 @@ impl Renderer {
             contents: bytemuck::cast_slice(&inst),
             usage: wgpu::BufferUsages::VERTEX,
         });
-        Ok(PreparedScene { instances, draws, n_objects: scene.objects.len(), look: look.clone() })
+        Ok(PreparedScene { instances, draws, n_objects: scene.objects.len(), look: look.clone(), bounds })
     }
 
     /// RGB, depth and mask of `scene` seen from `camera`.
@@ -444,11 +456,11 @@ impl Renderer {
         Ok(self.pass(scene, camera, Only::All, Reads { color: false, depth: false, id: true }, false)?.0.mask)
     }
 
-    /// The frame (RGB and depth only when `full`; the mask always) and, per object, the pixels
-    /// it covers when it stands alone on the table: all from one submission, the alone views
-    /// drawn as tiles of an atlas.
-    pub fn render_with_alone(&mut self, scene: &PreparedScene, camera: &Camera, full: bool) -> Result<(Frame, Vec<u32>), RenderError> {
-        self.pass(scene, camera, Only::All, Reads { color: full, depth: full, id: true }, true)
+    /// The mask (and RGB when `rgb`; never depth) and, per object, the pixels it covers when it
+    /// stands alone on the table: all from one submission, the alone views drawn as tiles of an
+    /// atlas, each only inside its object's projected bounds.
+    pub fn render_with_alone(&mut self, scene: &PreparedScene, camera: &Camera, rgb: bool) -> Result<(Frame, Vec<u32>), RenderError> {
+        self.pass(scene, camera, Only::All, Reads { color: rgb, depth: false, id: true }, true)
     }
 
     /// Pixels object `i` covers when it stands alone on the table.
@@ -561,6 +573,8 @@ impl Renderer {
             self.ensure_atlas(width, height, scene.n_objects as u32)?;
         }
         let g = globals(camera, &scene.look)?;
+        // Pixel rectangles [x0, y0, x1, y1) that hold each object, for its alone tile.
+        let rects: Vec<[u32; 4]> = if alone { scene.bounds.iter().map(|b| screen_rect(&g.view_proj, b, width, height)).collect() } else { Vec::new() };
         self.queue.write_buffer(&self.globals, 0, bytemuck::bytes_of(&g));
         let t = self.targets.as_ref().ok_or_else(|| RenderError::Readback("render targets missing".into()))?;
         let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
@@ -630,10 +644,15 @@ impl Renderer {
             rp.set_bind_group(0, &self.bind_group, &[]);
             rp.set_vertex_buffer(0, self.vertices.slice(..));
             rp.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
-            for i in 0..scene.n_objects {
+            for (i, &[x0, y0, x1, y1]) in rects.iter().enumerate() {
+                if x1 <= x0 || y1 <= y0 {
+                    continue;
+                }
                 let (tx, ty) = ((i as u32 % a.cols) * width, (i as u32 / a.cols) * height);
                 rp.set_viewport(tx as f32, ty as f32, width as f32, height as f32, 0.0, 1.0);
-                rp.set_scissor_rect(tx, ty, width, height);
+                // Only the object's pixels can count, so the table is drawn only around it:
+                // most of the atlas's cost was the table, drawn once per object.
+                rp.set_scissor_rect(tx + x0, ty + y0, x1 - x0, y1 - y0);
                 // The table (the only room part that could hide an object) and the object.
                 for (k, &(range, slot, obj)) in scene.draws.iter().enumerate() {
                     // Its contact shadow too: in the scene it hides the object's lowest
@@ -743,12 +762,12 @@ impl Renderer {
             {
                 let view = a.read.slice(..).get_mapped_range().map_err(|e| RenderError::Readback(format!("reading the alone atlas: {e}")))?;
                 let bytes: &[u8] = &view;
-                for i in 0..scene.n_objects {
+                for (i, &[x0, y0, x1, y1]) in rects.iter().enumerate() {
                     let (tx, ty) = ((i as u32 % a.cols) * width, (i as u32 / a.cols) * height);
                     let want = i as u32 + 1;
                     let mut c = 0u32;
-                    for y in ty..ty + height {
-                        let r = &bytes[y as usize * a.padded_row as usize + 4 * tx as usize..][..4 * width as usize];
+                    for y in ty + y0..ty + y1.max(y0) {
+                        let r = &bytes[y as usize * a.padded_row as usize + 4 * (tx + x0) as usize..][..4 * x1.saturating_sub(x0) as usize];
                         c += r.chunks_exact(4).filter(|p| u32::from_le_bytes([p[0], p[1], p[2], p[3]]) == want).count() as u32;
                     }
                     alone_px.push(c);
@@ -771,6 +790,39 @@ fn instance(x: f32, y: f32, z: f32, yaw: f32, tint: [f32; 3], id: u32) -> Instan
     let (s, c) = yaw.sin_cos();
     // Columns of rot_z(yaw): (c, s, 0), (-s, c, 0), (0, 0, 1); translation in .w.
     Instance { c: [[c, s, 0.0, x], [-s, c, 0.0, y], [0.0, 0.0, 1.0, z]], tint: [tint[0], tint[1], tint[2], 1.0], id, _pad: [0; 3] }
+}
+
+/// (radius around the vertical axis, lowest z, highest z) of a model's vertices: a cylinder
+/// that holds it at any yaw.
+fn extent(m: &Mesh) -> [f32; 3] {
+    let mut e = [0.0f32, f32::INFINITY, f32::NEG_INFINITY];
+    for v in &m.vertices {
+        e[0] = e[0].max(v.pos[0].hypot(v.pos[1]));
+        e[1] = e[1].min(v.pos[2]);
+        e[2] = e[2].max(v.pos[2]);
+    }
+    if m.vertices.is_empty() {
+        e[1] = 0.0;
+        e[2] = 0.0;
+    }
+    e
+}
+
+/// The pixel rectangle [x0, y0, x1, y1) that holds the projection of the box `b`, with a
+/// pixel's margin for rasterisation; the whole image when a corner lies behind the camera.
+fn screen_rect(view_proj: &[[f32; 4]; 4], b: &[V3; 2], width: u32, height: u32) -> [u32; 4] {
+    let (mut u0, mut v0, mut u1, mut v1) = (f32::INFINITY, f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY);
+    for k in 0..8 {
+        let p = [b[k & 1][0], b[(k >> 1) & 1][1], b[(k >> 2) & 1][2], 1.0];
+        let clip: [f32; 4] = std::array::from_fn(|i| (0..4).map(|j| view_proj[j][i] * p[j]).sum());
+        if !(clip[3] > NEAR) {
+            return [0, 0, width, height];
+        }
+        let (u, v) = ((clip[0] / clip[3] + 1.0) * 0.5 * width as f32, (1.0 - clip[1] / clip[3]) * 0.5 * height as f32);
+        (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+    }
+    let clamp = |x: f32, hi: u32| x.clamp(0.0, hi as f32) as u32;
+    [clamp(u0.floor() - 1.0, width), clamp(v0.floor() - 1.0, height), clamp(u1.ceil() + 1.0, width), clamp(v1.ceil() + 1.0, height)]
 }
 
 /// The projection that puts a world point where `Camera::project` does: pixel `u` maps to

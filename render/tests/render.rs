@@ -157,3 +157,69 @@ fn bad_sizes_are_errors_not_panics() {
     let e = r.render(&p, &cam).unwrap_err();
     assert!(e.to_string().contains("between 1 and"), "{e}");
 }
+
+#[test]
+fn the_alone_atlas_counts_what_each_object_covers_on_its_own() {
+    // The atlas draws each object only inside its projected bounds; the single-object pass
+    // draws the whole frame. They must agree pixel for pixel, at every pose, with jitter, and
+    // for objects near the image border or partly out of view.
+    let catalog = Catalog::embedded();
+    let g = Generator::new(catalog, GeneratorConfig::default());
+    let rz = roep_render::Randomization::default();
+    let mut r = renderer();
+    let mut checked = 0;
+    for i in 0..6u64 {
+        let s = g.sample(11, Level::L4, i);
+        let mut scene = s.scene.clone();
+        scene.objects.push(place("laptop", 0.0, -0.45, 1.0));
+        let p = r.prepare(&scene).unwrap();
+        for k in [0i64, 3, 7, 11] {
+            let nominal = Camera::of_pose(PoseIndex::new(k), CameraModel { width: 96, height: 80, ..CameraModel::default() });
+            for cam in [nominal, rz.jitter(&nominal, i * 31 + k as u64)] {
+                let (_, alone) = r.render_with_alone(&p, &cam, false).unwrap();
+                for (j, &n) in alone.iter().enumerate() {
+                    assert_eq!(n, r.alone_pixels(&p, &cam, j).unwrap(), "scene {i}, pose {k}, object {j}");
+                    checked += (n > 0) as usize;
+                }
+            }
+        }
+    }
+    assert!(checked > 60, "only {checked} objects were in view");
+}
+
+#[test]
+fn a_dataset_is_the_same_whatever_the_thread_counts_and_its_boxes_are_sound() {
+    use roep_render::dataset::{self, DatasetConfig};
+    let pool = roep_render::RendererPool::new(Catalog::embedded(), RenderOptions::default()).unwrap();
+    let base = std::env::temp_dir().join(format!("roep-dataset-test-{}", std::process::id()));
+    let write = |renderers: usize, encoders: usize| {
+        let dir = base.join(format!("r{renderers}e{encoders}"));
+        let cfg = DatasetConfig { n: 14, seed: 3, renderers, encoders, randomize: true, ..DatasetConfig::default() };
+        let s = dataset::write(&pool, &cfg, &dir, &|_| {}).unwrap();
+        assert_eq!(s.images, 14);
+        dir
+    };
+    let (a, b) = (write(1, 1), write(3, 2));
+    let text = std::fs::read_to_string(a.join("annotations.json")).unwrap();
+    assert_eq!(text, std::fs::read_to_string(b.join("annotations.json")).unwrap());
+    let doc: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let images = doc["images"].as_array().unwrap();
+    assert_eq!(images.iter().map(|i| i["id"].as_u64().unwrap()).collect::<Vec<_>>(), (0..14).collect::<Vec<_>>());
+    for i in images {
+        let f = i["file_name"].as_str().unwrap();
+        assert_eq!(std::fs::read(a.join(f)).unwrap(), std::fs::read(b.join(f)).unwrap(), "{f}");
+        let img = read_rgb(&a.join(f)).unwrap();
+        assert_eq!((img.0, img.1), (256, 256));
+    }
+    let anns = doc["annotations"].as_array().unwrap();
+    let mut partly = 0;
+    for an in anns {
+        let bb: Vec<f64> = an["bbox"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        assert!(bb[0] >= 0.0 && bb[1] >= 0.0 && bb[2] > 0.0 && bb[3] > 0.0 && bb[0] + bb[2] <= 256.0 && bb[1] + bb[3] <= 256.0, "{an}");
+        let (seen, alone) = (an["visible_pixels"].as_u64().unwrap(), an["unoccluded_pixels"].as_u64().unwrap());
+        assert!(seen <= alone && seen as f64 <= bb[2] * bb[3], "{an}");
+        partly += (an["visible_fraction"].as_f64().unwrap() < 0.9) as usize;
+    }
+    assert!(anns.len() >= 14 && partly > 0, "{} annotations, {partly} partly hidden", anns.len());
+    let _ = std::fs::remove_dir_all(&base);
+}

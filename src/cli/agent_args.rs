@@ -185,12 +185,9 @@ pub enum PerceptionArg {
     Mask,
 }
 
-/// How the simulated robot perceives.
+/// Deliberate ground-truth detector errors.
 #[derive(clap::Args, Debug, Clone)]
-pub struct PerceptionArgs {
-    /// Where visibility comes from.
-    #[arg(long, value_enum, default_value = "raycast")]
-    pub perception: PerceptionArg,
+pub struct CorruptionArgs {
     /// Ground-truth detector errors on purpose: probability that a visible object is missed.
     #[arg(long, default_value_t = 0.0, value_name = "P")]
     pub miss_rate: f64,
@@ -202,10 +199,26 @@ pub struct PerceptionArgs {
     pub false_positive_rate: f64,
 }
 
-impl PerceptionArgs {
+impl CorruptionArgs {
     pub fn detector(&self, thresholds: Thresholds) -> anyhow::Result<GroundTruthDetector> {
         let c = Corruption::new(self.miss_rate, self.confusion_rate, self.false_positive_rate)?;
         Ok(GroundTruthDetector::new(thresholds).with_corruption(c))
+    }
+}
+
+/// How the simulated robot perceives.
+#[derive(clap::Args, Debug, Clone)]
+pub struct PerceptionArgs {
+    /// Where visibility comes from.
+    #[arg(long, value_enum, default_value = "raycast")]
+    pub perception: PerceptionArg,
+    #[command(flatten)]
+    pub errors: CorruptionArgs,
+}
+
+impl PerceptionArgs {
+    pub fn detector(&self, thresholds: Thresholds) -> anyhow::Result<GroundTruthDetector> {
+        self.errors.detector(thresholds)
     }
 
     /// The renderer pool when `--perception mask` (keep it alive as long as the sensing).
@@ -230,10 +243,11 @@ impl PerceptionArgs {
             PerceptionArg::Raycast => "ray-cast",
             PerceptionArg::Mask => "rendered-mask",
         };
-        if self.miss_rate == 0.0 && self.confusion_rate == 0.0 && self.false_positive_rate == 0.0 {
+        let e = &self.errors;
+        if e.miss_rate == 0.0 && e.confusion_rate == 0.0 && e.false_positive_rate == 0.0 {
             format!("{src} perception")
         } else {
-            format!("{src} perception (miss {}, confusion {}, false positive {})", self.miss_rate, self.confusion_rate, self.false_positive_rate)
+            format!("{src} perception (miss {}, confusion {}, false positive {})", e.miss_rate, e.confusion_rate, e.false_positive_rate)
         }
     }
 }

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use roep_render::dataset::{self, DatasetConfig};
-use roep_render::{Backend, RenderOptions, Renderer};
+use roep_render::{Backend, RenderOptions, RendererPool};
 use roep_sim::{Catalog, ObjectSet};
 
 /// Write a detector-training set: PNG views of one to several catalog objects (partial
@@ -48,6 +48,9 @@ pub struct Args {
     /// Graphics backend: auto, vulkan or gl.
     #[arg(long, default_value = "auto")]
     pub backend: String,
+    /// Rendering threads, each with its own renderer (the output does not depend on it).
+    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u64).range(1..=8))]
+    pub renderers: u64,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -57,7 +60,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let objects: ObjectSet = args.objects.parse().map_err(anyhow::Error::msg)?;
     let backend: Backend = args.backend.parse().map_err(anyhow::Error::msg)?;
     let catalog = Catalog::embedded();
-    let mut renderer = Renderer::new(catalog, &RenderOptions { backend }).context("starting the renderer")?;
+    let pool = RendererPool::new(catalog, RenderOptions { backend }).context("starting the renderer")?;
     let cfg = DatasetConfig {
         n: args.n,
         first: args.first,
@@ -67,6 +70,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         randomize: args.randomize,
         max_objects: args.max_objects,
         objects,
+        renderers: args.renderers as usize,
         ..DatasetConfig::default()
     };
     let bar = ProgressBar::new(args.n);
@@ -75,7 +79,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let started = std::time::Instant::now();
-    let summary = dataset::write(&mut renderer, catalog, &cfg, &args.out, &|k| bar.set_position(k))
+    let summary = dataset::write(&pool, &cfg, &args.out, &|k| bar.set_position(k))
         .with_context(|| format!("writing the dataset to {}", args.out.display()))?;
     bar.finish_and_clear();
     let secs = started.elapsed().as_secs_f64();
@@ -85,7 +89,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         summary.annotations,
         summary.annotations_file.display(),
         summary.images as f64 / secs.max(1e-9),
-        renderer.adapter()
+        pool.adapter()
     );
     Ok(())
 }

@@ -3,14 +3,27 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use roep_vision::description::{describe, PhraseTable};
+use roep_vision::description::describe;
 use roep_vision::owl::{OwlConfig, OwlDetector};
 use roep_vision::runtime::RuntimeOptions;
-use roep_vision::{Detector, Query, RgbImage};
+use roep_render::provenance::ViewRecord;
+use roep_render::{RenderOptions, Renderer};
+use roep_sim::visibility::Thresholds;
+use roep_sim::Catalog;
+use roep_vision::{Detection, Detector, Query, RgbImage};
 
 /// Detect objects in an image and describe the scene.
 ///
+/// `--detector gt` is ground truth: it reads the scene and camera that `roep render --out`,
+/// `roep dataset`, `roep ask --views` and `roep chat` store in their PNGs, renders the instance
+/// masks again and reports every queried object whose visible fraction reaches the threshold
+/// (optionally with deliberate errors, --miss-rate and friends). `owl` runs an OWL-ViT ONNX
+/// export.
+///
 /// Examples:
+///   roep render --scenario scenarios/table_a1_2.toml --pose 1 --out view.png
+///   roep detect view.png --detector gt --queries all --out boxes.png
+///   roep detect view.png --detector gt --queries "eraser,laptop" --miss-rate 0.3 --seed 4
 ///   roep detect view.png --queries "mug,laptop,eraser"
 ///   roep detect view.png --queries mug --model-dir models/owlvit-base-patch32 --out boxes.png
 ///   roep detect view.png --queries "bank_card" --detector exports/owlv2/model.onnx --threads 4
@@ -19,10 +32,11 @@ use roep_vision::{Detector, Query, RgbImage};
 pub struct Args {
     /// The image (PNG).
     pub image: PathBuf,
-    /// Comma-separated catalog names to look for, e.g. "mug,laptop,bank_card".
+    /// Comma-separated catalog names to look for, e.g. "mug,laptop,bank_card", or `all`.
     #[arg(long, short)]
     pub queries: String,
-    /// `owl` (the OWL-ViT export in --model-dir) or the path of an OWL-ViT ONNX file or export directory.
+    /// `gt` (ground truth from the image's stored scene), `owl` (the OWL-ViT export in
+    /// --model-dir) or the path of an OWL-ViT ONNX file or export directory.
     #[arg(long, default_value = "owl")]
     pub detector: String,
     /// Directory of the OWL-ViT export (`model.onnx`, as `optimum-cli export onnx` writes it).
@@ -37,6 +51,12 @@ pub struct Args {
     /// Write a copy of the image with the detections' boxes drawn.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// gt: deliberate errors.
+    #[command(flatten)]
+    pub errors: super::agent_args::CorruptionArgs,
+    /// gt: seed of the deliberate errors.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
 }
 
 /// Box colours, one per query in order.
@@ -52,34 +72,23 @@ const PALETTE: [[u8; 3]; 8] = [
 ];
 
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let queries = Query::parse_list(&args.queries);
+    let catalog = Catalog::embedded();
+    let queries = if args.queries.trim() == "all" {
+        catalog.objects().iter().map(|o| Query::new(&o.name)).collect()
+    } else {
+        Query::parse_list(&args.queries)
+    };
     anyhow::ensure!(
         !queries.is_empty(),
-        "--queries is empty: give object names such as --queries \"mug,laptop\""
+        "--queries is empty: give object names such as --queries \"mug,laptop\", or `all`"
     );
     let image = RgbImage::load(&args.image).context("reading the input image")?;
-
-    let mut config = match args.detector.as_str() {
-        "owl" => OwlConfig::from_dir(&args.model_dir),
-        path => {
-            let p = PathBuf::from(path);
-            if p.is_dir() {
-                OwlConfig::from_dir(&p)
-            } else {
-                OwlConfig::new(p)
-            }
-        }
-    };
-    config.runtime = RuntimeOptions {
-        threads: args.threads.max(1),
-    };
-    config.score_threshold = args.threshold;
-    let mut detector = OwlDetector::new(config).context("loading the OWL-ViT detector")?;
-
     let t = std::time::Instant::now();
-    let detections = detector
-        .detect(&image, &queries)
-        .context("running the detector")?;
+    let detections = if args.detector == "gt" {
+        ground_truth(&args, catalog, &image, &queries)?
+    } else {
+        owl(&args, &image, &queries)?
+    };
     tracing::info!(
         ms = t.elapsed().as_secs_f64() * 1e3,
         n = detections.len(),
@@ -96,9 +105,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             None => println!("{:<16} {:>6.3}  -", d.label, d.score),
         }
     }
-    // The sim catalog's phrases replace this empty table once `--detector gt` lands; until then
-    // phrases are derived from the labels.
-    println!("\n{}", describe(&detections, &PhraseTable::default()));
+    println!("\n{}", describe(&detections, catalog));
 
     if let Some(out) = &args.out {
         let mut annotated = image.clone();
@@ -111,10 +118,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         annotated
             .save_png(out)
             .context("writing the annotated image")?;
-        let legend: Vec<String> = queries
+        let legend: Vec<String> = detections
             .iter()
-            .enumerate()
-            .map(|(i, q)| format!("{} rgb{:?}", q.label, PALETTE[i % PALETTE.len()]))
+            .map(|d| {
+                let i = queries.iter().position(|q| q.label == d.label).unwrap_or(0);
+                format!("{} rgb{:?}", d.label, PALETTE[i % PALETTE.len()])
+            })
             .collect();
         println!(
             "wrote {} (box colours: {})",
@@ -123,4 +132,56 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// Ground truth for an image that carries its view record.
+fn ground_truth(args: &Args, catalog: &Catalog, image: &RgbImage, queries: &[Query]) -> anyhow::Result<Vec<Detection>> {
+    for q in queries {
+        anyhow::ensure!(
+            catalog.by_name(&q.label).is_some(),
+            "--queries: `{}` is not a catalog object; ground truth knows only catalog names: {}",
+            q.label,
+            catalog.objects().iter().map(|o| o.name.as_str()).collect::<Vec<_>>().join(", ")
+        );
+    }
+    let path = &args.image;
+    let record = ViewRecord::read(path)?;
+    let scene = record.scene(catalog, path)?;
+    let model = record.camera.model;
+    anyhow::ensure!(
+        (image.width(), image.height()) == (model.width, model.height),
+        "{} is {}x{}, but its record's camera is {}x{}: the image was resized after it was rendered",
+        path.display(),
+        image.width(),
+        image.height(),
+        model.width,
+        model.height
+    );
+    let detector = args.errors.detector(Thresholds::default())?;
+    let mut renderer = Renderer::new(catalog, &RenderOptions::default()).context("starting the renderer for ground truth")?;
+    let prepared = renderer.prepare(&scene)?;
+    let views = roep_render::mask_views(&mut renderer, &prepared, &record.camera)?;
+    let mut dets = detector.detect(catalog, &scene, &views, &model, args.seed);
+    dets.retain(|d| queries.iter().any(|q| q.label == d.label));
+    Ok(dets)
+}
+
+fn owl(args: &Args, image: &RgbImage, queries: &[Query]) -> anyhow::Result<Vec<Detection>> {
+    let mut config = match args.detector.as_str() {
+        "owl" => OwlConfig::from_dir(&args.model_dir),
+        path => {
+            let p = PathBuf::from(path);
+            if p.is_dir() {
+                OwlConfig::from_dir(&p)
+            } else {
+                OwlConfig::new(p)
+            }
+        }
+    };
+    config.runtime = RuntimeOptions {
+        threads: args.threads.max(1),
+    };
+    config.score_threshold = args.threshold;
+    let mut detector = OwlDetector::new(config).context("loading the OWL-ViT detector")?;
+    Ok(detector.detect(image, queries).context("running the detector")?)
 }

@@ -104,9 +104,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if args.randomize { rz.jitter(&c, args.look_seed.wrapping_add(k as u64)) } else { c }
     };
     if args.out.is_some() || args.depth.is_some() || args.mask.is_some() {
-        let frame = renderer.render(&prepared, &camera_of(args.pose))?;
+        let camera = camera_of(args.pose);
+        let frame = renderer.render(&prepared, &camera)?;
         if let Some(p) = &args.out {
-            roep_render::image::write_rgb(p, width, height, &frame.rgb)?;
+            // The scene and camera go into the PNG, for `roep detect --detector gt`.
+            let record = roep_render::provenance::ViewRecord::new(catalog, &scene, &camera);
+            roep_render::image::write_rgb_view(p, width, height, &frame.rgb, &record)?;
             eprintln!("wrote {}", p.display());
         }
         if let Some(p) = &args.depth {

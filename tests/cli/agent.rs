@@ -4,24 +4,10 @@
 use std::path::PathBuf;
 use std::process::Command;
 
-fn roep(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_roep"))
-        .args(args)
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
-        .output()
-        .expect("roep runs")
-}
+use super::support::{ok, roep};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("roep-agent-test-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
-}
-
-fn ok(out: &std::process::Output) -> String {
-    assert!(out.status.success(), "stdout:\n{}\nstderr:\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).into_owned()
+    super::support::tmp("agent", name)
 }
 
 #[test]

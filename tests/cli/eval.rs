@@ -1,15 +1,9 @@
 //! End-to-end: the `roep` binary's eval and scene commands, and its errors on bad input.
 
-use std::process::Command;
-
-fn roep(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_roep")).args(args).current_dir(env!("CARGO_MANIFEST_DIR")).output().expect("roep runs")
-}
+use super::support::roep;
 
 fn tmp(name: &str) -> std::path::PathBuf {
-    let d = std::env::temp_dir().join(format!("roep-test-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d.join(name)
+    super::support::tmp("eval", name)
 }
 
 #[test]

@@ -1,0 +1,8 @@
+//! End-to-end tests of the `roep` binary, one test executable (one link of the whole
+//! dependency tree instead of one per file), a module per command family.
+
+mod agent;
+mod eval;
+mod ros2;
+mod support;
+mod vision;
