@@ -37,7 +37,9 @@ fn main() {
     emb.complete(&req, &mut |_| {}).expect("warm-up");
     let (mut p_tps, mut g_tps, mut ms) = (Vec::new(), Vec::new(), Vec::new());
     let mut gen_tokens = 0;
+    // Fresh: the kept prompt states are dropped first, so the whole prompt is read each time.
     for _ in 0..RUNS {
+        emb.forget_prefixes();
         let t = Instant::now();
         let out = emb.complete(&req, &mut |_| {}).expect("embedded completion");
         ms.push(t.elapsed().as_secs_f64() * 1e3);
@@ -47,8 +49,18 @@ fn main() {
         gen_tokens = out.completion_tokens;
     }
     let prompt_tokens = emb.last_timing().prompt_tokens;
-    let emb_ms = median(ms);
-    let (emb_tiny_ms, _) = time_calls(&mut emb, &tiny, RUNS);
+    let fresh_ms = median(ms);
+    // Kept: the same prompt again starts from the state after it (as llama.cpp's server reuses
+    // its slot's cache), so this is the fair baseline for the HTTP rows.
+    let (emb_ms, _) = time_calls(&mut emb, &req, RUNS);
+    let mut tiny_ms = Vec::new();
+    for _ in 0..RUNS {
+        emb.forget_prefixes();
+        let t = Instant::now();
+        emb.complete(&tiny, &mut |_| {}).expect("tiny completion");
+        tiny_ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let emb_tiny_ms = median(tiny_ms);
 
     let server = common::LlamaServer::start();
     let mut cfg = HttpConfig::new(server.base_url.clone(), "SmolLM2-135M-Instruct");
@@ -84,11 +96,12 @@ fn main() {
     let threads = std::env::var("CANDLE_NUM_THREADS").unwrap_or_else(|_| "default".into());
     println!("\nroep-llm bench: SmolLM2-135M-Instruct Q4_1, {prompt_tokens}-token chat prompt, {gen_tokens} generated tokens, median of {RUNS}, candle threads {threads}, llama.cpp threads 2");
     println!("{:<52} {:>12} {:>10}", "measurement", "median", "ratio");
-    println!("{:<52} {:>9.1} ms {:>10}", "embedded complete (baseline)", emb_ms, "1.00");
-    println!("{:<52} {:>8.1} t/s {:>10}", "  embedded prompt processing", median(p_tps), "");
+    println!("{:<52} {:>9.1} ms {:>10}", "embedded complete, prompt state kept (baseline)", emb_ms, "1.00");
+    println!("{:<52} {:>9.1} ms {:>10.2}", "embedded complete, fresh prompt", fresh_ms, fresh_ms / emb_ms);
+    println!("{:<52} {:>8.1} t/s {:>10}", "  embedded prompt processing (fresh)", median(p_tps), "");
     println!("{:<52} {:>8.1} t/s {:>10}", "  embedded generation", median(g_tps), "");
     println!("{:<52} {:>9.1} ms {:>10.2}", "HTTP complete, llama.cpp server on loopback", http_ms, http_ms / emb_ms);
-    println!("{:<52} {:>9.1} ms {:>10.2}", "embedded, 1-token prompt, 1 token", emb_tiny_ms, emb_tiny_ms / emb_ms);
+    println!("{:<52} {:>9.1} ms {:>10.2}", "embedded, 1-token prompt, 1 token (fresh)", emb_tiny_ms, emb_tiny_ms / emb_ms);
     println!("{:<52} {:>9.1} ms {:>10.2}", "HTTP, 1-token prompt, 1 token", http_tiny_ms, http_tiny_ms / emb_ms);
     println!("{:<52} {:>9.1} ms {:>10.3}", "  HTTP overhead: wall minus server compute", overhead_ms, overhead_ms / emb_ms);
     println!("{:<52} {:>9.1} us {:>10.5}", "cache hit (read, verify, replay)", hit_us, hit_us / 1e3 / emb_ms);

@@ -729,27 +729,35 @@ impl Renderer {
                     .get_mapped_range()
                     .map_err(|e| RenderError::Readback(format!("reading mapped buffer {k}: {e}")))?;
                 let bytes: &[u8] = &view;
+                let w = width as usize;
+                // Rows start at multiples of 256 bytes in a mapped buffer, so they cast to
+                // 4-byte texels directly (the slow path only if a driver maps unaligned).
+                let texels = |y: usize| -> std::borrow::Cow<'_, [u32]> {
+                    let r = &bytes[y * row..y * row + 4 * w];
+                    match bytemuck::try_cast_slice::<u8, u32>(r) {
+                        Ok(t) => std::borrow::Cow::Borrowed(t),
+                        Err(_) => std::borrow::Cow::Owned(r.chunks_exact(4).map(|c| u32::from_ne_bytes([c[0], c[1], c[2], c[3]])).collect()),
+                    }
+                };
                 match k {
                     0 => {
-                        rgb.reserve(3 * n);
-                        for y in 0..height as usize {
-                            for px in bytes[y * row..y * row + 4 * width as usize].chunks_exact(4) {
-                                rgb.extend_from_slice(&px[..3]);
+                        rgb.resize(3 * n, 0);
+                        for (y, out) in rgb.chunks_exact_mut(3 * w).enumerate() {
+                            for (d, s) in out.chunks_exact_mut(3).zip(bytes[y * row..y * row + 4 * w].chunks_exact(4)) {
+                                d.copy_from_slice(&s[..3]);
                             }
                         }
                     }
                     1 => {
                         depth.reserve(n);
                         for y in 0..height as usize {
-                            let r = &bytes[y * row..y * row + 4 * width as usize];
-                            depth.extend(r.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])));
+                            depth.extend(texels(y).iter().map(|&t| f32::from_bits(u32::from_le(t))));
                         }
                     }
                     _ => {
                         mask.reserve(n);
                         for y in 0..height as usize {
-                            let r = &bytes[y * row..y * row + 4 * width as usize];
-                            mask.extend(r.chunks_exact(4).map(|c| u32::from_le_bytes([c[0], c[1], c[2], c[3]]).min(u16::MAX as u32) as u16));
+                            mask.extend(texels(y).iter().map(|&t| u32::from_le(t).min(u16::MAX as u32) as u16));
                         }
                     }
                 }
@@ -766,9 +774,10 @@ impl Renderer {
                     let (tx, ty) = ((i as u32 % a.cols) * width, (i as u32 / a.cols) * height);
                     let want = i as u32 + 1;
                     let mut c = 0u32;
+                    let want = want.to_le_bytes();
                     for y in ty + y0..ty + y1.max(y0) {
                         let r = &bytes[y as usize * a.padded_row as usize + 4 * (tx + x0) as usize..][..4 * x1.saturating_sub(x0) as usize];
-                        c += r.chunks_exact(4).filter(|p| u32::from_le_bytes([p[0], p[1], p[2], p[3]]) == want).count() as u32;
+                        c += r.chunks_exact(4).filter(|p| **p == want).count() as u32;
                     }
                     alone_px.push(c);
                 }

@@ -39,13 +39,15 @@ pub struct Args {
     /// --model-dir) or the path of an OWL-ViT ONNX file or export directory.
     #[arg(long, default_value = "owl")]
     pub detector: String,
-    /// Directory of the OWL-ViT export (`model.onnx`, as `optimum-cli export onnx` writes it).
+    /// Directory of the OWL-ViT export: `model.onnx` (as `optimum-cli export onnx` writes it),
+    /// or `text_model.onnx` + `image_model.onnx` (split; text embeddings cached per query).
     #[arg(long, default_value = "models/owlvit-base-patch32")]
     pub model_dir: PathBuf,
     /// ONNX Runtime intra-op threads.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
-    /// Minimum score (0..1) a detection needs.
+    /// owl: minimum score (0..1) a detection needs. (gt reports objects at least half visible,
+    /// the task's visible threshold.)
     #[arg(long, default_value_t = 0.1)]
     pub threshold: f32,
     /// Write a copy of the image with the detections' boxes drawn.

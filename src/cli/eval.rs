@@ -187,43 +187,53 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .expect("static template")
             .progress_chars("=> "),
     );
-    let mut reports = Vec::new();
-    for name in &policies {
-        // The generated levels hold at most two objects; the task says so, the ideal uses it.
-        let factory = || make(name.as_str(), Some(2));
-        let label = if name == "llm" { args.llm.label() } else { name.clone() };
-        let mut report = Report { name: label, levels: Vec::new(), scenarios: Vec::new(), llm: Vec::new() };
-        for &level in &levels {
-            bar.set_message(format!("{name} {level}"));
+    let mut reports: Vec<Report> = Vec::new();
+    // A failure (a server gone, say) ends the run, but what finished is still printed and
+    // written below: a long evaluation loses at most the level it was in.
+    let outcome = (|| -> anyhow::Result<()> {
+        for name in &policies {
+            // The generated levels hold at most two objects; the task says so, the ideal uses it.
+            let factory = || make(name.as_str(), Some(2));
+            let label = if name == "llm" { args.llm.label() } else { name.clone() };
+            reports.push(Report { name: label, levels: Vec::new(), scenarios: Vec::new(), llm: Vec::new() });
+            let report = reports.last_mut().expect("just pushed");
+            for &level in &levels {
+                bar.set_message(format!("{name} {level}"));
+                let before = llm_stats.snapshot();
+                let tick = || bar.inc(1);
+                let records = run_level(&generator, level, args.episodes, args.seed, &factory, &robot, &tick)
+                    .with_context(|| format!("policy {name} on {}", level.name()))?;
+                if let Some(w) = traces_out.as_mut() {
+                    write_traces(w, &records)?;
+                }
+                report.levels.push(LevelResult::from_records(level, &records));
+                if name == "llm" {
+                    report.llm.push((level.name().to_string(), delta(&llm_stats.snapshot(), &before)));
+                }
+            }
             let before = llm_stats.snapshot();
-            let tick = || bar.inc(1);
-            let records = run_level(&generator, level, args.episodes, args.seed, &factory, &robot, &tick)?;
-            if let Some(w) = traces_out.as_mut() {
-                write_traces(w, &records)?;
+            for s in &scenarios {
+                bar.set_message(format!("{name} scenarios"));
+                let mut pol: Box<dyn Policy + Send> = make(name.as_str(), None);
+                let r: ScenarioResult =
+                    run_scenario(catalog, s, pol.as_mut(), &robot, args.seed).with_context(|| format!("policy {name} on scenario {}", s.file))?;
+                bar.inc(1);
+                if let Some(w) = traces_out.as_mut() {
+                    serde_json::to_writer(&mut *w, &r)?;
+                    writeln!(w)?;
+                }
+                report.scenarios.push(r);
             }
-            report.levels.push(LevelResult::from_records(level, &records));
-            if name == "llm" {
-                report.llm.push((level.name().to_string(), delta(&llm_stats.snapshot(), &before)));
+            if name == "llm" && !scenarios.is_empty() {
+                report.llm.push(("scenarios".to_string(), delta(&llm_stats.snapshot(), &before)));
             }
         }
-        let before = llm_stats.snapshot();
-        for s in &scenarios {
-            bar.set_message(format!("{name} scenarios"));
-            let mut pol: Box<dyn Policy + Send> = make(name.as_str(), None);
-            let r: ScenarioResult = run_scenario(catalog, s, pol.as_mut(), &robot, args.seed)?;
-            bar.inc(1);
-            if let Some(w) = traces_out.as_mut() {
-                serde_json::to_writer(&mut *w, &r)?;
-                writeln!(w)?;
-            }
-            report.scenarios.push(r);
-        }
-        if name == "llm" && !scenarios.is_empty() {
-            report.llm.push(("scenarios".to_string(), delta(&llm_stats.snapshot(), &before)));
-        }
-        reports.push(report);
-    }
+        Ok(())
+    })();
     bar.finish_and_clear();
+    if outcome.is_err() {
+        eprintln!("the evaluation stopped early; what finished follows (and is in --json and --traces)");
+    }
 
     print_table(&reports, args.episodes, args.seed, &args.world, args.motion, &args.perception.describe());
     if let Some(path) = &args.json {
@@ -246,7 +256,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(mut w) = traces_out {
         w.flush()?;
     }
-    Ok(())
+    outcome
 }
 
 fn write_traces(w: &mut impl Write, records: &[EpisodeRecord]) -> anyhow::Result<()> {
@@ -290,7 +300,11 @@ fn print_table(reports: &[Report], episodes: u64, seed: u64, world: &WorldArgs, 
         for i in 0..n_levels {
             let mut row = format!("| {:<11} |", reports[0].levels[i].level.name());
             for rep in reports {
-                let r = &rep.levels[i];
+                // A run that stopped early leaves its last policy with fewer levels.
+                let Some(r) = rep.levels.get(i) else {
+                    row += &format!(" {:^30} |", "not run");
+                    continue;
+                };
                 row += &format!(
                     " {:>6.2}% [{:>5.1}, {:>5.1}] {:>4.2} mv |",
                     100.0 * r.accuracy,

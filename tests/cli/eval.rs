@@ -91,3 +91,22 @@ fn scene_json_lists_objects_and_twelve_poses() {
     assert!(!v["poses"][0]["visible"].as_array().unwrap().iter().any(|n| n == hidden));
     assert!(std::fs::read_to_string(svg).unwrap().starts_with("<svg"));
 }
+
+#[test]
+fn a_failing_policy_stops_the_run_but_what_finished_is_written() {
+    // Nothing listens on port 9 of loopback: the LLM's first request fails (after the HTTP
+    // retries), and the ideal policy's finished level must still reach the table and JSON.
+    let json = tmp("partial.json");
+    let out = roep(&[
+        "eval", "--policy", "ideal,llm", "--backend", "http", "--base-url", "http://127.0.0.1:9", "--level", "L1",
+        "--episodes", "20", "--json", json.to_str().unwrap(), "--quiet",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("stopped early") && err.contains("policy llm on L1-1-vis"), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert_eq!(v[0]["policy"], "ideal");
+    assert_eq!(v[0]["levels"][0]["episodes"], 20);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("ideal"));
+}

@@ -127,7 +127,8 @@ impl LlmStatsSnapshot {
     pub fn ms_per_decision(&self) -> f64 {
         self.model_micros as f64 / 1000.0 / self.decisions.max(1) as f64
     }
-    /// Generated tokens per second of model time (completions only; scorings generate none).
+    /// Tokens read and written (prompt plus completion) per second of model time; scorings
+    /// count no tokens.
     pub fn tokens_per_second(&self) -> f64 {
         (self.prompt_tokens + self.completion_tokens) as f64 / (self.model_micros as f64 / 1e6).max(1e-9)
     }

@@ -69,25 +69,49 @@ pub fn pixel_values(image: &RgbImage, size: u32) -> (Vec<f32>, Letterbox) {
     };
     let (cols, rows) = (taps(w), taps(h));
     let pad = PAD * 255.0;
-    let sample = |x: usize, y: usize, inside: bool, c: usize| -> f32 {
-        if inside {
-            data[3 * (y * w + x) + c] as f32
-        } else {
-            pad
+    // Separable: each source row is resampled horizontally once (3 channels interleaved), then
+    // every output row blends two of those rows. The same operations in the same order as the
+    // direct four-tap formula, so the same numbers, at a fraction of the work.
+    let horizontal = |y: Option<usize>| -> Vec<f32> {
+        let mut r = Vec::with_capacity(3 * n);
+        for &(x0, x1, fx, x0_in, x1_in) in &cols {
+            for c in 0..3 {
+                let at = |x: usize, inside: bool| match y {
+                    Some(y) if inside => data[3 * (y * w + x) + c] as f32,
+                    _ => pad,
+                };
+                r.push(at(x0, x0_in) * (1.0 - fx) + at(x1, x1_in) * fx);
+            }
+        }
+        r
+    };
+    let pad_row = horizontal(None);
+    // Only the source rows some output row reads (all of them when enlarging).
+    let mut needed = vec![false; h];
+    for &(y0, y1, _, y0_in, y1_in) in &rows {
+        for (y, inside) in [(y0, y0_in), (y1, y1_in)] {
+            if inside {
+                needed[y] = true;
+            }
+        }
+    }
+    let resampled: Vec<Option<Vec<f32>>> = (0..h).map(|y| needed[y].then(|| horizontal(Some(y)))).collect();
+    let row = |y: usize, inside: bool| -> &[f32] {
+        match resampled.get(y) {
+            Some(Some(r)) if inside => r,
+            _ => &pad_row,
         }
     };
     // (v / 255 - mean) / std as one multiply-add per value.
     let gain: [f32; 3] = std::array::from_fn(|c| 1.0 / (255.0 * CLIP_STD[c]));
     let bias: [f32; 3] = std::array::from_fn(|c| -CLIP_MEAN[c] / CLIP_STD[c]);
     for (v, &(y0, y1, fy, y0_in, y1_in)) in rows.iter().enumerate() {
-        for (u, &(x0, x1, fx, x0_in, x1_in)) in cols.iter().enumerate() {
-            for c in 0..3 {
-                let top = sample(x0, y0, x0_in && y0_in, c) * (1.0 - fx)
-                    + sample(x1, y0, x1_in && y0_in, c) * fx;
-                let bottom = sample(x0, y1, x0_in && y1_in, c) * (1.0 - fx)
-                    + sample(x1, y1, x1_in && y1_in, c) * fx;
-                let p = top * (1.0 - fy) + bottom * fy;
-                out[c * n * n + v * n + u] = p * gain[c] + bias[c];
+        let (top, bottom) = (row(y0, y0_in), row(y1, y1_in));
+        for c in 0..3 {
+            let plane = &mut out[c * n * n + v * n..c * n * n + (v + 1) * n];
+            for (u, o) in plane.iter_mut().enumerate() {
+                let p = top[3 * u + c] * (1.0 - fy) + bottom[3 * u + c] * fy;
+                *o = p * gain[c] + bias[c];
             }
         }
     }
@@ -107,6 +131,42 @@ mod tests {
         assert!((at(0, 2, 3) - (180.0 / 255.0 - CLIP_MEAN[0]) / CLIP_STD[0]).abs() < 1e-6);
         assert!((at(1, 2, 3) - (120.0 / 255.0 - CLIP_MEAN[1]) / CLIP_STD[1]).abs() < 1e-6);
         assert!((at(2, 0, 0) - (200.0 / 255.0 - CLIP_MEAN[2]) / CLIP_STD[2]).abs() < 1e-6);
+    }
+
+    /// The four-tap formula, written out directly.
+    fn direct(image: &RgbImage, size: u32) -> Vec<f32> {
+        let lb = Letterbox::new(image.width(), image.height());
+        let n = size as usize;
+        let (w, h, side) = (image.width() as usize, image.height() as usize, lb.side as usize);
+        let scale = lb.side as f32 / size as f32;
+        let tap = |u: usize| {
+            let s = ((u as f32 + 0.5) * scale - 0.5).clamp(0.0, (side - 1) as f32);
+            let i0 = s.floor() as usize;
+            (i0, (i0 + 1).min(side - 1), s - i0 as f32)
+        };
+        let px = |x: usize, y: usize, c: usize| if x < w && y < h { image.data()[3 * (y * w + x) + c] as f32 } else { PAD * 255.0 };
+        let mut out = vec![0f32; 3 * n * n];
+        for v in 0..n {
+            let (y0, y1, fy) = tap(v);
+            for u in 0..n {
+                let (x0, x1, fx) = tap(u);
+                for c in 0..3 {
+                    let top = px(x0, y0, c) * (1.0 - fx) + px(x1, y0, c) * fx;
+                    let bottom = px(x0, y1, c) * (1.0 - fx) + px(x1, y1, c) * fx;
+                    let p = top * (1.0 - fy) + bottom * fy;
+                    out[c * n * n + v * n + u] = p * (1.0 / (255.0 * CLIP_STD[c])) + (-CLIP_MEAN[c] / CLIP_STD[c]);
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_separable_resize_gives_the_direct_formulas_numbers() {
+        for (w, h, size) in [(256, 256, 768), (64, 40, 96), (50, 90, 32), (7, 3, 5), (1, 1, 4)] {
+            let img = RgbImage::from_fn(w, h, |x, y| [(x * 37 + y) as u8, (y * 11) as u8, (x ^ y) as u8]).unwrap();
+            assert_eq!(pixel_values(&img, size).0, direct(&img, size), "{w}x{h} -> {size}");
+        }
     }
 
     #[test]
