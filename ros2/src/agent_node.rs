@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use ros2_client::{Publisher, Subscription};
 use roep_agent::episode::{run_episode, Trace};
-use roep_agent::policy::{Decision, EpisodeView, Policy, PolicyError, PolicyOutput, Question};
+use roep_agent::policy::{Decision, DecisionObserver, EpisodeView, Observed, Policy, PolicyOutput, Question};
 use roep_msgs::{type_names, StringMsg};
 use roep_sim::Catalog;
 use serde_json::json;
@@ -113,7 +113,8 @@ impl<'c> AgentNode<'c> {
         publish_status(&self.status, json!({ "state": "thinking", "question": text, "pose": self.robot.pose().index() }));
         let seed = self.seed.wrapping_add(self.episodes);
         self.episodes += 1;
-        let mut narrated = Narrated { inner: self.policy.as_mut(), reasoning: &self.reasoning, status: &self.status, question: text };
+        let observer = Narrated { reasoning: &self.reasoning, status: &self.status, question: text };
+        let mut narrated = Observed { inner: self.policy.as_mut(), observer };
         let result = run_episode(&mut self.robot, &mut narrated, &question, self.catalog, seed);
         match result {
             Ok(trace) => {
@@ -143,26 +144,15 @@ fn publish_status(p: &Topic<Publisher<StringMsg>>, v: serde_json::Value) {
     p.publish_or_warn(StringMsg { data: v.to_string() });
 }
 
-/// A policy that says what it decided and why, as it decides.
-struct Narrated<'a, 'p> {
-    inner: &'a mut (dyn Policy + 'p),
+/// Says what the policy decided and why, as it decides.
+struct Narrated<'a> {
     reasoning: &'a Topic<Publisher<StringMsg>>,
     status: &'a Topic<Publisher<StringMsg>>,
     question: &'a str,
 }
 
-impl Policy for Narrated<'_, '_> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn config(&self) -> serde_json::Value {
-        self.inner.config()
-    }
-    fn reset(&mut self, seed: u64) {
-        self.inner.reset(seed)
-    }
-    fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
-        let out = self.inner.decide(view)?;
+impl DecisionObserver for Narrated<'_> {
+    fn after(&mut self, view: &EpisodeView, out: &PolicyOutput) {
         self.reasoning.publish_or_warn(StringMsg { data: out.reasoning.clone() });
         if let Decision::Rotate(d) = out.decision {
             publish_status(
@@ -170,6 +160,5 @@ impl Policy for Narrated<'_, '_> {
                 json!({ "state": "moving", "question": self.question, "action": d.action_name(), "moves": view.moves }),
             );
         }
-        Ok(out)
     }
 }

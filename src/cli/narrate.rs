@@ -8,7 +8,7 @@ use std::sync::Arc;
 use anyhow::Context;
 use roep_agent::llm::LlmStats;
 use roep_agent::perception::Sensing;
-use roep_agent::policy::{Decision, EpisodeView, Policy, PolicyError, PolicyOutput, Question};
+use roep_agent::policy::{Decision, DecisionObserver, EpisodeView, Observed, Policy, PolicyOutput, Question};
 use roep_agent::robot::{MoveReport, Observation, Robot, RobotError};
 use roep_agent::{run_episode, SimRobot, Trace};
 use roep_render::RendererPool;
@@ -98,7 +98,7 @@ impl<'c> Runner<'c> {
             name => rule_policy(name, self.catalog, None),
         };
         let streams = live && self.policy == "llm" && self.llm.chain == super::agent_args::ChainArg::Paper;
-        let mut told = Told { inner: policy.as_mut(), show: self.show, streams };
+        let mut told = Observed { inner: policy.as_mut(), observer: Told { show: self.show, streams } };
         let mut narrated = Narrated { inner: &mut robot, catalog: self.catalog, show: self.show };
         let trace = run_episode(&mut narrated, &mut told, question, self.catalog, seed)?;
         Ok(trace)
@@ -137,30 +137,21 @@ impl Robot for Narrated<'_, '_> {
     }
 }
 
-/// The policy, printing (and speaking) each decision's reasoning.
-struct Told<'a, 'c> {
-    inner: &'a mut (dyn Policy + Send + 'c),
+/// Prints (and speaks) each decision's reasoning.
+struct Told {
     show: Show,
     /// The reasoning was already printed token by token.
     streams: bool,
 }
 
-impl Policy for Told<'_, '_> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn config(&self) -> serde_json::Value {
-        self.inner.config()
-    }
-    fn reset(&mut self, seed: u64) {
-        self.inner.reset(seed)
-    }
-    fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
+impl DecisionObserver for Told {
+    fn before(&mut self, _view: &EpisodeView) {
         if self.show.live && self.streams {
             print!("Thought: ");
             std::io::stdout().flush().ok();
         }
-        let out = self.inner.decide(view)?;
+    }
+    fn after(&mut self, _view: &EpisodeView, out: &PolicyOutput) {
         if self.show.live {
             if self.streams {
                 println!();
@@ -180,7 +171,6 @@ impl Policy for Told<'_, '_> {
         if self.show.speak {
             speak(&out.reasoning);
         }
-        Ok(out)
     }
 }
 

@@ -138,6 +138,39 @@ pub trait Policy {
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError>;
 }
 
+/// Watches a policy's decisions as they are made, for callers that show or publish them (the
+/// CLI's narration, the ROS 2 agent's reasoning topic).
+pub trait DecisionObserver {
+    /// Before the policy is asked.
+    fn before(&mut self, _view: &EpisodeView) {}
+    /// After it decided.
+    fn after(&mut self, view: &EpisodeView, out: &PolicyOutput);
+}
+
+/// `inner` with `observer` told about each decision; otherwise the same policy.
+pub struct Observed<'a, P: ?Sized, O> {
+    pub inner: &'a mut P,
+    pub observer: O,
+}
+
+impl<P: Policy + ?Sized, O: DecisionObserver> Policy for Observed<'_, P, O> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn config(&self) -> serde_json::Value {
+        self.inner.config()
+    }
+    fn reset(&mut self, seed: u64) {
+        self.inner.reset(seed)
+    }
+    fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
+        self.observer.before(view);
+        let out = self.inner.decide(view)?;
+        self.observer.after(view, &out);
+        Ok(out)
+    }
+}
+
 /// The answer rule of the rule baselines: yes iff the target has been seen.
 pub(crate) fn answer_from_sightings(view: &EpisodeView, target: &ObjectSpec) -> PolicyOutput {
     let seen = view.seen(&target.name);
@@ -179,5 +212,29 @@ mod tests {
         assert_eq!(Question::new("What colour is the mug?").answerable(c).unwrap_err(), Unanswerable::NotExistence);
         assert_eq!(Question::new("How many mugs are there?").answerable(c).unwrap_err(), Unanswerable::NotExistence);
         assert!(matches!(Question::new("Is there a giraffe on the table?").answerable(c), Err(Unanswerable::UnknownObject(_))));
+    }
+
+    #[derive(Default)]
+    struct Log(Vec<String>);
+
+    impl DecisionObserver for Log {
+        fn before(&mut self, view: &EpisodeView) {
+            self.0.push(format!("before {}", view.moves));
+        }
+        fn after(&mut self, view: &EpisodeView, out: &PolicyOutput) {
+            self.0.push(format!("after {} {:?}", view.moves, out.decision));
+        }
+    }
+
+    #[test]
+    fn an_observed_policy_decides_as_its_inner_one_and_reports_each_decision() {
+        let q = Question::new("Is there a mug on the table?");
+        let view = EpisodeView { question: &q, observations: &[], moves: 0, moves_left: 6 };
+        let mut inner = Passive::new(Catalog::embedded());
+        let mut o = Observed { inner: &mut inner, observer: Log::default() };
+        assert_eq!(o.name(), "passive");
+        let out = o.decide(&view).unwrap();
+        assert_eq!(out.decision, Decision::Answer(false));
+        assert_eq!(o.observer.0, ["before 0", "after 0 Answer(false)"]);
     }
 }
