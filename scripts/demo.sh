@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The main job on the embedded defaults (no server, no key, no GPU): installs what is missing,
 # builds roep, then runs appendix A's demo: Table A.1's three scenarios through the whole
-# pipeline (render the view, detect from the rendered masks, the embedded LLM reasons and
+# pipeline (render the view, roep's trained ONNX detector finds the objects, the embedded LLM reasons and
 # chooses, the robot moves), printing each reasoning chain and answer, first with the
 # structured chain (the default for the 135M model) and then appendix A's own paper chain.
 # It ends with the policies' table on the generated levels.

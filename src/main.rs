@@ -21,6 +21,8 @@ enum Command {
     /// Show a generated or hand-written scene and what each pose sees.
     Scene(cli::scene::Args),
     Detect(cli::detect::Args),
+    /// Score the trained detector on fresh renders and in the ROEP task (ideal policy).
+    DetectEval(cli::detect_eval::Args),
     /// Drive moves with the simulated base, LiDAR and locomotion controller.
     Drive(cli::drive::Args),
     /// Train the RL baseline (section 5.5) with REINFORCE or PPO.
@@ -57,6 +59,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(a) => cli::eval::run(a),
         Command::Scene(a) => cli::scene::run(a),
         Command::Detect(a) => cli::detect::run(a),
+        Command::DetectEval(a) => cli::detect_eval::run(a),
         Command::Drive(a) => cli::drive::run(a),
         Command::Train(a) => cli::train::run(a),
         Command::Render(a) => cli::render::run(a),

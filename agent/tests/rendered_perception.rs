@@ -43,3 +43,37 @@ fn ray_casts_keep_no_views() {
     let e = robot.keep_views(std::env::temp_dir(), "x".into()).unwrap_err().to_string();
     assert!(e.contains("only be kept when rendering"), "{e}");
 }
+
+#[test]
+fn the_trained_detector_sees_table_a1_like_ground_truth_and_agrees_on_revisits() {
+    std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    let c = Catalog::embedded();
+    let pool = RendererPool::new(c, RenderOptions::default()).unwrap();
+    let dir = roep_vision::TrainedDetector::locate().expect("the model is committed");
+    let detectors = roep_vision::DetectorPool::new(&dir, c, roep_vision::runtime::RuntimeOptions { threads: 1 }).unwrap();
+    for (file, start_has_target) in [("table_a1_1.toml", true), ("table_a1_2.toml", false), ("table_a1_3.toml", false)] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios").join(file);
+        let s = Scenario::load(&path, c).unwrap();
+        let target = c.find_in_text(&s.question).unwrap().name.clone();
+        let mut truth = SimRobot::with_sensing(c, s.scene.clone(), Sensing::rendered(GroundTruthDetector::default(), &pool)).unwrap();
+        let mut robot = SimRobot::with_sensing(c, s.scene.clone(), Sensing::trained(&pool, &detectors)).unwrap();
+        let sorted = |r: &mut SimRobot| {
+            let mut l = labels(r);
+            l.sort();
+            l
+        };
+        let start = sorted(&mut robot);
+        assert_eq!(start, sorted(&mut truth), "{file}: the start view");
+        assert_eq!(start.contains(&target), start_has_target, "{file}: {start:?}");
+        robot.execute(Direction::Right).unwrap();
+        truth.execute(Direction::Right).unwrap();
+        // From pose 1 the small objects are a few pixels wide and partly hidden; the trained
+        // detector is held to ground truth on the large and medium ones there (its known
+        // confusion: the half-hidden blue eraser of scenario 1 read as the blue bank card).
+        let big = |l: Vec<String>| -> Vec<String> { l.into_iter().filter(|n| c.by_name(n).unwrap().category != roep_sim::catalog::Category::Small).collect() };
+        assert_eq!(big(sorted(&mut robot)), big(sorted(&mut truth)), "{file}: after rotate_right");
+        // Back at the start pose: the same view, the same detections.
+        robot.execute(Direction::Left).unwrap();
+        assert_eq!(sorted(&mut robot), start, "{file}");
+    }
+}

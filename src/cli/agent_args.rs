@@ -13,7 +13,8 @@ use roep_llm::{default_cache_dir, ApiKey, Cached, EmbeddedBackend, EmbeddedConfi
 use roep_render::{RenderOptions, RendererPool};
 use roep_sim::visibility::Thresholds;
 use roep_sim::Catalog;
-use roep_vision::{Corruption, GroundTruthDetector};
+use roep_vision::runtime::RuntimeOptions;
+use roep_vision::{Corruption, DetectorPool, GroundTruthDetector};
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ChainArg {
@@ -209,45 +210,87 @@ impl CorruptionArgs {
 /// How the simulated robot perceives.
 #[derive(clap::Args, Debug, Clone)]
 pub struct PerceptionArgs {
-    /// Where visibility comes from.
-    #[arg(long, value_enum, default_value = "raycast")]
-    pub perception: PerceptionArg,
+    /// What turns a view into detections: `roep` (roep's trained detector on the rendered view,
+    /// the default), `gt` (the simulator's ground truth: see --perception and the error rates),
+    /// or the directory of another trained detector (model.onnx + config.json).
+    #[arg(long, default_value = "roep", value_name = "roep|gt|DIR")]
+    pub detector: String,
+    /// With --detector gt: where visibility comes from [default: raycast].
+    #[arg(long, value_enum)]
+    pub perception: Option<PerceptionArg>,
     #[command(flatten)]
     pub errors: CorruptionArgs,
 }
 
+/// What `--detector` chose, checked against the other perception flags.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DetectorChoice {
+    GroundTruth(PerceptionArg),
+    Trained(PathBuf),
+}
+
 impl PerceptionArgs {
+    pub fn choice(&self) -> anyhow::Result<DetectorChoice> {
+        if self.detector == "gt" {
+            return Ok(DetectorChoice::GroundTruth(self.perception.unwrap_or(PerceptionArg::Raycast)));
+        }
+        if self.perception.is_some() {
+            bail!("--perception picks where ground truth's visibility comes from; add --detector gt (the trained detector always reads the rendered view)");
+        }
+        let e = &self.errors;
+        if e.miss_rate != 0.0 || e.confusion_rate != 0.0 || e.false_positive_rate != 0.0 {
+            bail!("--miss-rate, --confusion-rate and --false-positive-rate corrupt ground truth on purpose; add --detector gt");
+        }
+        let dir = if self.detector == "roep" { roep_vision::TrainedDetector::locate()? } else { PathBuf::from(&self.detector) };
+        if !dir.join("model.onnx").is_file() {
+            bail!("--detector {}: expected `roep`, `gt` or a directory holding model.onnx and config.json (found no {})", self.detector, dir.join("model.onnx").display());
+        }
+        Ok(DetectorChoice::Trained(dir))
+    }
+
     pub fn detector(&self, thresholds: Thresholds) -> anyhow::Result<GroundTruthDetector> {
         self.errors.detector(thresholds)
     }
 
-    /// The renderer pool when `--perception mask` (keep it alive as long as the sensing).
+    /// The renderer pool when views are rendered (keep it alive as long as the sensing).
     pub fn pool<'c>(&self, catalog: &'c Catalog) -> anyhow::Result<Option<RendererPool<'c>>> {
-        match self.perception {
-            PerceptionArg::Raycast => Ok(None),
-            PerceptionArg::Mask => Ok(Some(RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer for --perception mask")?)),
+        match self.choice()? {
+            DetectorChoice::GroundTruth(PerceptionArg::Raycast) => Ok(None),
+            DetectorChoice::GroundTruth(PerceptionArg::Mask) => Ok(Some(RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer for --perception mask")?)),
+            DetectorChoice::Trained(_) => Ok(Some(RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer (the trained detector reads rendered views; --detector gt needs none)")?)),
         }
     }
 
-    pub fn sensing<'c>(&self, thresholds: Thresholds, pool: Option<&'c RendererPool<'c>>, seed: u64) -> anyhow::Result<Sensing<'c>> {
-        let detector = self.detector(thresholds)?;
-        Ok(match pool {
-            Some(p) => Sensing::rendered(detector, p),
-            None => Sensing { detector, source: roep_agent::perception::ViewSource::RayCast, seed: 0 },
+    /// The detector pool when the trained detector perceives; `threads` per inference.
+    pub fn detectors<'c>(&self, catalog: &'c Catalog, threads: usize) -> anyhow::Result<Option<DetectorPool<'c>>> {
+        match self.choice()? {
+            DetectorChoice::GroundTruth(_) => Ok(None),
+            DetectorChoice::Trained(dir) => Ok(Some(
+                DetectorPool::new(&dir, catalog, RuntimeOptions { threads }).with_context(|| format!("loading the detector in {}", dir.display()))?,
+            )),
+        }
+    }
+
+    pub fn sensing<'c>(&self, thresholds: Thresholds, pool: Option<&'c RendererPool<'c>>, detectors: Option<&'c DetectorPool<'c>>, seed: u64) -> anyhow::Result<Sensing<'c>> {
+        Ok(match (pool, detectors) {
+            (Some(p), Some(d)) => Sensing::trained(p, d),
+            (Some(p), None) => Sensing::rendered(self.detector(thresholds)?, p),
+            (None, _) => Sensing::ground_truth(self.detector(thresholds)?, roep_agent::perception::ViewSource::RayCast),
         }
         .seed(seed))
     }
 
     pub fn describe(&self) -> String {
-        let src = match self.perception {
-            PerceptionArg::Raycast => "ray-cast",
-            PerceptionArg::Mask => "rendered-mask",
+        let src = match self.choice() {
+            Ok(DetectorChoice::Trained(dir)) => return format!("trained detector ({}) on rendered views", dir.display()),
+            Ok(DetectorChoice::GroundTruth(PerceptionArg::Mask)) => "ground truth (rendered masks)",
+            _ => "ground truth (ray casts)",
         };
         let e = &self.errors;
         if e.miss_rate == 0.0 && e.confusion_rate == 0.0 && e.false_positive_rate == 0.0 {
-            format!("{src} perception")
+            src.to_string()
         } else {
-            format!("{src} perception (miss {}, confusion {}, false positive {})", e.miss_rate, e.confusion_rate, e.false_positive_rate)
+            format!("{src} (miss {}, confusion {}, false positive {})", e.miss_rate, e.confusion_rate, e.false_positive_rate)
         }
     }
 }

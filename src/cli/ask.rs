@@ -71,7 +71,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     let pool = RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer")?;
-    let runner = args.session.runner(catalog, &pool, !args.json)?;
+    let detectors = args.session.detectors(catalog)?;
+    let runner = args.session.runner(catalog, &pool, detectors.as_ref(), !args.json)?;
     if !args.json {
         println!("Scene: {}\nQuestion: {}", picked.title, question.text);
     }

@@ -40,7 +40,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut picked = args.scene.pick(catalog)?;
     let mut seed = args.scene.seed;
     let pool = RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer")?;
-    let runner = args.session.runner(catalog, &pool, true)?;
+    let detectors = args.session.detectors(catalog)?;
+    let runner = args.session.runner(catalog, &pool, detectors.as_ref(), true)?;
     if args.session.policy == "llm" && args.session.llm.needs_model() {
         args.session.llm.backend()?;
     }

@@ -10,11 +10,15 @@ use roep_render::provenance::ViewRecord;
 use roep_render::{RenderOptions, Renderer};
 use roep_sim::visibility::Thresholds;
 use roep_sim::Catalog;
-use roep_vision::{Detection, Detector, Query, RgbImage};
+use roep_vision::text::{Resolution, TextEmbedder, Vocabulary};
+use roep_vision::{Detection, Detector, Query, RgbImage, TrainedDetector};
 
 /// Detect objects in an image and describe the scene.
 ///
-/// `--detector gt` is ground truth: it reads the scene and camera that `roep render --out`,
+/// `--detector roep` (the default) is roep's own detector, trained on its renders
+/// (vision/models/roep-det). Queries are catalog words ("mug", "bank card", "cup") or other
+/// words that all-MiniLM-L6-v2 finds close enough to one ("toy bear" -> teddy_bear); a word
+/// below the similarity threshold is reported as unknown, not guessed. `--detector gt` is ground truth: it reads the scene and camera that `roep render --out`,
 /// `roep dataset`, `roep ask --views` and `roep chat` store in their PNGs, renders the instance
 /// masks again and reports every queried object whose visible fraction reaches the threshold
 /// (optionally with deliberate errors, --miss-rate and friends). `owl` runs an OWL-ViT ONNX
@@ -22,10 +26,10 @@ use roep_vision::{Detection, Detector, Query, RgbImage};
 ///
 /// Examples:
 ///   roep render --scenario scenarios/table_a1_2.toml --pose 1 --out view.png
+///   roep detect view.png --queries "laptop computer,bank card,giraffe" --out boxes.png
 ///   roep detect view.png --detector gt --queries all --out boxes.png
 ///   roep detect view.png --detector gt --queries "eraser,laptop" --miss-rate 0.3 --seed 4
-///   roep detect view.png --queries "mug,laptop,eraser"
-///   roep detect view.png --queries mug --model-dir models/owlvit-base-patch32 --out boxes.png
+///   roep detect view.png --detector owl --queries mug --model-dir models/owlvit-base-patch32 --out boxes.png
 ///   roep detect view.png --queries "bank_card" --detector exports/owlv2/model.onnx --threads 4
 #[derive(clap::Args, Debug)]
 #[command(verbatim_doc_comment)]
@@ -35,9 +39,10 @@ pub struct Args {
     /// Comma-separated catalog names to look for, e.g. "mug,laptop,bank_card", or `all`.
     #[arg(long, short)]
     pub queries: String,
-    /// `gt` (ground truth from the image's stored scene), `owl` (the OWL-ViT export in
-    /// --model-dir) or the path of an OWL-ViT ONNX file or export directory.
-    #[arg(long, default_value = "owl")]
+    /// `roep` (the trained detector), `gt` (ground truth from the image's stored scene), `owl`
+    /// (the OWL-ViT export in --model-dir), a trained detector's directory (config.json +
+    /// model.onnx) or the path of an OWL-ViT ONNX file or export directory.
+    #[arg(long, default_value = "roep")]
     pub detector: String,
     /// Directory of the OWL-ViT export: `model.onnx` (as `optimum-cli export onnx` writes it),
     /// or `text_model.onnx` + `image_model.onnx` (split; text embeddings cached per query).
@@ -46,10 +51,13 @@ pub struct Args {
     /// ONNX Runtime intra-op threads.
     #[arg(long, default_value_t = 2)]
     pub threads: usize,
-    /// owl: minimum score (0..1) a detection needs. (gt reports objects at least half visible,
-    /// the task's visible threshold.)
-    #[arg(long, default_value_t = 0.1)]
-    pub threshold: f32,
+    /// Minimum score (0..1) a detection needs [default: owl 0.1; roep its per-class thresholds
+    /// from config.json]. (gt reports objects at least half visible, the task's threshold.)
+    #[arg(long)]
+    pub threshold: Option<f32>,
+    /// roep: similarity (0..1) a word needs to a catalog word to stand for that object.
+    #[arg(long, default_value_t = roep_vision::text::vocabulary::DEFAULT_THRESHOLD)]
+    pub similarity: f32,
     /// Write a copy of the image with the detections' boxes drawn.
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -75,7 +83,7 @@ const PALETTE: [[u8; 3]; 8] = [
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let catalog = Catalog::embedded();
-    let queries = if args.queries.trim() == "all" {
+    let mut queries = if args.queries.trim() == "all" {
         catalog.objects().iter().map(|o| Query::new(&o.name)).collect()
     } else {
         Query::parse_list(&args.queries)
@@ -85,9 +93,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "--queries is empty: give object names such as --queries \"mug,laptop\", or `all`"
     );
     let image = RgbImage::load(&args.image).context("reading the input image")?;
+    let trained = trained_dir(&args.detector)?;
+    if trained.is_some() {
+        queries = resolve(catalog, &queries, args.similarity)?;
+    }
     let t = std::time::Instant::now();
     let detections = if args.detector == "gt" {
         ground_truth(&args, catalog, &image, &queries)?
+    } else if let Some(dir) = &trained {
+        if queries.is_empty() {
+            Vec::new()
+        } else {
+            let mut d = TrainedDetector::load(dir, catalog, RuntimeOptions { threads: args.threads.max(1) }).with_context(|| format!("loading the detector in {}", dir.display()))?;
+            if let Some(t) = args.threshold {
+                d.set_threshold(t);
+            }
+            d.detect(&image, &queries).context("running the detector")?
+        }
     } else {
         owl(&args, &image, &queries)?
     };
@@ -183,7 +205,67 @@ fn owl(args: &Args, image: &RgbImage, queries: &[Query]) -> anyhow::Result<Vec<D
     config.runtime = RuntimeOptions {
         threads: args.threads.max(1),
     };
-    config.score_threshold = args.threshold;
+    config.score_threshold = args.threshold.unwrap_or(0.1);
     let mut detector = OwlDetector::new(config).context("loading the OWL-ViT detector")?;
     Ok(detector.detect(image, queries).context("running the detector")?)
+}
+
+/// The trained detector's directory when `--detector` names one (`roep` or a directory with a
+/// roep config.json), `None` for gt and OWL-ViT.
+fn trained_dir(detector: &str) -> anyhow::Result<Option<PathBuf>> {
+    Ok(match detector {
+        "gt" | "owl" => None,
+        "roep" => Some(TrainedDetector::locate()?),
+        path => {
+            let p = PathBuf::from(path);
+            let cfg = p.join("config.json");
+            let is_roep = p.is_dir() && std::fs::read_to_string(&cfg).is_ok_and(|t| t.contains("roep-centernet"));
+            is_roep.then_some(p)
+        }
+    })
+}
+
+/// Each query mapped to the catalog object it means, printed; unknown words are reported and
+/// dropped.
+fn resolve(catalog: &Catalog, queries: &[Query], similarity: f32) -> anyhow::Result<Vec<Query>> {
+    let needs_model = queries.iter().any(|q| catalog.lookup(&q.text).is_none());
+    let embedder = if needs_model {
+        let dir = TextEmbedder::locate()?;
+        Some(TextEmbedder::new(&dir, RuntimeOptions { threads: 1 }).context("loading all-MiniLM-L6-v2 for words outside the catalog")?)
+    } else {
+        None
+    };
+    let mut vocabulary = Vocabulary::new(catalog, embedder).with_threshold(similarity);
+    let mut out: Vec<Query> = Vec::new();
+    for q in queries {
+        match vocabulary.resolve(&q.text)? {
+            Resolution::Named { object } => {
+                let name = &catalog.get(object).name;
+                if q.text != *name {
+                    println!("\"{}\" -> {name} (a catalog word)", q.text);
+                }
+                push_unique(&mut out, Query::with_text(name.clone(), q.text.clone()));
+            }
+            Resolution::Similar { object, phrase, similarity } => {
+                let name = &catalog.get(object).name;
+                println!("\"{}\" -> {name} (like \"{phrase}\", similarity {similarity:.2})", q.text);
+                push_unique(&mut out, Query::with_text(name.clone(), q.text.clone()));
+            }
+            Resolution::Unknown { closest } => match closest {
+                Some((_, phrase, s)) => println!(
+                    "\"{}\": unknown: not a word roep knows (closest \"{phrase}\", similarity {s:.2} < {:.2})",
+                    q.text,
+                    vocabulary.threshold()
+                ),
+                None => println!("\"{}\": unknown: not a word roep knows", q.text),
+            },
+        }
+    }
+    Ok(out)
+}
+
+fn push_unique(out: &mut Vec<Query>, q: Query) {
+    if !out.iter().any(|x| x.label == q.label) {
+        out.push(q);
+    }
 }

@@ -26,7 +26,7 @@ use super::common::{parse_count, parse_seed, WorldArgs};
 ///   roep eval --policy llm --chain structured --sizes catalog --level L4 --episodes 1000
 ///   roep eval --policy llm --chain paper --scenarios scenarios --level none --traces t.jsonl
 ///   roep eval --policy llm --backend http --base-url http://127.0.0.1:8080 --model smollm2
-///   roep eval --policy ideal --perception mask --level L4 --episodes 200
+///   roep eval --policy ideal --detector gt --perception mask --level L4 --episodes 200
 ///   roep eval --policy ideal --miss-rate 0.1 --confusion-rate 0.05 --level L4
 #[derive(clap::Args, Debug)]
 #[command(verbatim_doc_comment)]
@@ -165,7 +165,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let generator = Generator::new(catalog, config);
     let pool = args.perception.pool(catalog)?;
-    let sensing = args.perception.sensing(thresholds, pool.as_ref(), args.seed)?;
+    // Episodes run on every core, one inference thread each.
+    let detectors = args.perception.detectors(catalog, 1)?;
+    let sensing = args.perception.sensing(thresholds, pool.as_ref(), detectors.as_ref(), args.seed)?;
     let robot: Box<roep_agent::eval::RobotFactory> = match args.motion {
         Motion::Teleport => Box::new(sensing_robot(catalog, sensing)),
         Motion::Drive => Box::new(

@@ -1,6 +1,7 @@
 //! One module per subcommand: each holds its clap `Args` and a `run` function.
 
 pub mod detect;
+pub mod detect_eval;
 pub mod drive;
 pub mod agent_args;
 pub mod ask;

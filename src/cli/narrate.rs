@@ -14,7 +14,8 @@ use roep_agent::{run_episode, SimRobot, Trace};
 use roep_render::RendererPool;
 use roep_sim::world::Direction;
 use roep_sim::{Catalog, Scene};
-use roep_vision::{describe, GroundTruthDetector};
+use roep_vision::runtime::RuntimeOptions;
+use roep_vision::{describe, DetectorPool, GroundTruthDetector};
 
 use super::agent_args::{rule_policy, LlmArgs};
 
@@ -36,16 +37,31 @@ pub struct SessionArgs {
     /// Read the reasoning aloud with espeak-ng.
     #[arg(long)]
     pub speak: bool,
+    /// What turns each view into detections: `roep` (the trained detector, default), `gt`
+    /// (ground truth from the rendered instance masks) or a trained detector's directory.
+    #[arg(long, default_value = "roep", value_name = "roep|gt|DIR")]
+    pub detector: String,
 }
 
 impl SessionArgs {
+    /// The trained detector `--detector` names, or `None` for ground truth.
+    pub fn detectors<'c>(&self, catalog: &'c Catalog) -> anyhow::Result<Option<DetectorPool<'c>>> {
+        let dir = match self.detector.as_str() {
+            "gt" => return Ok(None),
+            "roep" => roep_vision::TrainedDetector::locate()?,
+            other => PathBuf::from(other),
+        };
+        Ok(Some(DetectorPool::new(&dir, catalog, RuntimeOptions::default()).with_context(|| format!("loading the detector in {} (--detector gt uses ground truth instead)", dir.display()))?))
+    }
+
     /// A runner for these flags; `live` prints the episode as it happens.
-    pub fn runner<'c>(&self, catalog: &'c Catalog, pool: &'c RendererPool<'c>, live: bool) -> anyhow::Result<Runner<'c>> {
+    pub fn runner<'c>(&self, catalog: &'c Catalog, pool: &'c RendererPool<'c>, detectors: Option<&'c DetectorPool<'c>>, live: bool) -> anyhow::Result<Runner<'c>> {
         super::agent_args::check_policies(std::slice::from_ref(&self.policy))?;
         anyhow::ensure!(self.policy != "rl", "this command runs llm or a rule baseline; evaluate the RL agent with roep eval --policy rl");
         Ok(Runner {
             catalog,
             pool,
+            detectors,
             policy: self.policy.clone(),
             llm: self.llm.clone(),
             views: self.views.clone(),
@@ -70,6 +86,8 @@ pub struct Show {
 pub struct Runner<'c> {
     pub catalog: &'c Catalog,
     pub pool: &'c RendererPool<'c>,
+    /// The trained detector; `None` is ground truth from the rendered masks.
+    pub detectors: Option<&'c DetectorPool<'c>>,
     pub policy: String,
     pub llm: LlmArgs,
     pub views: PathBuf,
@@ -79,7 +97,11 @@ pub struct Runner<'c> {
 
 impl<'c> Runner<'c> {
     pub fn run(&self, scene: &Scene, question: &Question, prefix: &str, seed: u64) -> anyhow::Result<Trace> {
-        let sensing = Sensing::rendered(GroundTruthDetector::default(), self.pool).seed(seed);
+        let sensing = match self.detectors {
+            Some(d) => Sensing::trained(self.pool, d),
+            None => Sensing::rendered(GroundTruthDetector::default(), self.pool),
+        }
+        .seed(seed);
         let mut robot = SimRobot::with_sensing(self.catalog, scene.clone(), sensing).context("setting up the simulated robot")?;
         robot.keep_views(self.views.clone(), prefix.to_string())?;
         let live = self.show.live;

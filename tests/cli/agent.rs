@@ -50,7 +50,7 @@ fn model_traces_replay_to_the_same_actions_and_a_changed_record_is_caught() {
     let cache = tmp("llm-cache");
     // The real embedded model asks the size questions (scored choices).
     let out = roep(&[
-        "eval", "--policy", "llm", "--chain", "structured", "--sizes", "ask", "--level", "none", "--scenarios", "scenarios",
+        "eval", "--policy", "llm", "--chain", "structured", "--sizes", "ask", "--level", "none", "--scenarios", "scenarios", "--detector", "gt",
         "--traces", traces.to_str().unwrap(), "--cache", cache.to_str().unwrap(), "--quiet",
     ]);
     let text = ok(&out);
@@ -92,22 +92,30 @@ fn model_traces_replay_to_the_same_actions_and_a_changed_record_is_caught() {
 
 #[test]
 fn eval_with_rendered_masks_and_a_corrupted_detector() {
-    let clean = roep(&["eval", "--policy", "ideal", "--perception", "mask", "--level", "L3", "--episodes", "30", "--quiet", "--json", tmp("mask.json").to_str().unwrap()]);
+    let clean = roep(&["eval", "--policy", "ideal", "--detector", "gt", "--perception", "mask", "--level", "L3", "--episodes", "30", "--quiet", "--json", tmp("mask.json").to_str().unwrap()]);
     let text = ok(&clean);
-    assert!(text.contains("rendered-mask perception"), "{text}");
+    assert!(text.contains("ground truth (rendered masks)"), "{text}");
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(tmp("mask.json")).unwrap()).unwrap();
     let acc = v["levels"][0]["accuracy"].as_f64().unwrap();
     assert!(acc >= 0.9, "ideal on rendered masks: {acc}");
 
     // Missing every object: the robot never sees the target and always answers no.
-    let blind = roep(&["eval", "--policy", "passive", "--miss-rate", "1", "--level", "L1", "--episodes", "200", "--quiet", "--json", tmp("blind.json").to_str().unwrap()]);
+    let blind = roep(&["eval", "--policy", "passive", "--detector", "gt", "--miss-rate", "1", "--level", "L1", "--episodes", "200", "--quiet", "--json", tmp("blind.json").to_str().unwrap()]);
     ok(&blind);
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(tmp("blind.json")).unwrap()).unwrap();
     let acc = v["levels"][0]["accuracy"].as_f64().unwrap();
     assert!((0.3..0.7).contains(&acc), "a blind robot is right only on the no-questions: {acc}");
-    let bad = roep(&["eval", "--policy", "ideal", "--miss-rate", "1.5", "--level", "L1", "--episodes", "1"]);
+    let bad = roep(&["eval", "--policy", "ideal", "--detector", "gt", "--miss-rate", "1.5", "--level", "L1", "--episodes", "1"]);
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("miss rate 1.5 is not a probability"));
+    // Deliberate errors and visibility sources belong to ground truth, not the trained detector.
+    for flags in [&["--miss-rate", "0.1"][..], &["--perception", "mask"][..]] {
+        let mut a = vec!["eval", "--policy", "ideal", "--level", "L1", "--episodes", "1"];
+        a.extend_from_slice(flags);
+        let out = roep(&a);
+        assert!(!out.status.success());
+        assert!(String::from_utf8_lossy(&out.stderr).contains("add --detector gt"), "{flags:?}");
+    }
 }
 
 #[test]
@@ -124,7 +132,9 @@ fn chat_answers_questions_and_its_commands() {
     use std::io::Write;
     let views = tmp("views-chat");
     let mut child = Command::new(env!("CARGO_BIN_EXE_roep"))
-        .args(["chat", "--scenario", "scenarios/table_a1_2.toml", "--sizes", "catalog", "--no-preview", "--views", views.to_str().unwrap()])
+        // Ground truth, so that the one move the eraser needs is exact; the trained detector's
+        // own run of this scene is in ask_finds_the_hidden_eraser_through_rendered_views.
+        .args(["chat", "--scenario", "scenarios/table_a1_2.toml", "--sizes", "catalog", "--no-preview", "--detector", "gt", "--views", views.to_str().unwrap()])
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .env("XDG_RUNTIME_DIR", std::env::temp_dir())
         .stdin(std::process::Stdio::piped())

@@ -12,7 +12,7 @@ fn eval_writes_the_documented_json_and_solves_table_a1() {
     let traces = tmp("traces.jsonl");
     let out = roep(&[
         "eval", "--policy", "ideal", "--level", "all", "--episodes", "300", "--seed", "5", "--scenarios", "scenarios",
-        "--json", json.to_str().unwrap(), "--traces", traces.to_str().unwrap(), "--quiet",
+        "--detector", "gt", "--json", json.to_str().unwrap(), "--traces", traces.to_str().unwrap(), "--quiet",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();

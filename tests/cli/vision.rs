@@ -76,3 +76,66 @@ fn detect_explains_bad_input() {
         assert!(!err.contains("panicked"), "{err}");
     }
 }
+
+/// Labels of the detection table after its header line (resolution lines may come first).
+fn table_labels(stdout: &str) -> Vec<String> {
+    stdout
+        .lines()
+        .skip_while(|l| !l.starts_with("label"))
+        .skip(1)
+        .take_while(|l| !l.trim().is_empty())
+        .map(|l| l.split_whitespace().next().unwrap().to_string())
+        .collect()
+}
+
+#[test]
+fn the_trained_detector_reads_free_words_and_says_which_it_does_not_know() {
+    let view = tmp("trained_pose0.png");
+    ok(&roep(&["render", "--scenario", "scenarios/table_a1_2.toml", "--pose", "0", "--out", view.to_str().unwrap()]));
+    let boxes = tmp("trained_boxes.png");
+    let s = ok(&roep(&["detect", view.to_str().unwrap(), "--queries", "laptop computer,coffee mug,toy bear,giraffe", "--out", boxes.to_str().unwrap()]));
+    assert!(s.contains("\"laptop computer\" -> laptop (a catalog word)"), "{s}");
+    assert!(s.contains("\"toy bear\" -> teddy_bear (like"), "{s}");
+    assert!(s.contains("\"giraffe\": unknown"), "{s}");
+    let mut got = table_labels(&s);
+    got.sort();
+    assert_eq!(got, ["laptop", "mug"], "{s}");
+    assert!(boxes.is_file());
+    // Everything in view, as the default pipeline sees it: no eraser yet.
+    let s = ok(&roep(&["detect", view.to_str().unwrap(), "--queries", "all"]));
+    let mut got = table_labels(&s);
+    got.sort();
+    assert_eq!(got, ["laptop", "mug", "pencil"], "{s}");
+}
+
+#[test]
+fn detect_eval_reports_the_documented_json() {
+    let json = tmp("detect_eval.json");
+    let s = ok(&roep(&["detect-eval", "--n", "60", "--seed", "7", "--episodes", "20", "--quiet", "--json", json.to_str().unwrap()]));
+    assert!(s.contains("mAP@0.5") && s.contains("ROEP with the ideal policy"), "{s}");
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    for k in ["Large", "Medium", "Small"] {
+        for m in ["precision", "recall"] {
+            let x = v["per_category"][k][m].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&x), "{k} {m} {x}");
+        }
+    }
+    // A real check of the shipped model on 60 unseen renders: large objects are easy.
+    assert!(v["per_category"]["Large"]["recall"].as_f64().unwrap() >= 0.85, "{v}");
+    assert!(v["map50"].as_f64().unwrap() > 0.5);
+    let ideal = &v["ideal_accuracy"];
+    assert!(ideal["detector"].as_f64().unwrap() >= 0.8 && ideal["ground_truth"].as_f64().unwrap() >= 0.9, "{ideal}");
+    assert_eq!(v["levels"].as_array().unwrap().len(), 4);
+}
+
+#[test]
+fn eval_runs_the_trained_detector_by_default() {
+    let json = tmp("eval_trained.json");
+    let s = ok(&roep(&["eval", "--policy", "ideal", "--level", "L2", "--episodes", "40", "--quiet", "--json", json.to_str().unwrap()]));
+    assert!(s.contains("trained detector"), "{s}");
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
+    assert!(v["levels"][0]["accuracy"].as_f64().unwrap() >= 0.9, "{v}");
+    let bad = roep(&["eval", "--policy", "ideal", "--detector", "no/such/dir", "--level", "L1", "--episodes", "1"]);
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("expected `roep`, `gt` or a directory"), "{}", String::from_utf8_lossy(&bad.stderr));
+}

@@ -86,6 +86,34 @@ fn main() {
     ));
     assert_eq!(split.text_encodings(), Some((3, 1)), "three queries encoded once");
 
+    // roep's trained detector (the shipped model) on a rendered-looking image.
+    let catalog = roep_sim::Catalog::embedded();
+    for t in [threads, 1] {
+        let mut trained = match roep_vision::TrainedDetector::shipped(catalog, RuntimeOptions { threads: t }) {
+            Ok(d) => d,
+            Err(e) => {
+                eprintln!("cannot load the shipped detector: {e}");
+                std::process::exit(1);
+            }
+        };
+        rows.push((
+            format!("roep detector 256x256, all classes, {t} thread(s) (target <= 20 ms at 2)"),
+            median(|| drop(std::hint::black_box(trained.detect_all(&image).expect("detect"))), 5, reps),
+            reps,
+        ));
+        if t == 1 {
+            break;
+        }
+    }
+    match roep_vision::text::TextEmbedder::locate().and_then(|d| roep_vision::text::TextEmbedder::new(&d, RuntimeOptions { threads: 1 })) {
+        Ok(mut m) => rows.push((
+            "MiniLM embedding of one query, 1 thread".into(),
+            median(|| drop(std::hint::black_box(m.embed(&["laptop computer"]).expect("embed"))), 3, reps),
+            reps,
+        )),
+        Err(e) => eprintln!("MiniLM row skipped: {e}"),
+    }
+
     let table = PhraseTable::default()
         .with("mug", "a mug", "mugs", &["cup"])
         .with("laptop", "a laptop", "laptops", &[])
@@ -127,7 +155,8 @@ fn main() {
         reps_d,
     ));
 
-    println!("{:<52} {:>12} {:>6}", "step", "median", "reps");
+    let base = rows[0].1.as_secs_f64();
+    println!("{:<72} {:>12} {:>6} {:>9}", "step", "median", "reps", "x prep");
     for (name, d, n) in rows {
         let s = d.as_secs_f64();
         let shown = if s >= 1e-3 {
@@ -135,6 +164,6 @@ fn main() {
         } else {
             format!("{:.2} us", s * 1e6)
         };
-        println!("{name:<52} {shown:>12} {n:>6}");
+        println!("{name:<72} {shown:>12} {n:>6} {:>9.2}", s / base);
     }
 }

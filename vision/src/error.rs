@@ -51,4 +51,13 @@ pub enum VisionError {
 
     #[error("CLIP vocabulary {path}: {reason}; run scripts/setup.sh (it extracts bpe_simple_vocab_16e6.txt.gz from the open_clip_torch wheel) or set ROEP_CLIP_VOCAB")]
     Vocabulary { path: PathBuf, reason: String },
+
+    #[error("text model {path}: {reason}")]
+    TextModel { path: PathBuf, reason: String },
+
+    #[error("detector {path}: {reason}")]
+    DetectorConfig { path: PathBuf, reason: String },
+
+    #[error("query `{label}` is not one of the detector's classes ({classes}); map free words to a class first (roep-vision's Vocabulary does)")]
+    NotAClass { label: String, classes: String },
 }

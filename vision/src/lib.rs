@@ -9,6 +9,8 @@ pub mod ground_truth;
 pub mod image;
 pub mod owl;
 pub mod runtime;
+pub mod text;
+pub mod trained;
 
 pub use description::{describe, PhraseTable, Phrases};
 pub use detection::{BBox, Detection};
@@ -17,3 +19,4 @@ pub use error::VisionError;
 pub use ground_truth::{Corruption, GroundTruthDetector, RayCastPerception};
 pub use image::RgbImage;
 pub use owl::{OwlConfig, OwlDetector};
+pub use trained::{DetectorPool, TrainedDetector};

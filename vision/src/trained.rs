@@ -1,0 +1,394 @@
+//! roep's own detector: a CenterNet-style network trained on roep's renders
+//! (vision/train/), run through ONNX Runtime. One heatmap per catalog object; a peak is an
+//! object centre, read with its box size and sub-cell offset.
+//!
+//! A model directory holds `model.onnx` and `config.json` (classes in output order, stride,
+//! score threshold, how it was trained); `SHA256SUMS` beside them is checked by setup.
+
+use std::path::{Path, PathBuf};
+
+use ort::session::Session;
+use ort::value::{TensorElementType, TensorRef};
+use roep_sim::catalog::{Catalog, ObjectId};
+use serde::Deserialize;
+
+use crate::detection::{BBox, Detection};
+use crate::detector::{check_queries, Detector, Query};
+use crate::error::VisionError;
+use crate::image::RgbImage;
+use crate::runtime::{self, check_outlets, RuntimeOptions, TensorSpec};
+
+/// Names the model directory explicitly.
+pub const DETECTOR_ENV: &str = "ROEP_DETECTOR";
+/// Where the shipped model lives in the repository.
+pub const SHIPPED_DIR: &str = "vision/models/roep-det";
+/// The model format this code reads.
+const FORMAT: &str = "roep-centernet-1";
+/// Boxes of one class overlapping more than this are one object (the better-scored is kept).
+const SAME_OBJECT_IOU: f32 = 0.5;
+
+#[derive(Debug, Clone, Deserialize)]
+struct ConfigFile {
+    format: String,
+    classes: Vec<String>,
+    stride: u32,
+    score_threshold: f32,
+    /// Per-class thresholds chosen on validation renders; classes not named use `score_threshold`.
+    #[serde(default)]
+    class_thresholds: std::collections::BTreeMap<String, f32>,
+    input: InputSpec,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+struct InputSpec {
+    shape: [i64; 4],
+}
+
+/// One object the network found, before it is named for a query.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Found {
+    pub object: ObjectId,
+    pub score: f32,
+    pub bbox: BBox,
+}
+
+pub struct TrainedDetector<'c> {
+    catalog: &'c Catalog,
+    session: Session,
+    path: PathBuf,
+    classes: Vec<ObjectId>,
+    stride: u32,
+    size: u32,
+    /// Score each class needs, in class order.
+    thresholds: Vec<f32>,
+    feature_len: usize,
+}
+
+impl<'c> TrainedDetector<'c> {
+    /// `$ROEP_DETECTOR`, else the shipped model under the working directory, the executable's
+    /// directory or one of their ancestors.
+    pub fn locate() -> Result<PathBuf, VisionError> {
+        if let Some(p) = std::env::var_os(DETECTOR_ENV).filter(|p| !p.is_empty()) {
+            return Ok(PathBuf::from(p));
+        }
+        let tried: Vec<PathBuf> = runtime::search_roots().into_iter().map(|r| r.join(SHIPPED_DIR)).collect();
+        tried.iter().find(|d| d.join("model.onnx").is_file()).cloned().ok_or_else(|| VisionError::DetectorConfig {
+            path: PathBuf::from(SHIPPED_DIR),
+            reason: "not found under the working directory or its parents; run roep from the repository (the model is committed there) or set ROEP_DETECTOR".into(),
+        })
+    }
+
+    /// Loads `dir/model.onnx` with `dir/config.json`; every class must be a catalog object.
+    pub fn load(dir: &Path, catalog: &'c Catalog, options: RuntimeOptions) -> Result<Self, VisionError> {
+        let cfg_path = dir.join("config.json");
+        let bad = |reason: String| VisionError::DetectorConfig { path: cfg_path.clone(), reason };
+        let text = std::fs::read_to_string(&cfg_path).map_err(|e| bad(format!("cannot read it: {e} (a detector directory holds model.onnx and config.json)")))?;
+        let cfg: ConfigFile = serde_json::from_str(&text).map_err(|e| bad(format!("line {}: {e}", e.line())))?;
+        if cfg.format != FORMAT {
+            return Err(bad(format!("format `{}`, expected `{FORMAT}`", cfg.format)));
+        }
+        let classes = cfg
+            .classes
+            .iter()
+            .map(|n| catalog.by_name(n).map(|o| o.id).ok_or_else(|| bad(format!("class `{n}` is not a catalog object"))))
+            .collect::<Result<Vec<_>, _>>()?;
+        let [_, channels, h, w] = cfg.input.shape;
+        if channels != 3 || h != w || h <= 0 || cfg.stride == 0 || h % cfg.stride as i64 != 0 {
+            return Err(bad(format!("input shape {:?} with stride {}: expected [1,3,S,S] with S a multiple of the stride", cfg.input.shape, cfg.stride)));
+        }
+        let path = dir.join("model.onnx");
+        let session = runtime::session(&path, options)?;
+        let (s, c, cells) = (h, classes.len() as i64, h / cfg.stride as i64);
+        let fix = "re-export it with vision/train/train.py";
+        check_outlets(&path, "input", session.inputs(), &[TensorSpec::new("image", TensorElementType::Float32, &[Some(1), Some(3), Some(s), Some(s)])], fix)?;
+        let out = check_outlets(&path, "output", session.outputs(), &[
+            TensorSpec::new("peaks", TensorElementType::Float32, &[Some(1), Some(c), Some(cells), Some(cells)]),
+            TensorSpec::new("size", TensorElementType::Float32, &[Some(1), Some(2), Some(cells), Some(cells)]),
+            TensorSpec::new("offset", TensorElementType::Float32, &[Some(1), Some(2), Some(cells), Some(cells)]),
+            TensorSpec::new("features", TensorElementType::Float32, &[Some(1), None, None, None]),
+        ], fix)?;
+        let feature_len = out[3][1..].iter().product::<i64>().max(0) as usize;
+        if let Some(n) = cfg.class_thresholds.keys().find(|n| !cfg.classes.contains(n)) {
+            return Err(VisionError::DetectorConfig { path: dir.join("config.json"), reason: format!("class_thresholds names `{n}`, which is not in classes") });
+        }
+        let thresholds = cfg.classes.iter().map(|n| cfg.class_thresholds.get(n).copied().unwrap_or(cfg.score_threshold)).collect();
+        Ok(TrainedDetector { catalog, session, path, classes, stride: cfg.stride, size: s as u32, thresholds, feature_len })
+    }
+
+    /// The shipped model (or `$ROEP_DETECTOR`).
+    pub fn shipped(catalog: &'c Catalog, options: RuntimeOptions) -> Result<Self, VisionError> {
+        Self::load(&Self::locate()?, catalog, options)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The side of the square image the network reads.
+    pub fn input_size(&self) -> u32 {
+        self.size
+    }
+
+    pub fn classes(&self) -> &[ObjectId] {
+        &self.classes
+    }
+
+    /// The score `object` needs to be reported.
+    pub fn threshold(&self, object: ObjectId) -> Option<f32> {
+        self.classes.iter().position(|&c| c == object).map(|i| self.thresholds[i])
+    }
+
+    /// One threshold for every class instead of the calibrated ones.
+    pub fn set_threshold(&mut self, t: f32) {
+        self.thresholds.iter_mut().for_each(|x| *x = t);
+    }
+
+    /// Everything at or above its class's threshold.
+    fn confident(&mut self, image: &RgbImage) -> Result<Vec<Found>, VisionError> {
+        let lowest = self.thresholds.iter().copied().fold(f32::INFINITY, f32::min);
+        let mut found = self.find(image, lowest)?;
+        found.retain(|f| self.threshold(f.object).is_some_and(|t| f.score >= t));
+        Ok(found)
+    }
+
+    /// Length of [`Self::features`]' vector.
+    pub fn feature_len(&self) -> usize {
+        self.feature_len
+    }
+
+    /// Every object scoring at least `min_score`, best first, one box per object.
+    pub fn find(&mut self, image: &RgbImage, min_score: f32) -> Result<Vec<Found>, VisionError> {
+        Ok(self.run(image, min_score, false)?.0)
+    }
+
+    /// The encoder's pooled features of `image` (what the RL agent's pixel observation reads).
+    pub fn features(&mut self, image: &RgbImage) -> Result<Vec<f32>, VisionError> {
+        Ok(self.run(image, f32::INFINITY, true)?.1)
+    }
+
+    fn run(&mut self, image: &RgbImage, min_score: f32, features: bool) -> Result<(Vec<Found>, Vec<f32>), VisionError> {
+        let s = self.size;
+        if image.width() != s || image.height() != s {
+            return Err(VisionError::Image {
+                what: format!("size for the detector {}", self.path.display()),
+                expected: format!("{s}x{s} (render at that size: roep render --size {s}x{s})"),
+                found: format!("{}x{}", image.width(), image.height()),
+            });
+        }
+        // NCHW float 0..255: the graph normalises.
+        let plane = (s * s) as usize;
+        let mut pixels = vec![0f32; 3 * plane];
+        for (i, px) in image.data().chunks_exact(3).enumerate() {
+            pixels[i] = px[0] as f32;
+            pixels[plane + i] = px[1] as f32;
+            pixels[2 * plane + i] = px[2] as f32;
+        }
+        let path = self.path.clone();
+        let fail = |reason: String| VisionError::Inference { path: path.clone(), reason };
+        let input = TensorRef::from_array_view(([1i64, 3, s as i64, s as i64], pixels.as_slice())).map_err(|e| fail(e.to_string()))?;
+        let outputs = self.session.run(ort::inputs! {"image" => input}).map_err(|e| fail(e.to_string()))?;
+        let read = |name: &str| -> Result<Vec<f32>, VisionError> {
+            let (_, data) = outputs[name].try_extract_tensor::<f32>().map_err(|e| fail(format!("`{name}`: {e}")))?;
+            Ok(data.to_vec())
+        };
+        let feats = if features { read("features")? } else { Vec::new() };
+        if !min_score.is_finite() {
+            return Ok((Vec::new(), feats));
+        }
+        let (peaks, size, offset) = (read("peaks")?, read("size")?, read("offset")?);
+        drop(outputs);
+        Ok((decode(&peaks, &size, &offset, &self.classes, self.stride, min_score), feats))
+    }
+
+
+    /// Everything the detector sees at its own threshold, labelled with catalog names.
+    pub fn detect_all(&mut self, image: &RgbImage) -> Result<Vec<Detection>, VisionError> {
+        let catalog = self.catalog;
+        Ok(self.confident(image)?.into_iter().map(|f| Detection { label: catalog.get(f.object).name.clone(), score: f.score, bbox: Some(f.bbox) }).collect())
+    }
+}
+
+/// Boxes from the network's outputs: every peak scoring at least `min_score`, best first, one
+/// box per object (overlapping boxes of a class are merged into the better-scored one).
+/// `peaks` is [C, cells, cells], `size` and `offset` [2, cells, cells].
+fn decode(peaks: &[f32], size: &[f32], offset: &[f32], classes: &[ObjectId], stride: u32, min_score: f32) -> Vec<Found> {
+    let plane = size.len() / 2;
+    let cells = (plane as f64).sqrt() as usize;
+    let stride = stride as f32;
+    let mut found: Vec<Found> = Vec::new();
+    for (k, &score) in peaks.iter().enumerate() {
+        if score < min_score || score <= 0.0 {
+            continue;
+        }
+        let (class, cell) = (k / plane, k % plane);
+        let (iy, ix) = (cell / cells, cell % cells);
+        let cx = (ix as f32 + offset[cell]) * stride;
+        let cy = (iy as f32 + offset[plane + cell]) * stride;
+        let (w, h) = (size[cell], size[plane + cell]);
+        let bbox = BBox::from_corners(cx - w / 2.0, cy - h / 2.0, cx + w / 2.0, cy + h / 2.0);
+        found.push(Found { object: classes[class], score, bbox });
+    }
+    found.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut kept: Vec<Found> = Vec::with_capacity(found.len());
+    for f in found {
+        if !kept.iter().any(|k| k.object == f.object && k.bbox.iou(&f.bbox) > SAME_OBJECT_IOU) {
+            kept.push(f);
+        }
+    }
+    kept
+}
+
+impl Detector for TrainedDetector<'_> {
+    /// Detections of the queried classes; a query's label must be a catalog object the model
+    /// knows (map free words first with [`crate::text::Vocabulary`]).
+    fn detect(&mut self, image: &RgbImage, queries: &[Query]) -> Result<Vec<Detection>, VisionError> {
+        check_queries(queries)?;
+        let mut wanted = Vec::with_capacity(queries.len());
+        for q in queries {
+            match self.catalog.by_name(&q.label).map(|o| o.id).filter(|id| self.classes.contains(id)) {
+                Some(id) => wanted.push((id, q.label.clone())),
+                None => {
+                    let classes: Vec<&str> = self.classes.iter().map(|&c| self.catalog.get(c).name.as_str()).collect();
+                    return Err(VisionError::NotAClass { label: q.label.clone(), classes: classes.join(", ") });
+                }
+            }
+        }
+        Ok(self
+            .confident(image)?
+            .into_iter()
+            .filter_map(|f| wanted.iter().find(|(id, _)| *id == f.object).map(|(_, label)| Detection { label: label.clone(), score: f.score, bbox: Some(f.bbox) }))
+            .collect())
+    }
+}
+
+/// Detectors for worker threads: an ONNX Runtime session runs one image at a time, so each
+/// thread borrows its own for a whole episode.
+pub struct DetectorPool<'c> {
+    catalog: &'c Catalog,
+    dir: PathBuf,
+    options: RuntimeOptions,
+    free: std::sync::Mutex<Vec<TrainedDetector<'c>>>,
+}
+
+impl<'c> DetectorPool<'c> {
+    /// Loads the first detector at once, so a bad model directory is reported here.
+    pub fn new(dir: &Path, catalog: &'c Catalog, options: RuntimeOptions) -> Result<Self, VisionError> {
+        let first = TrainedDetector::load(dir, catalog, options)?;
+        Ok(DetectorPool { catalog, dir: dir.to_path_buf(), options, free: std::sync::Mutex::new(vec![first]) })
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// A free detector, or a new one when all are in use.
+    pub fn take(&self) -> Result<DetectorLease<'_, 'c>, VisionError> {
+        let free = self.free.lock().unwrap_or_else(|p| p.into_inner()).pop();
+        let detector = match free {
+            Some(d) => d,
+            None => TrainedDetector::load(&self.dir, self.catalog, self.options)?,
+        };
+        Ok(DetectorLease { pool: self, detector: Some(detector) })
+    }
+}
+
+/// A borrowed detector; it goes back to its pool on drop.
+pub struct DetectorLease<'p, 'c> {
+    pool: &'p DetectorPool<'c>,
+    detector: Option<TrainedDetector<'c>>,
+}
+
+impl<'c> std::ops::Deref for DetectorLease<'_, 'c> {
+    type Target = TrainedDetector<'c>;
+    fn deref(&self) -> &TrainedDetector<'c> {
+        self.detector.as_ref().expect("present until drop")
+    }
+}
+
+impl<'c> std::ops::DerefMut for DetectorLease<'_, 'c> {
+    fn deref_mut(&mut self) -> &mut TrainedDetector<'c> {
+        self.detector.as_mut().expect("present until drop")
+    }
+}
+
+impl Drop for DetectorLease<'_, '_> {
+    fn drop(&mut self) {
+        if let Some(d) = self.detector.take() {
+            self.pool.free.lock().unwrap_or_else(|p| p.into_inner()).push(d);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn peaks_decode_to_boxes_best_first_with_duplicates_merged() {
+        let c = Catalog::embedded();
+        let classes = [c.by_name("mug").unwrap().id, c.by_name("eraser").unwrap().id];
+        let cells = 4;
+        let plane = cells * cells;
+        let mut peaks = vec![0.0; 2 * plane];
+        let mut size = vec![0.0; 2 * plane];
+        let mut offset = vec![0.0; 2 * plane];
+        let mut put = |class: usize, iy: usize, ix: usize, score: f32, wh: (f32, f32), off: (f32, f32)| {
+            let cell = iy * cells + ix;
+            peaks[class * plane + cell] = score;
+            (size[cell], size[plane + cell]) = wh;
+            (offset[cell], offset[plane + cell]) = off;
+        };
+        put(0, 1, 2, 0.9, (8.0, 4.0), (0.5, 0.25)); // mug centred at (10, 5) in pixels, stride 4
+        put(0, 1, 1, 0.6, (8.0, 4.0), (1.5, 0.25)); // the same mug again: merged
+        put(1, 3, 0, 0.7, (2.0, 2.0), (0.0, 0.0)); // an eraser at (0, 12)
+        put(1, 0, 0, 0.2, (2.0, 2.0), (0.0, 0.0)); // below the score asked for
+        let found = decode(&peaks, &size, &offset, &classes, 4, 0.3);
+        assert_eq!(found.len(), 2, "{found:?}");
+        assert_eq!(found[0].object, classes[0]);
+        assert_eq!(found[0].bbox, BBox::from_corners(6.0, 3.0, 14.0, 7.0));
+        assert_eq!(found[1].object, classes[1]);
+        assert_eq!(found[1].bbox, BBox::from_corners(-1.0, 11.0, 1.0, 13.0));
+    }
+
+    fn model_dir(name: &str, config: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("roep-trained-{name}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("config.json"), config).unwrap();
+        dir
+    }
+
+    #[test]
+    fn bad_model_directories_are_errors_that_say_what_is_wrong() {
+        let c = Catalog::embedded();
+        let opts = RuntimeOptions { threads: 1 };
+        let err = |dir: &Path| TrainedDetector::load(dir, c, opts).err().expect("must fail").to_string();
+        let missing = err(Path::new("/nonexistent/roep-det"));
+        assert!(missing.contains("/nonexistent/roep-det/config.json") && missing.contains("cannot read"), "{missing}");
+        let cfg = |classes: &str, format: &str| format!(r#"{{"format": "{format}", "classes": [{classes}], "stride": 4, "score_threshold": 0.3, "input": {{"shape": [1, 3, 256, 256]}}}}"#);
+        let d = model_dir("format", &cfg(r#""mug""#, "yolo-9"));
+        assert!(err(&d).contains("expected `roep-centernet-1`"));
+        let d = model_dir("class", &cfg(r#""mug", "unicorn""#, FORMAT));
+        assert!(err(&d).contains("class `unicorn` is not a catalog object"));
+        let d = model_dir("syntax", "{\n  \"format\": ");
+        assert!(err(&d).contains("line 2"), "{}", err(&d));
+        let d = model_dir("nomodel", &cfg(r#""mug""#, FORMAT));
+        assert!(err(&d).contains("model.onnx") && err(&d).contains("no such file"), "{}", err(&d));
+    }
+
+    #[test]
+    fn the_shipped_model_loads_with_a_class_per_catalog_object() {
+        let c = Catalog::embedded();
+        let mut d = TrainedDetector::shipped(c, RuntimeOptions { threads: 1 }).expect("the model is committed");
+        assert_eq!(d.classes().len(), c.len());
+        assert_eq!(d.input_size(), 256);
+        assert!(d.feature_len() > 0);
+        // An empty grey room has nothing to find; a wrong size is refused.
+        let grey = RgbImage::filled(256, 256, [128, 128, 128]).unwrap();
+        assert!(d.detect_all(&grey).unwrap().is_empty());
+        assert_eq!(d.features(&grey).unwrap().len(), d.feature_len());
+        let small = RgbImage::filled(64, 64, [0, 0, 0]).unwrap();
+        assert!(d.detect_all(&small).unwrap_err().to_string().contains("256x256"));
+        let err = d.detect(&grey, &[Query::new("giraffe")]).unwrap_err().to_string();
+        assert!(err.contains("`giraffe` is not one of the detector's classes"), "{err}");
+    }
+}

@@ -1,0 +1,72 @@
+"""roep's detector: a CenterNet-style one-stage network sized for two CPU cores.
+
+The 256x256 view is folded 4x4 into 48 channels (space-to-depth) so that every later layer
+works at 64x64 or coarser while a 3-pixel marble still reaches the first convolution intact.
+A small encoder (64 -> 32 -> 16) and a two-step decoder with skips bring the features back to
+64x64, where three 1x1 heads read one heatmap per class, the box size and the sub-cell offset.
+"""
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+STRIDE = 4
+
+
+def conv(cin, cout, stride=1, dilation=1):
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, stride, padding=dilation, dilation=dilation, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+class Detector(nn.Module):
+    def __init__(self, classes: int, width: int = 32):
+        super().__init__()
+        w = width
+        self.a = nn.Sequential(conv(3 * STRIDE * STRIDE, w), conv(w, w))
+        self.b = nn.Sequential(conv(w, 2 * w, 2), conv(2 * w, 2 * w))
+        self.c = nn.Sequential(conv(2 * w, 3 * w, 2), conv(3 * w, 3 * w), conv(3 * w, 3 * w, dilation=2))
+        self.lat_c = nn.Conv2d(3 * w, 2 * w, 1)
+        self.up_b = conv(2 * w, 2 * w)
+        self.lat_b = nn.Conv2d(2 * w, w, 1)
+        self.up_a = conv(w, w)
+        self.heat = nn.Conv2d(w, classes, 1)
+        self.size = nn.Conv2d(w, 2, 1)
+        self.offset = nn.Conv2d(w, 2, 1)
+        # Focal-loss practice: start every class near p = 0.01 so the loss is not swamped early.
+        nn.init.constant_(self.heat.bias, -4.6)
+        self.feature_channels = 3 * w
+
+    def forward(self, x):
+        """x: [B,3,256,256] normalised. Returns raw heat logits, log-size (pixels) and offset."""
+        a = self.a(F.pixel_unshuffle(x, STRIDE))
+        b = self.b(a)
+        c = self.c(b)
+        b2 = self.up_b(b + F.interpolate(self.lat_c(c), scale_factor=2, mode="nearest"))
+        a2 = self.up_a(a + F.interpolate(self.lat_b(b2), scale_factor=2, mode="nearest"))
+        return self.heat(a2), self.size(a2), self.offset(a2), c
+
+
+MEAN = (0.5, 0.5, 0.5)
+STD = (0.25, 0.25, 0.25)
+
+
+class Exported(nn.Module):
+    """What the ONNX graph computes: uint8-range RGB in, peak-suppressed class scores, box sizes
+    in pixels, offsets in cells and pooled encoder features out (the features are what the RL
+    agent's `pixels` observation reads)."""
+
+    def __init__(self, net: Detector):
+        super().__init__()
+        self.net = net
+        self.register_buffer("mean", torch.tensor(MEAN).view(1, 3, 1, 1) * 255.0)
+        self.register_buffer("std", torch.tensor(STD).view(1, 3, 1, 1) * 255.0)
+
+    def forward(self, image):
+        x = (image - self.mean) / self.std
+        heat, size, offset, c = self.net(x)
+        heat = torch.sigmoid(heat)
+        peaks = heat * (F.max_pool2d(heat, 3, 1, 1) == heat).to(heat.dtype)
+        features = F.adaptive_avg_pool2d(c, 4)
+        return peaks, torch.exp(size), offset, features

@@ -1,0 +1,352 @@
+"""Train roep's detector on `roep dataset` renders and export it to ONNX.
+
+    python vision/train/train.py --config vision/train/config.json --out vision/models/roep-det
+
+reads the datasets the config names (each a `roep dataset --out DIR`), trains, and writes
+model.onnx, config.json (classes, input, what the outputs mean), metrics.json,
+train_log.csv and SHA256SUMS into --out. vision/train/README.md has the whole recipe.
+"""
+import argparse
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from PIL import Image
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from model import STRIDE, Detector, Exported  # noqa: E402
+
+SIZE = 256
+CELLS = SIZE // STRIDE
+
+
+def load_set(directory, categories=None):
+    """Images as one uint8 array [N,H,W,3] (decoded once, cached beside the set) and each
+    image's objects as rows (class, x0, y0, x1, y1, visible_fraction)."""
+    with open(os.path.join(directory, "annotations.json")) as f:
+        doc = json.load(f)
+    cats = [c["name"] for c in sorted(doc["categories"], key=lambda c: c["id"])]
+    if categories is not None and cats != categories:
+        raise SystemExit(f"{directory}: its categories differ from the first set's")
+    images = sorted(doc["images"], key=lambda i: i["id"])
+    for im in images:
+        if (im["width"], im["height"]) != (SIZE, SIZE):
+            raise SystemExit(f"{directory}: image {im['file_name']} is {im['width']}x{im['height']}, expected {SIZE}x{SIZE}")
+    cache = os.path.join(directory, "images.u8.npy")
+    if os.path.exists(cache) and os.path.getmtime(cache) >= os.path.getmtime(os.path.join(directory, "annotations.json")):
+        pixels = np.load(cache, mmap_mode="r")
+    else:
+        pixels = np.empty((len(images), SIZE, SIZE, 3), np.uint8)
+        for k, im in enumerate(images):
+            pixels[k] = np.asarray(Image.open(os.path.join(directory, im["file_name"])).convert("RGB"))
+            if k % 2000 == 0:
+                print(f"  decoding {directory}: {k}/{len(images)}", flush=True)
+        np.save(cache, pixels)
+    row = {im["id"]: k for k, im in enumerate(images)}
+    objects = [[] for _ in images]
+    for a in doc["annotations"]:
+        x, y, w, h = a["bbox"]
+        objects[row[a["image_id"]]].append((a["category_id"] - 1, x, y, x + w, y + h, a["visible_fraction"]))
+    return cats, pixels, [np.array(o, np.float32).reshape(-1, 6) for o in objects]
+
+
+def radius(w, h, min_overlap=0.7):
+    """CenterNet's Gaussian radius (in cells) for a box of w x h cells."""
+    a1, b1, c1 = 1, h + w, w * h * (1 - min_overlap) / (1 + min_overlap)
+    r1 = (b1 + math.sqrt(b1 * b1 - 4 * a1 * c1)) / 2
+    a2, b2, c2 = 4, 2 * (h + w), (1 - min_overlap) * w * h
+    r2 = (b2 + math.sqrt(b2 * b2 - 4 * a2 * c2)) / 2
+    a3, b3, c3 = 4 * min_overlap, -2 * min_overlap * (h + w), (min_overlap - 1) * w * h
+    r3 = (b3 + math.sqrt(b3 * b3 - 4 * a3 * c3)) / 2
+    return max(0.0, min(r1, r2, r3))
+
+
+def targets(objects, classes, flips, cfg):
+    """Heatmap, ignore weights and the regression targets of a batch."""
+    b = len(objects)
+    heat = np.zeros((b, classes, CELLS, CELLS), np.float32)
+    weight = np.ones((b, classes, CELLS, CELLS), np.float32)
+    idx, size, off = [], [], []
+    ys, xs = np.mgrid[0:CELLS, 0:CELLS]
+    for i, (rows, flip) in enumerate(zip(objects, flips)):
+        for cls, x0, y0, x1, y1, vf in rows:
+            cls = int(cls)
+            if flip:
+                x0, x1 = SIZE - x1, SIZE - x0
+            if vf < cfg["positive_visible_fraction"]:
+                # Too hidden to demand, too present to punish: no loss inside its box.
+                cx0, cy0 = int(x0 // STRIDE), int(y0 // STRIDE)
+                cx1, cy1 = int(math.ceil(x1 / STRIDE)), int(math.ceil(y1 / STRIDE))
+                weight[i, cls, cy0:cy1, cx0:cx1] = 0.0
+                continue
+            cx, cy = (x0 + x1) / 2 / STRIDE, (y0 + y1) / 2 / STRIDE
+            ix, iy = min(int(cx), CELLS - 1), min(int(cy), CELLS - 1)
+            r = radius((x1 - x0) / STRIDE, (y1 - y0) / STRIDE)
+            sigma = max(r, 0.0) / 3 + 1e-3 if r > 0 else 0.35
+            g = np.exp(-((xs - ix) ** 2 + (ys - iy) ** 2) / (2 * sigma * sigma))
+            np.maximum(heat[i, cls], g, out=heat[i, cls])
+            heat[i, cls, iy, ix] = 1.0
+            idx.append((i, iy, ix))
+            size.append((math.log(max(x1 - x0, 1.0)), math.log(max(y1 - y0, 1.0))))
+            off.append((cx - ix, cy - iy))
+    return heat, weight, np.array(idx, np.int64).reshape(-1, 3), np.array(size, np.float32).reshape(-1, 2), np.array(off, np.float32).reshape(-1, 2)
+
+
+def focal(logits, heat, weight):
+    """CenterNet's penalty-reduced focal loss, summed and divided by the number of peaks."""
+    p = torch.sigmoid(logits).clamp(1e-4, 1 - 1e-4)
+    pos = heat.eq(1).float()
+    neg = (1 - pos) * weight
+    pos_loss = -torch.log(p) * (1 - p) ** 2 * pos
+    neg_loss = -torch.log(1 - p) * p ** 2 * (1 - heat) ** 4 * neg
+    return (pos_loss.sum() + neg_loss.sum()) / pos.sum().clamp(min=1)
+
+
+def batch_tensors(pixels, rows, flips):
+    x = torch.from_numpy(np.ascontiguousarray(pixels[rows])).permute(0, 3, 1, 2).float()
+    if flips.any():
+        f = torch.from_numpy(flips)
+        x[f] = torch.flip(x[f], dims=[3])
+    return ((x / 255.0 - 0.5) / 0.25).contiguous(memory_format=torch.channels_last)
+
+
+def decode(peaks, size, offset, threshold, top=40):
+    """Boxes of one image from the exported outputs: (class, score, x0, y0, x1, y1)."""
+    c, h, w = peaks.shape
+    flat = peaks.reshape(-1)
+    order = np.argsort(-flat)[:top]
+    out = []
+    for k in order:
+        s = float(flat[k])
+        if s < threshold:
+            break
+        cls, rem = divmod(int(k), h * w)
+        iy, ix = divmod(rem, w)
+        cx = (ix + offset[0, iy, ix]) * STRIDE
+        cy = (iy + offset[1, iy, ix]) * STRIDE
+        bw, bh = size[0, iy, ix], size[1, iy, ix]
+        out.append((cls, s, cx - bw / 2, cy - bh / 2, cx + bw / 2, cy + bh / 2))
+    return out
+
+
+def iou(a, b):
+    w = min(a[2], b[2]) - max(a[0], b[0])
+    h = min(a[3], b[3]) - max(a[1], b[1])
+    if w <= 0 or h <= 0:
+        return 0.0
+    inter = w * h
+    return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
+
+
+def onnx_outputs(onnx_path, pixels, threads):
+    """(peaks, size, offset) of every image through ONNX Runtime, as roep runs the model."""
+    import onnxruntime as ort
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = threads
+    session = ort.InferenceSession(onnx_path, so, providers=["CPUExecutionProvider"])
+    for k in range(len(pixels)):
+        x = np.ascontiguousarray(pixels[k].transpose(2, 0, 1)[None]).astype(np.float32)
+        peaks, size, offset, _ = session.run(None, {"image": x})
+        yield peaks[0], size[0], offset[0]
+
+
+def calibrate(onnx_path, val, classes, grid, threads):
+    """Per-class score thresholds: for each class the threshold on `grid` with the best F1 on
+    the validation sets (ties to the lower one). A detection is right when it overlaps an
+    object of its class at IoU 0.5; one of an object less than half visible is neither right
+    nor wrong, and recall counts objects at least half visible, as `roep detect-eval` does."""
+    tp = np.zeros((classes, len(grid)))
+    fp = np.zeros((classes, len(grid)))
+    gt = np.zeros(classes)
+    for px, ob in val:
+        for (peaks, size, offset), truth in zip(onnx_outputs(onnx_path, px, threads), ob):
+            for t in truth:
+                if t[5] >= 0.5:
+                    gt[int(t[0])] += 1
+            for cls, score, *box in decode(peaks, size, offset, min(grid), top=60):
+                match = [t for t in truth if int(t[0]) == cls and iou(box, t[1:5]) >= 0.5]
+                if match and match[0][5] < 0.5:
+                    continue
+                for g, th in enumerate(grid):
+                    if score >= th:
+                        (tp if match else fp)[cls, g] += 1
+    out = []
+    for c in range(classes):
+        p = tp[c] / np.maximum(tp[c] + fp[c], 1)
+        r = tp[c] / max(gt[c], 1)
+        f1 = 2 * p * r / np.maximum(p + r, 1e-9)
+        out.append(float(grid[int(np.argmax(f1))]))
+    return out
+
+
+def finish(out, cfg, val, cats, supercats, metrics, feature_channels, threads):
+    """Thresholds, validation metrics, config, checksums for an exported model.onnx in `out`."""
+    onnx_path = os.path.join(out, "model.onnx")
+    grid = [round(0.25 + 0.05 * k, 2) for k in range(11)]
+    thresholds = calibrate(onnx_path, val, len(cats), grid, threads)
+    print("per-class thresholds:", dict(zip(cats, thresholds)), flush=True)
+    for name, (px, ob) in zip(cfg["val"], val):
+        metrics[f"val:{name}"] = evaluate_onnx(onnx_path, px, ob, supercats, thresholds, threads)
+        print(name, json.dumps(metrics[f"val:{name}"]), flush=True)
+    classes = len(cats)
+    model_cfg = {
+        "format": "roep-centernet-1",
+        "classes": cats,
+        "supercategories": supercats,
+        "input": {"name": "image", "shape": [1, 3, SIZE, SIZE], "layout": "NCHW RGB, 0..255 as float32; normalisation is inside the graph"},
+        "outputs": {
+            "peaks": f"[1,{classes},{CELLS},{CELLS}] per-class centre scores in 0..1, zero where not a 3x3 local maximum",
+            "size": f"[1,2,{CELLS},{CELLS}] box width and height in pixels",
+            "offset": f"[1,2,{CELLS},{CELLS}] centre offset within the cell, in cells (x, y)",
+            "features": f"[1,{feature_channels},4,4] the encoder's deepest features pooled to 4x4",
+        },
+        "stride": STRIDE,
+        "score_threshold": cfg["score_threshold"],
+        "class_thresholds": dict(zip(cats, thresholds)),
+        "training": cfg,
+    }
+    with open(os.path.join(out, "config.json"), "w") as f:
+        json.dump(model_cfg, f, indent=2)
+    with open(os.path.join(out, "metrics.json"), "w") as f:
+        json.dump(metrics, f, indent=2)
+    with open(os.path.join(out, "SHA256SUMS"), "w") as f:
+        for name in ("model.onnx", "config.json"):
+            f.write(f"{sha256(os.path.join(out, name))}  {name}\n")
+
+
+def evaluate_onnx(onnx_path, pixels, objects, supercats, thresholds, threads):
+    """Recall (objects at least half visible) and precision per size category at IoU 0.5 with
+    the per-class thresholds, through ONNX Runtime."""
+    keys = ("Large", "Medium", "Small")
+    tp, gt, fp, det = ({k: 0 for k in keys} for _ in range(4))
+    for (peaks, size, offset), truth in zip(onnx_outputs(onnx_path, pixels, threads), objects):
+        dets = [d for d in decode(peaks, size, offset, min(thresholds), top=60) if d[1] >= thresholds[d[0]]]
+        for cls, _, *box in dets:
+            match = [t for t in truth if int(t[0]) == cls and iou(box, t[1:5]) >= 0.5]
+            if match and match[0][5] < 0.5:
+                continue
+            det[supercats[cls]] += 1
+            fp[supercats[cls]] += not match
+        for t in truth:
+            if t[5] < 0.5:
+                continue
+            sc = supercats[int(t[0])]
+            gt[sc] += 1
+            tp[sc] += any(d[0] == int(t[0]) and iou(d[2:], t[1:5]) >= 0.5 for d in dets)
+    return {k: {"recall": tp[k] / max(gt[k], 1), "precision": 1 - fp[k] / max(det[k], 1), "objects": gt[k], "detections": det[k]} for k in keys}
+
+
+def sha256(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", required=True, help="training config (JSON): datasets, epochs, batch, lr, seed")
+    ap.add_argument("--out", required=True, help="where model.onnx, config.json, metrics.json go")
+    ap.add_argument("--data-root", default=None, help="directory the config's dataset paths are relative to (default: its own)")
+    ap.add_argument("--smoke", action="store_true", help="a few steps on a few images, to check the pipeline")
+    ap.add_argument("--calibrate-only", action="store_true",
+                    help="no training: choose thresholds and rewrite config.json, metrics.json and SHA256SUMS for the model.onnx already in --out")
+    args = ap.parse_args()
+    with open(args.config) as f:
+        cfg = json.load(f)
+    root = args.data_root or os.path.dirname(os.path.abspath(args.config))
+    torch.manual_seed(cfg["seed"])
+    rng = np.random.default_rng(cfg["seed"])
+    torch.set_num_threads(cfg.get("threads", 2))
+
+    if args.calibrate_only:
+        val = []
+        cats = None
+        for d in cfg["val"]:
+            cats, px, ob = load_set(os.path.join(root, d), cats)
+            val.append((px, ob))
+        with open(os.path.join(root, cfg["val"][0], "annotations.json")) as f:
+            supercats = [c["supercategory"] for c in sorted(json.load(f)["categories"], key=lambda c: c["id"])]
+        with open(os.path.join(args.out, "metrics.json")) as f:
+            old = json.load(f)
+        metrics = {k: old[k] for k in ("train_seconds", "steps", "images_seen") if k in old}
+        metrics["note"] = "the validation sets also chose the per-class thresholds; roep detect-eval on unseen seeds is the real test"
+        finish(args.out, cfg, val, cats, supercats, metrics, Detector(len(cats), cfg["width"]).feature_channels, cfg.get("threads", 2))
+        return
+    cats, sets = None, []
+    for d in cfg["train"]:
+        cats, px, ob = load_set(os.path.join(root, d), cats)
+        sets.append((px, ob))
+    val = [load_set(os.path.join(root, d), cats)[1:] for d in cfg["val"]]
+    with open(os.path.join(root, cfg["train"][0], "annotations.json")) as f:
+        supercats = [c["supercategory"] for c in sorted(json.load(f)["categories"], key=lambda c: c["id"])]
+    index = [(s, k) for s, (px, _) in enumerate(sets) for k in range(len(px))]
+    if args.smoke:
+        index = index[:64]
+    classes = len(cats)
+    net = Detector(classes, cfg["width"]).to(memory_format=torch.channels_last)
+    epochs, bs = cfg["epochs"] if not args.smoke else 1, cfg["batch"]
+    steps = epochs * (len(index) // bs)
+    opt = torch.optim.AdamW(net.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg["lr"], total_steps=steps, pct_start=0.05)
+    os.makedirs(args.out, exist_ok=True)
+    log = open(os.path.join(args.out, "train_log.csv"), "w")
+    log.write("step,epoch,lr,loss,heat,size,offset,images_per_s\n")
+    t0, step = time.time(), 0
+    for epoch in range(epochs):
+        net.train()
+        order = rng.permutation(len(index))
+        for s in range(0, len(order) - bs + 1, bs):
+            pick = [index[i] for i in order[s:s + bs]]
+            flips = rng.random(bs) < 0.5
+            xs, objs = [], []
+            for (si, k), fl in zip(pick, flips):
+                xs.append((si, k))
+                objs.append(sets[si][1][k])
+            x = torch.cat([batch_tensors(sets[si][0], [k], flips[j:j + 1]) for j, (si, k) in enumerate(xs)])
+            heat, weight, idx, size_t, off_t = targets(objs, classes, flips, cfg)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.get("bf16", True)):
+                h, sz, of, _ = net(x)
+            h, sz, of = h.float(), sz.float(), of.float()
+            lh = focal(h, torch.from_numpy(heat), torch.from_numpy(weight))
+            if len(idx):
+                i, yy, xx = torch.from_numpy(idx).T
+                ls = F.l1_loss(sz[i, :, yy, xx], torch.from_numpy(size_t))
+                lo = F.l1_loss(of[i, :, yy, xx], torch.from_numpy(off_t))
+            else:
+                ls = lo = torch.zeros(())
+            loss = lh + cfg["size_weight"] * ls + cfg["offset_weight"] * lo
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            sched.step()
+            step += 1
+            if step % 25 == 0 or step == steps:
+                rate = step * bs / (time.time() - t0)
+                log.write(f"{step},{epoch},{sched.get_last_lr()[0]:.6f},{loss.item():.5f},{lh.item():.5f},{ls.item():.5f},{lo.item():.5f},{rate:.1f}\n")
+                log.flush()
+                eta = (steps - step) * bs / rate
+                print(f"step {step}/{steps} epoch {epoch + 1}/{epochs} loss {loss.item():.3f} (heat {lh.item():.3f} size {ls.item():.3f} offset {lo.item():.3f}) {rate:.0f} img/s, {eta / 60:.1f} min left", flush=True)
+    train_seconds = time.time() - t0
+    net.eval()
+    exported = Exported(net).eval()
+    onnx_path = os.path.join(args.out, "model.onnx")
+    torch.onnx.export(exported, torch.zeros(1, 3, SIZE, SIZE), onnx_path, input_names=["image"],
+                      output_names=["peaks", "size", "offset", "features"], opset_version=17, dynamo=False)
+    metrics = {"train_seconds": round(train_seconds, 1), "steps": step, "images_seen": step * bs,
+               "note": "the validation sets also chose the per-class thresholds; roep detect-eval on unseen seeds is the real test"}
+    if args.smoke:
+        val = [(px[:64], ob[:64]) for px, ob in val]
+    finish(args.out, cfg, val, cats, supercats, metrics, net.feature_channels, cfg.get("threads", 2))
+    print(f"wrote {args.out} in {train_seconds / 60:.1f} min of training")
+
+
+if __name__ == "__main__":
+    main()
