@@ -21,7 +21,6 @@ enum Command {
     /// Show a generated or hand-written scene and what each pose sees.
     Scene(cli::scene::Args),
     Detect(cli::detect::Args),
-    /// Score the trained detector on fresh renders and in the ROEP task (ideal policy).
     DetectEval(cli::detect_eval::Args),
     /// Drive moves with the simulated base, LiDAR and locomotion controller.
     Drive(cli::drive::Args),

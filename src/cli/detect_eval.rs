@@ -21,7 +21,7 @@ use roep_vision::trained::Found;
 use roep_vision::{DetectorPool, GroundTruthDetector, RgbImage, TrainedDetector};
 use serde::Serialize;
 
-/// Evaluate the trained detector on renders it has not seen, and in the ROEP task.
+/// Score the trained detector on renders it has not seen, and in the ROEP task (ideal policy).
 ///
 /// Renders `--n` images the way `roep dataset` does (one to four objects, partial occlusions,
 /// every pose) from `--seed` (the training sets used seeds 101-106: pick another), runs the
@@ -55,6 +55,7 @@ pub struct Args {
     /// Write the results as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
 }
