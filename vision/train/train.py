@@ -188,6 +188,8 @@ def calibrate(onnx_path, val, classes, grid, threads):
 def finish(out, cfg, val, cats, supercats, metrics, feature_channels, threads):
     """Thresholds, validation metrics, config, checksums for an exported model.onnx in `out`."""
     onnx_path = os.path.join(out, "model.onnx")
+    if os.path.exists(os.path.join(out, "train_log.csv")):
+        plot_log(os.path.join(out, "train_log.csv"), os.path.join(out, "loss.svg"))
     grid = [round(0.25 + 0.05 * k, 2) for k in range(11)]
     thresholds = calibrate(onnx_path, val, len(cats), grid, threads)
     print("per-class thresholds:", dict(zip(cats, thresholds)), flush=True)
@@ -240,6 +242,38 @@ def evaluate_onnx(onnx_path, pixels, objects, supercats, thresholds, threads):
             gt[sc] += 1
             tp[sc] += any(d[0] == int(t[0]) and iou(d[2:], t[1:5]) >= 0.5 for d in dets)
     return {k: {"recall": tp[k] / max(gt[k], 1), "precision": 1 - fp[k] / max(det[k], 1), "objects": gt[k], "detections": det[k]} for k in keys}
+
+
+def plot_log(csv_path, svg_path):
+    """The training losses against steps as a small SVG (no plotting library needed)."""
+    import csv
+    with open(csv_path) as f:
+        rows = list(csv.DictReader(f))
+    if len(rows) < 2:
+        return
+    series = [("loss", "#222"), ("heat", "#d62728"), ("size", "#1f77b4"), ("offset", "#2ca02c")]
+    w, h, m = 640, 360, 48
+    xmax = float(rows[-1]["step"])
+    ymax = max(float(r["loss"]) for r in rows[len(rows) // 20:]) * 1.1
+    sx = lambda v: m + (w - 2 * m) * v / xmax
+    sy = lambda v: h - m - (h - 2 * m) * min(v, ymax) / ymax
+    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" font-family="sans-serif" font-size="12">',
+           f'<rect width="{w}" height="{h}" fill="white"/>',
+           f'<line x1="{m}" y1="{h - m}" x2="{w - m}" y2="{h - m}" stroke="#888"/><line x1="{m}" y1="{m}" x2="{m}" y2="{h - m}" stroke="#888"/>',
+           f'<text x="{w / 2}" y="{h - 12}" text-anchor="middle">training step (batch of 32)</text>',
+           f'<text x="{m}" y="{m - 14}">roep detector training loss (clipped at {ymax:.2f})</text>']
+    for k in range(5):
+        v = ymax * k / 4
+        out.append(f'<text x="{m - 6}" y="{sy(v) + 4:.1f}" text-anchor="end">{v:.2f}</text>')
+        x = xmax * k / 4
+        out.append(f'<text x="{sx(x):.1f}" y="{h - m + 16}" text-anchor="middle">{int(x)}</text>')
+    for i, (key, colour) in enumerate(series):
+        pts = " ".join(f"{sx(float(r['step'])):.1f},{sy(float(r[key])):.1f}" for r in rows)
+        out.append(f'<polyline fill="none" stroke="{colour}" stroke-width="1.2" points="{pts}"/>')
+        out.append(f'<text x="{w - m - 60}" y="{m + 16 * i}" fill="{colour}">{key}</text>')
+    out.append("</svg>")
+    with open(svg_path, "w") as f:
+        f.write("\n".join(out))
 
 
 def sha256(path):
