@@ -61,10 +61,6 @@ impl<'c> Sensing<'c> {
         self.seed = seed;
         self
     }
-    /// Whether views are rendered (and so can be kept).
-    pub fn renders(&self) -> bool {
-        !matches!(self.perceiver, Perceiver::GroundTruth { source: ViewSource::RayCast, .. })
-    }
 }
 
 /// What one look returned.

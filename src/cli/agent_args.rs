@@ -222,6 +222,15 @@ pub struct PerceptionArgs {
     pub errors: CorruptionArgs,
 }
 
+/// The model directory a `--detector` value other than `gt` names: `roep` is the shipped model.
+pub fn trained_detector_dir(arg: &str) -> anyhow::Result<PathBuf> {
+    let dir = if arg == "roep" { roep_vision::TrainedDetector::locate()? } else { PathBuf::from(arg) };
+    if !dir.join("model.onnx").is_file() {
+        bail!("--detector {arg}: expected `roep`, `gt` or a directory holding model.onnx and config.json (found no {})", dir.join("model.onnx").display());
+    }
+    Ok(dir)
+}
+
 /// What `--detector` chose, checked against the other perception flags.
 #[derive(Debug, Clone, PartialEq)]
 pub enum DetectorChoice {
@@ -241,11 +250,7 @@ impl PerceptionArgs {
         if e.miss_rate != 0.0 || e.confusion_rate != 0.0 || e.false_positive_rate != 0.0 {
             bail!("--miss-rate, --confusion-rate and --false-positive-rate corrupt ground truth on purpose; add --detector gt");
         }
-        let dir = if self.detector == "roep" { roep_vision::TrainedDetector::locate()? } else { PathBuf::from(&self.detector) };
-        if !dir.join("model.onnx").is_file() {
-            bail!("--detector {}: expected `roep`, `gt` or a directory holding model.onnx and config.json (found no {})", self.detector, dir.join("model.onnx").display());
-        }
-        Ok(DetectorChoice::Trained(dir))
+        Ok(DetectorChoice::Trained(trained_detector_dir(&self.detector)?))
     }
 
     pub fn detector(&self, thresholds: Thresholds) -> anyhow::Result<GroundTruthDetector> {

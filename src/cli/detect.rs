@@ -215,7 +215,7 @@ fn owl(args: &Args, image: &RgbImage, queries: &[Query]) -> anyhow::Result<Vec<D
 fn trained_dir(detector: &str) -> anyhow::Result<Option<PathBuf>> {
     Ok(match detector {
         "gt" | "owl" => None,
-        "roep" => Some(TrainedDetector::locate()?),
+        "roep" => Some(super::agent_args::trained_detector_dir("roep")?),
         path => {
             let p = PathBuf::from(path);
             let cfg = p.join("config.json");

@@ -18,7 +18,7 @@ use roep_sim::Catalog;
 use roep_vision::detection::BBox;
 use roep_vision::runtime::RuntimeOptions;
 use roep_vision::trained::Found;
-use roep_vision::{DetectorPool, GroundTruthDetector, RgbImage, TrainedDetector};
+use roep_vision::{DetectorPool, GroundTruthDetector, RgbImage};
 use serde::Serialize;
 
 /// Score the trained detector on renders it has not seen, and in the ROEP task (ideal policy).
@@ -128,7 +128,7 @@ const VISIBLE: f32 = 0.5;
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let catalog = Catalog::embedded();
-    let dir = if args.detector == "roep" { TrainedDetector::locate()? } else { PathBuf::from(&args.detector) };
+    let dir = super::agent_args::trained_detector_dir(&args.detector)?;
     let detectors = DetectorPool::new(&dir, catalog, RuntimeOptions { threads: 1 }).with_context(|| format!("loading the detector in {}", dir.display()))?;
     let renderers = RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer")?;
     let cfg = DatasetConfig { n: args.n, seed: args.seed, randomize: args.randomize, ..DatasetConfig::default() };

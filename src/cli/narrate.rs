@@ -46,11 +46,10 @@ pub struct SessionArgs {
 impl SessionArgs {
     /// The trained detector `--detector` names, or `None` for ground truth.
     pub fn detectors<'c>(&self, catalog: &'c Catalog) -> anyhow::Result<Option<DetectorPool<'c>>> {
-        let dir = match self.detector.as_str() {
-            "gt" => return Ok(None),
-            "roep" => roep_vision::TrainedDetector::locate()?,
-            other => PathBuf::from(other),
-        };
+        if self.detector == "gt" {
+            return Ok(None);
+        }
+        let dir = super::agent_args::trained_detector_dir(&self.detector)?;
         Ok(Some(DetectorPool::new(&dir, catalog, RuntimeOptions::default()).with_context(|| format!("loading the detector in {} (--detector gt uses ground truth instead)", dir.display()))?))
     }
 

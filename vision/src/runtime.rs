@@ -41,6 +41,16 @@ pub fn search_roots() -> Vec<PathBuf> {
     roots
 }
 
+/// A directory named by the environment variable `env`, else the first `rel` under
+/// [`search_roots`] that holds `marker`. `Err` lists the places tried, first the nearest.
+pub fn locate_dir(env: &str, rel: &Path, marker: &str) -> Result<PathBuf, Vec<PathBuf>> {
+    if let Some(p) = std::env::var_os(env).filter(|p| !p.is_empty()) {
+        return Ok(PathBuf::from(p));
+    }
+    let tried: Vec<PathBuf> = search_roots().into_iter().map(|r| r.join(rel)).collect();
+    tried.iter().find(|d| d.join(marker).is_file()).cloned().ok_or(tried)
+}
+
 /// Candidate library files under `root/.venv/lib/python3*/site-packages/onnxruntime/capi/`,
 /// newest version first.
 fn venv_candidates(root: &Path) -> Vec<PathBuf> {

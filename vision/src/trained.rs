@@ -68,11 +68,7 @@ impl<'c> TrainedDetector<'c> {
     /// `$ROEP_DETECTOR`, else the shipped model under the working directory, the executable's
     /// directory or one of their ancestors.
     pub fn locate() -> Result<PathBuf, VisionError> {
-        if let Some(p) = std::env::var_os(DETECTOR_ENV).filter(|p| !p.is_empty()) {
-            return Ok(PathBuf::from(p));
-        }
-        let tried: Vec<PathBuf> = runtime::search_roots().into_iter().map(|r| r.join(SHIPPED_DIR)).collect();
-        tried.iter().find(|d| d.join("model.onnx").is_file()).cloned().ok_or_else(|| VisionError::DetectorConfig {
+        runtime::locate_dir(DETECTOR_ENV, Path::new(SHIPPED_DIR), "model.onnx").map_err(|_| VisionError::DetectorConfig {
             path: PathBuf::from(SHIPPED_DIR),
             reason: "not found under the working directory or its parents; run roep from the repository (the model is committed there) or set ROEP_DETECTOR".into(),
         })

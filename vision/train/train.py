@@ -144,38 +144,50 @@ def iou(a, b):
     return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
 
 
-def onnx_outputs(onnx_path, pixels, threads):
-    """(peaks, size, offset) of every image through ONNX Runtime, as roep runs the model."""
+def onnx_detections(onnx_path, pixels, threads, floor):
+    """Each image's decoded detections down to score `floor`, through ONNX Runtime as roep runs
+    the model."""
     import onnxruntime as ort
     so = ort.SessionOptions()
     so.intra_op_num_threads = threads
     session = ort.InferenceSession(onnx_path, so, providers=["CPUExecutionProvider"])
+    out = []
     for k in range(len(pixels)):
         x = np.ascontiguousarray(pixels[k].transpose(2, 0, 1)[None]).astype(np.float32)
         peaks, size, offset, _ = session.run(None, {"image": x})
-        yield peaks[0], size[0], offset[0]
+        out.append(decode(peaks[0], size[0], offset[0], floor, top=60))
+    return out
 
 
-def calibrate(onnx_path, val, classes, grid, threads):
+def judge(detection, truth):
+    """True when the detection overlaps an object of its class at IoU 0.5, False when it
+    overlaps none, None when its object is less than half visible (neither right nor wrong,
+    as in `roep detect-eval`)."""
+    cls, _, *box = detection
+    match = [t for t in truth if int(t[0]) == cls and iou(box, t[1:5]) >= 0.5]
+    if match and match[0][5] < 0.5:
+        return None
+    return bool(match)
+
+
+def calibrate(decoded, val, classes, grid):
     """Per-class score thresholds: for each class the threshold on `grid` with the best F1 on
-    the validation sets (ties to the lower one). A detection is right when it overlaps an
-    object of its class at IoU 0.5; one of an object less than half visible is neither right
-    nor wrong, and recall counts objects at least half visible, as `roep detect-eval` does."""
+    the validation sets (ties to the lower one); recall counts objects at least half visible."""
     tp = np.zeros((classes, len(grid)))
     fp = np.zeros((classes, len(grid)))
     gt = np.zeros(classes)
-    for px, ob in val:
-        for (peaks, size, offset), truth in zip(onnx_outputs(onnx_path, px, threads), ob):
+    for dets_of_set, (_, ob) in zip(decoded, val):
+        for dets, truth in zip(dets_of_set, ob):
             for t in truth:
                 if t[5] >= 0.5:
                     gt[int(t[0])] += 1
-            for cls, score, *box in decode(peaks, size, offset, min(grid), top=60):
-                match = [t for t in truth if int(t[0]) == cls and iou(box, t[1:5]) >= 0.5]
-                if match and match[0][5] < 0.5:
+            for d in dets:
+                right = judge(d, truth)
+                if right is None:
                     continue
                 for g, th in enumerate(grid):
-                    if score >= th:
-                        (tp if match else fp)[cls, g] += 1
+                    if d[1] >= th:
+                        (tp if right else fp)[d[0], g] += 1
     out = []
     for c in range(classes):
         p = tp[c] / np.maximum(tp[c] + fp[c], 1)
@@ -191,10 +203,12 @@ def finish(out, cfg, val, cats, supercats, metrics, feature_channels, threads):
     if os.path.exists(os.path.join(out, "train_log.csv")):
         plot_log(os.path.join(out, "train_log.csv"), os.path.join(out, "loss.svg"))
     grid = [round(0.25 + 0.05 * k, 2) for k in range(11)]
-    thresholds = calibrate(onnx_path, val, len(cats), grid, threads)
+    # Every threshold is at least the grid's lowest, so one pass at that floor serves both.
+    decoded = [onnx_detections(onnx_path, px, threads, min(grid)) for px, _ in val]
+    thresholds = calibrate(decoded, val, len(cats), grid)
     print("per-class thresholds:", dict(zip(cats, thresholds)), flush=True)
-    for name, (px, ob) in zip(cfg["val"], val):
-        metrics[f"val:{name}"] = evaluate_onnx(onnx_path, px, ob, supercats, thresholds, threads)
+    for name, dets, (_, ob) in zip(cfg["val"], decoded, val):
+        metrics[f"val:{name}"] = evaluate(dets, ob, supercats, thresholds)
         print(name, json.dumps(metrics[f"val:{name}"]), flush=True)
     classes = len(cats)
     model_cfg = {
@@ -222,19 +236,19 @@ def finish(out, cfg, val, cats, supercats, metrics, feature_channels, threads):
             f.write(f"{sha256(os.path.join(out, name))}  {name}\n")
 
 
-def evaluate_onnx(onnx_path, pixels, objects, supercats, thresholds, threads):
+def evaluate(decoded, objects, supercats, thresholds):
     """Recall (objects at least half visible) and precision per size category at IoU 0.5 with
-    the per-class thresholds, through ONNX Runtime."""
+    the per-class thresholds."""
     keys = ("Large", "Medium", "Small")
     tp, gt, fp, det = ({k: 0 for k in keys} for _ in range(4))
-    for (peaks, size, offset), truth in zip(onnx_outputs(onnx_path, pixels, threads), objects):
-        dets = [d for d in decode(peaks, size, offset, min(thresholds), top=60) if d[1] >= thresholds[d[0]]]
-        for cls, _, *box in dets:
-            match = [t for t in truth if int(t[0]) == cls and iou(box, t[1:5]) >= 0.5]
-            if match and match[0][5] < 0.5:
+    for dets, truth in zip(decoded, objects):
+        dets = [d for d in dets if d[1] >= thresholds[d[0]]]
+        for d in dets:
+            right = judge(d, truth)
+            if right is None:
                 continue
-            det[supercats[cls]] += 1
-            fp[supercats[cls]] += not match
+            det[supercats[d[0]]] += 1
+            fp[supercats[d[0]]] += not right
         for t in truth:
             if t[5] < 0.5:
                 continue
