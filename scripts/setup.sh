@@ -95,15 +95,16 @@ if [ -f "$det_dir/SHA256SUMS" ]; then
   fi
 fi
 
-# --- agent: the shipped RL baseline checkpoint (roep-agent rl, `roep eval --policy rl`) ------
-# Committed to the repository; only verified here. Reproduce it with the command in
-# agent/models/rl-detections/README.md.
-rl_dir="$root/agent/models/rl-detections"
-if [ -f "$rl_dir/SHA256SUMS" ]; then
-  if ! (cd "$rl_dir" && sha256sum --quiet -c SHA256SUMS); then
-    log "agent/models/rl-detections: checksum mismatch (see its README.md to reproduce it)"
-    exit 1
+# --- agent: the shipped RL checkpoints (roep-agent rl, `roep eval --policy rl`) -------------
+# Committed to the repository (rl-detections is the default); only verified here.
+# Each one's README.md gives the command that reproduces it.
+for rl_dir in "$root"/agent/models/rl-*; do
+  if [ -f "$rl_dir/SHA256SUMS" ]; then
+    if ! (cd "$rl_dir" && sha256sum --quiet -c SHA256SUMS); then
+      log "agent/models/$(basename "$rl_dir"): checksum mismatch (see its README.md to reproduce it)"
+      exit 1
+    fi
   fi
-fi
+done
 
 log "ready"

@@ -61,6 +61,7 @@ impl Robot for DriveRobot<'_> {
             base: Some(truth),
             scan: self.sim.last_scan().cloned(),
             image_path: sight.image_path,
+            features: sight.features,
         })
     }
 

@@ -67,13 +67,15 @@ impl<'c> Sensing<'c> {
 pub struct Sight {
     pub detections: Vec<Detection>,
     pub image_path: Option<String>,
+    /// The trained detector's pooled features (trained perception only).
+    pub features: Option<Vec<f32>>,
 }
 
 /// A robot's own devices: nothing (ray casts), a renderer, or a renderer and a detector.
 enum Devices<'c> {
     RayCast(GroundTruthDetector),
     Renderer(GroundTruthDetector, Lease<'c, 'c>, PreparedScene),
-    Detector { renderer: Lease<'c, 'c>, prepared: PreparedScene, detector: DetectorLease<'c, 'c>, seen: HashMap<[u32; 12], Vec<Detection>> },
+    Detector { renderer: Lease<'c, 'c>, prepared: PreparedScene, detector: DetectorLease<'c, 'c>, seen: HashMap<[u32; 12], (Vec<Detection>, Vec<f32>)> },
 }
 
 /// One robot's perception state: its renderer (when rendering) and the views taken so far.
@@ -134,7 +136,7 @@ impl<'c> Eyes<'c> {
         match &mut self.devices {
             Devices::RayCast(detector) => {
                 let views = world.views(camera);
-                Ok(Sight { detections: detector.detect(catalog, scene, &views, &camera.model, seed), image_path: None })
+                Ok(Sight { detections: detector.detect(catalog, scene, &views, &camera.model, seed), image_path: None, features: None })
             }
             Devices::Renderer(detector, renderer, prepared) => {
                 let (frame, alone) = renderer
@@ -145,15 +147,15 @@ impl<'c> Eyes<'c> {
                     None => None,
                 };
                 let views = roep_render::views_from(&frame.mask, &alone, camera.model.width);
-                Ok(Sight { detections: detector.detect(catalog, scene, &views, &camera.model, seed), image_path })
+                Ok(Sight { detections: detector.detect(catalog, scene, &views, &camera.model, seed), image_path, features: None })
             }
             Devices::Detector { renderer, prepared, detector, seen } => {
                 // A view seen before (the robot came back to a pose) gives the same detections;
                 // it is only rendered again when views are kept.
                 let key = camera_key(camera);
                 if keep.is_none() {
-                    if let Some(d) = seen.get(&key) {
-                        return Ok(Sight { detections: d.clone(), image_path: None });
+                    if let Some((d, f)) = seen.get(&key) {
+                        return Ok(Sight { detections: d.clone(), image_path: None, features: Some(f.clone()) });
                     }
                 }
                 let frame = renderer.render(prepared, camera).map_err(|e| RobotError::Perception(format!("rendering: {e}")))?;
@@ -162,9 +164,9 @@ impl<'c> Eyes<'c> {
                     None => None,
                 };
                 let image = RgbImage::new(frame.width, frame.height, frame.rgb).map_err(|e| RobotError::Perception(e.to_string()))?;
-                let detections = detector.detect_all(&image).map_err(|e| RobotError::Perception(format!("detecting: {e}")))?;
-                seen.insert(key, detections.clone());
-                Ok(Sight { detections, image_path })
+                let (detections, features) = detector.detect_with_features(&image).map_err(|e| RobotError::Perception(format!("detecting: {e}")))?;
+                seen.insert(key, (detections.clone(), features.clone()));
+                Ok(Sight { detections, image_path, features: Some(features) })
             }
         }
     }

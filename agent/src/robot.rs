@@ -21,6 +21,10 @@ pub struct Observation {
     /// Path of the saved camera view, when the robot keeps images.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub image_path: Option<String>,
+    /// The trained detector's pooled encoder features of this view, when perception ran it
+    /// (what the RL agent's `pixels` observation reads).
+    #[serde(skip)]
+    pub features: Option<Vec<f32>>,
 }
 
 /// How a move went.

@@ -57,6 +57,7 @@ impl Robot for SimRobot<'_> {
             base: Some(self.pose.base_pose()),
             scan: None,
             image_path: sight.image_path,
+            features: sight.features,
         })
     }
 

@@ -337,6 +337,7 @@ impl Robot for Ros2Robot {
                         base: None,
                         scan: self.last_scan.clone(),
                         image_path: None,
+                        features: None,
                     });
                 }
             }

@@ -57,7 +57,9 @@ pub struct Args {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// With `--policy rl`: the checkpoint directory (default: the shipped agent/models/rl-detections).
+    /// With `--policy rl`: the checkpoint directory (default: the shipped
+    /// agent/models/rl-detections). A `pixels` checkpoint (roep train --obs pixels) reads the
+    /// trained detector's features of the rendered view and needs the detector it was trained with.
     #[arg(long, value_name = "DIR")]
     pub checkpoint: Option<PathBuf>,
     /// No progress bar.
@@ -134,7 +136,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let rl_model = match policies.iter().any(|p| p == "rl") {
         true => {
             let dir = args.checkpoint.clone().unwrap_or_else(roep_agent::rl::default_checkpoint_dir);
-            Some(roep_agent::rl::checkpoint::load(&dir, catalog).with_context(|| format!("loading the RL checkpoint {}", dir.display()))?.0)
+            let (model, ck) = roep_agent::rl::checkpoint::load(&dir, catalog).with_context(|| format!("loading the RL checkpoint {}", dir.display()))?;
+            if ck.obs == roep_agent::rl::ObsKind::Pixels {
+                match args.perception.choice()? {
+                    super::agent_args::DetectorChoice::Trained(det) => ck.check_detector(&det).with_context(|| format!("checking {}", dir.display()))?,
+                    super::agent_args::DetectorChoice::GroundTruth(_) => {
+                        bail!("{} reads the trained detector's features of rendered views; it cannot run with --detector gt", dir.display())
+                    }
+                }
+            }
+            Some(model)
         }
         false => None,
     };

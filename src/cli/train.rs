@@ -6,15 +6,18 @@ use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use roep_agent::eval::{run_level, teleport_robot, LevelResult};
+use roep_agent::eval::{run_level, sensing_robot, LevelResult};
+use roep_agent::perception::Sensing;
 use roep_agent::policy::Policy;
-use roep_agent::rl::checkpoint::{self, CheckpointConfig, ObsKind};
+use roep_agent::rl::checkpoint::{self, CheckpointConfig, DetectorStamp, ObsKind};
 use roep_agent::rl::plot::{line_chart, Series};
 use roep_agent::rl::train::{Algo, Curriculum, MetricRow, Progress, TrainConfig, Trainer};
 use roep_agent::rl::{features::Encoding, ModelConfig, RewardKind, RlModel, RlPolicy};
 use roep_sim::generator::{GeneratorConfig, Holdout, Level, PairFilter};
 use roep_sim::{Catalog, Generator, ObjectSet};
-use roep_vision::RayCastPerception;
+use roep_render::{RenderOptions, RendererPool};
+use roep_vision::runtime::RuntimeOptions;
+use roep_vision::{DetectorPool, RayCastPerception};
 
 use super::common::{parse_count, parse_seed};
 
@@ -23,10 +26,17 @@ use super::common::{parse_count, parse_seed};
 /// Writes DIR/model.safetensors, DIR/config.json, DIR/metrics.csv (training curve),
 /// DIR/metrics.json (final evaluation) and DIR/curves.svg.
 ///
+/// Observations: `detections` reads the simulator's ray-cast ground-truth detections while
+/// training (cheap: no rendering), the same set encoding the trained detector's output gets at
+/// evaluation. `pixels` renders every (scene, pose) view once and caches the trained
+/// detector's frozen backbone features (1,536 floats), so its pools cost about 14 ms a view:
+/// keep --pool and --val-episodes small (a few thousand).
+///
 /// Examples:
 ///   roep train --algo reinforce --reward ch5 --curriculum thesis --episodes 300000 --out runs/rl
 ///   roep train --algo ppo --reward clipped-linear --curriculum none --episodes 50000 --seed 2 --out runs/ppo
 ///   roep train --holdout 21 --holdout-seed 0 --episodes 300000 --out runs/holdout21
+///   roep train --obs pixels --curriculum none --pool 4000 --val-episodes 500 --episodes 200000 --out runs/pixels
 #[derive(clap::Args, Debug)]
 #[command(verbatim_doc_comment)]
 pub struct Args {
@@ -39,9 +49,14 @@ pub struct Args {
     /// thesis (L1 -> L2 -> L3 -> L4, 9:9:4:4) or none (L4 only).
     #[arg(long, default_value = "thesis")]
     pub curriculum: Curriculum,
-    /// detections (the detector's output) or pixels (rendered views).
+    /// detections (the detector's output) or pixels (rendered views through the frozen
+    /// backbone of --detector).
     #[arg(long, default_value = "detections")]
     pub obs: ObsKind,
+    /// With --obs pixels: the trained detector whose features the agent reads (`roep`, the
+    /// shipped model, or a model directory). The checkpoint records its checksum.
+    #[arg(long, default_value = "roep", value_name = "roep|DIR")]
+    pub detector: String,
     /// Training episodes over all stages.
     #[arg(long, default_value = "300000", value_parser = parse_count)]
     pub episodes: u64,
@@ -143,13 +158,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(dir) = &args.summarize {
         return summarize(dir, &args.out);
     }
-    if args.obs == ObsKind::Pixels {
-        bail!(
-            "--obs pixels is not available: roep-render (render/) is not yet a workspace member roep can \
-             link, and no pretrained image backbone ships with roep. Use --obs detections."
-        );
-    }
     let catalog = Catalog::embedded();
+    if args.obs == ObsKind::Detections && args.detector != "roep" {
+        bail!("--detector applies to --obs pixels (detections training reads ray-cast ground truth)");
+    }
+    // Pixels: a renderer per worker and the detector whose backbone features are the input.
+    let (renderers, detectors, stamp) = match args.obs {
+        ObsKind::Detections => (None, None, None),
+        ObsKind::Pixels => {
+            let dir = super::agent_args::trained_detector_dir(&args.detector)?;
+            let renderers = RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer (--obs pixels renders every view)")?;
+            let detectors = DetectorPool::new(&dir, catalog, RuntimeOptions { threads: 1 }).with_context(|| format!("loading the detector in {}", dir.display()))?;
+            let sha256 = roep_vision::model_checksum(&dir)?;
+            (Some(renderers), Some(detectors), Some(DetectorStamp { dir: dir.display().to_string(), sha256 }))
+        }
+    };
+    let sensing = match (&renderers, &detectors) {
+        (Some(r), Some(d)) => Sensing::trained(r, d),
+        _ => Sensing::ray_cast(RayCastPerception::default()),
+    };
+    let enc = match &detectors {
+        Some(d) => Encoding::Pixels { features: d.take()?.feature_len() },
+        None => Encoding::detections(catalog),
+    };
     let held = holdout(catalog, args.holdout, args.holdout_seed)?;
     let train_gen = Generator::new(
         catalog,
@@ -180,7 +211,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         holdout: args.holdout.map(|n| (n, args.holdout_seed)),
         ..Default::default()
     };
-    let enc = Encoding::new(catalog);
     let model = match &args.init {
         Some(dir) => checkpoint::load(dir, catalog).with_context(|| format!("loading {}", dir.display()))?.0,
         None => RlModel::new(ModelConfig::thesis(enc, catalog.len()), args.seed)?,
@@ -196,10 +226,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .expect("static template")
             .progress_chars("=> "),
     );
-    let trainer = Trainer::new(config.clone(), &train_gen, RayCastPerception::default());
+    let trainer = Trainer::new(config.clone(), &train_gen, sensing, enc);
     let mut csv_err = None;
     let outcome = trainer.run(model, &mut |p| match p {
-        Progress::Generating { level, scenes } => bar.set_message(format!("caching {scenes} {level} scenes")),
+        Progress::Generating { level, scenes, done } => bar.set_message(format!("caching {level} scenes {done}/{scenes}")),
         Progress::Episodes { done, .. } => bar.set_position(done as u64),
         Progress::Row(r) => {
             bar.set_message(format!("{} val acc {:.3} moves {:.2}", r.stage, r.val_accuracy, r.val_moves));
@@ -214,11 +244,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     csv.flush()?;
     bar.finish_and_clear();
     let ck = CheckpointConfig {
-        obs: ObsKind::Detections,
+        obs: args.obs,
         model: outcome.model.config,
         train: config.clone(),
         classes: catalog.objects().iter().map(|o| o.name.clone()).collect(),
         episodes: config.episodes,
+        detector: stamp,
     };
     checkpoint::save(&args.out, &outcome.model, &ck)?;
     std::fs::write(args.out.join("curves.svg"), curves_svg(&outcome.rows))?;
@@ -237,11 +268,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut hold = None;
     if args.eval_episodes > 0 {
         let test_gen = Generator::new(catalog, GeneratorConfig::default());
-        levels = evaluate(&test_gen, &args.out, catalog, &Level::ALL, args.eval_episodes, args.eval_seed)?;
+        levels = evaluate(&test_gen, &args.out, catalog, sensing, &Level::ALL, args.eval_episodes, args.eval_seed)?;
         if let Some(h) = held {
             let n = h.pairs.len();
             let gen = Generator::new(catalog, GeneratorConfig { pairs: PairFilter::Only(h), ..Default::default() });
-            let r = evaluate(&gen, &args.out, catalog, &[Level::L3], args.eval_episodes, args.eval_seed)?;
+            let r = evaluate(&gen, &args.out, catalog, sensing, &[Level::L3], args.eval_episodes, args.eval_seed)?;
             hold = r.into_iter().next().map(|l3| HoldoutMetrics { pairs: n, seed: args.holdout_seed, l3_holdout: l3 });
         }
         println!("{:<12} {:>9} {:>8}", "level", "accuracy", "moves");
@@ -271,10 +302,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn evaluate(gen: &Generator, dir: &Path, catalog: &'static Catalog, levels: &[Level], n: u64, seed: u64) -> anyhow::Result<Vec<LevelResult>> {
+/// The saved checkpoint on `levels`, perceiving as in training (ray casts for `detections`, the
+/// trained detector on rendered views for `pixels`).
+fn evaluate(gen: &Generator, dir: &Path, catalog: &'static Catalog, sensing: Sensing, levels: &[Level], n: u64, seed: u64) -> anyhow::Result<Vec<LevelResult>> {
     let (model, _) = checkpoint::load(dir, catalog).with_context(|| format!("loading {}", dir.display()))?;
-    let factory = || Box::new(RlPolicy::new(catalog, model.clone())) as Box<dyn Policy + Send>;
-    let robot = teleport_robot(catalog, RayCastPerception::default());
+    let factory = move || Box::new(RlPolicy::new(catalog, model.clone())) as Box<dyn Policy + Send>;
+    let robot = sensing_robot(catalog, sensing);
     let mut out = Vec::new();
     for &level in levels {
         let records = run_level(gen, level, n, seed, &factory, &robot, &|| {})?;

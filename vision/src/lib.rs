@@ -19,4 +19,4 @@ pub use error::VisionError;
 pub use ground_truth::{Corruption, GroundTruthDetector, RayCastPerception};
 pub use image::RgbImage;
 pub use owl::{OwlConfig, OwlDetector};
-pub use trained::{DetectorPool, TrainedDetector};
+pub use trained::{model_checksum, DetectorPool, TrainedDetector};

@@ -202,6 +202,19 @@ impl<'c> TrainedDetector<'c> {
         let catalog = self.catalog;
         Ok(self.confident(image)?.into_iter().map(|f| Detection { label: catalog.get(f.object).name.clone(), score: f.score, bbox: Some(f.bbox) }).collect())
     }
+
+    /// [`Self::detect_all`] and [`Self::features`] from one run of the network.
+    pub fn detect_with_features(&mut self, image: &RgbImage) -> Result<(Vec<Detection>, Vec<f32>), VisionError> {
+        let lowest = self.thresholds.iter().copied().fold(f32::INFINITY, f32::min);
+        let (found, feats) = self.run(image, lowest, true)?;
+        let catalog = self.catalog;
+        let detections = found
+            .into_iter()
+            .filter(|f| self.threshold(f.object).is_some_and(|t| f.score >= t))
+            .map(|f| Detection { label: catalog.get(f.object).name.clone(), score: f.score, bbox: Some(f.bbox) })
+            .collect();
+        Ok((detections, feats))
+    }
 }
 
 /// Boxes from the network's outputs: every peak scoring at least `min_score`, best first, one
@@ -255,6 +268,15 @@ impl Detector for TrainedDetector<'_> {
             .filter_map(|f| wanted.iter().find(|(id, _)| *id == f.object).map(|(_, label)| Detection { label: label.clone(), score: f.score, bbox: Some(f.bbox) }))
             .collect())
     }
+}
+
+/// The SHA-256 (hex) of `dir/model.onnx`: what a `pixels` RL checkpoint records of the
+/// detector whose features it was trained on.
+pub fn model_checksum(dir: &Path) -> Result<String, VisionError> {
+    use sha2::{Digest, Sha256};
+    let path = dir.join("model.onnx");
+    let bytes = std::fs::read(&path).map_err(|e| VisionError::DetectorConfig { path: path.clone(), reason: format!("cannot read it: {e}") })?;
+    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
 }
 
 /// Detectors for worker threads: an ONNX Runtime session runs one image at a time, so each
@@ -382,6 +404,9 @@ mod tests {
         let grey = RgbImage::filled(256, 256, [128, 128, 128]).unwrap();
         assert!(d.detect_all(&grey).unwrap().is_empty());
         assert_eq!(d.features(&grey).unwrap().len(), d.feature_len());
+        let (none, feats) = d.detect_with_features(&grey).unwrap();
+        assert!(none.is_empty());
+        assert_eq!(feats, d.features(&grey).unwrap(), "one run gives the same features");
         let small = RgbImage::filled(64, 64, [0, 0, 0]).unwrap();
         assert!(d.detect_all(&small).unwrap_err().to_string().contains("256x256"));
         let err = d.detect(&grey, &[Query::new("giraffe")]).unwrap_err().to_string();

@@ -3,7 +3,11 @@
 The 256x256 view is folded 4x4 into 48 channels (space-to-depth) so that every later layer
 works at 64x64 or coarser while a 3-pixel marble still reaches the first convolution intact.
 A small encoder (64 -> 32 -> 16) and a two-step decoder with skips bring the features back to
-64x64, where three 1x1 heads read one heatmap per class, the box size and the sub-cell offset.
+64x64, where the heads read one heatmap per class, the box size and the sub-cell offset.
+
+`head_conv` puts a 3x3 convolution in front of the class head and another in front of the box
+heads (CenterNet's own layout): the small objects' boxes are 1-5 pixels tall, so at IoU 0.5 a
+fraction of a pixel matters, and a 1x1 head reads only one 4x4 cell's features.
 """
 import torch
 import torch.nn as nn
@@ -21,7 +25,7 @@ def conv(cin, cout, stride=1, dilation=1):
 
 
 class Detector(nn.Module):
-    def __init__(self, classes: int, width: int = 32):
+    def __init__(self, classes: int, width: int = 32, head_conv: bool = False):
         super().__init__()
         w = width
         self.a = nn.Sequential(conv(3 * STRIDE * STRIDE, w), conv(w, w))
@@ -31,6 +35,8 @@ class Detector(nn.Module):
         self.up_b = conv(2 * w, 2 * w)
         self.lat_b = nn.Conv2d(2 * w, w, 1)
         self.up_a = conv(w, w)
+        self.heat_in = conv(w, w) if head_conv else nn.Identity()
+        self.box_in = conv(w, w) if head_conv else nn.Identity()
         self.heat = nn.Conv2d(w, classes, 1)
         self.size = nn.Conv2d(w, 2, 1)
         self.offset = nn.Conv2d(w, 2, 1)
@@ -45,7 +51,8 @@ class Detector(nn.Module):
         c = self.c(b)
         b2 = self.up_b(b + F.interpolate(self.lat_c(c), scale_factor=2, mode="nearest"))
         a2 = self.up_a(a + F.interpolate(self.lat_b(b2), scale_factor=2, mode="nearest"))
-        return self.heat(a2), self.size(a2), self.offset(a2), c
+        box = self.box_in(a2)
+        return self.heat(self.heat_in(a2)), self.size(box), self.offset(box), c
 
 
 MEAN = (0.5, 0.5, 0.5)
@@ -54,8 +61,8 @@ STD = (0.25, 0.25, 0.25)
 
 class Exported(nn.Module):
     """What the ONNX graph computes: uint8-range RGB in, peak-suppressed class scores, box sizes
-    in pixels, offsets in cells and pooled encoder features out (the features are what the RL
-    agent's `pixels` observation reads)."""
+    in pixels, offsets in cells and max-pooled encoder features out (the features are what the
+    RL agent's `pixels` observation reads)."""
 
     def __init__(self, net: Detector):
         super().__init__()
@@ -68,5 +75,7 @@ class Exported(nn.Module):
         heat, size, offset, c = self.net(x)
         heat = torch.sigmoid(heat)
         peaks = heat * (F.max_pool2d(heat, 3, 1, 1) == heat).to(heat.dtype)
-        features = F.adaptive_avg_pool2d(c, 4)
+        # Max, not mean: a 3-pixel key lights one of the 16x16 cells, and a 4x4 mean would
+        # dilute it among fifteen cells of table (the RL agent read 73% that way, session 5).
+        features = F.adaptive_max_pool2d(c, 4)
         return peaks, torch.exp(size), offset, features

@@ -99,21 +99,45 @@ def targets(objects, classes, flips, cfg):
 
 
 def focal(logits, heat, weight):
-    """CenterNet's penalty-reduced focal loss, summed and divided by the number of peaks."""
-    p = torch.sigmoid(logits).clamp(1e-4, 1 - 1e-4)
-    pos = heat.eq(1).float()
-    neg = (1 - pos) * weight
-    pos_loss = -torch.log(p) * (1 - p) ** 2 * pos
-    neg_loss = -torch.log(1 - p) * p ** 2 * (1 - heat) ** 4 * neg
-    return (pos_loss.sum() + neg_loss.sum()) / pos.sum().clamp(min=1)
+    """CenterNet's penalty-reduced focal loss, summed and divided by the number of peaks.
+    Written on the logits (log-sigmoid) so the 27 x 64 x 64 maps cost few passes over memory."""
+    p = torch.sigmoid(logits)
+    pos = heat.eq(1)
+    log_p = F.logsigmoid(logits).clamp(min=math.log(1e-4))
+    log_not_p = F.logsigmoid(-logits).clamp(min=math.log(1e-4))
+    pos_loss = (log_p * (1 - p) ** 2)[pos].sum()
+    neg_loss = (log_not_p * p ** 2 * ((1 - heat) ** 4 * weight).masked_fill(pos, 0.0)).sum()
+    return -(pos_loss + neg_loss) / pos.sum().clamp(min=1)
 
 
-def batch_tensors(pixels, rows, flips):
-    x = torch.from_numpy(np.ascontiguousarray(pixels[rows])).permute(0, 3, 1, 2).float()
-    if flips.any():
-        f = torch.from_numpy(flips)
-        x[f] = torch.flip(x[f], dims=[3])
-    return ((x / 255.0 - 0.5) / 0.25).contiguous(memory_format=torch.channels_last)
+def giou_loss(pred, target):
+    """Mean 1 - GIoU of boxes given as (x0, y0, x1, y1) rows. Unlike L1 on offsets, it weighs a
+    pixel's error against the box's own size, which is what IoU 0.5 judges a 2-pixel key by."""
+    lt = torch.maximum(pred[:, :2], target[:, :2])
+    rb = torch.minimum(pred[:, 2:], target[:, 2:])
+    inter = (rb - lt).clamp(min=0).prod(1)
+    area = lambda b: (b[:, 2:] - b[:, :2]).clamp(min=0).prod(1)
+    union = area(pred) + area(target) - inter
+    hull = (torch.maximum(pred[:, 2:], target[:, 2:]) - torch.minimum(pred[:, :2], target[:, :2])).prod(1)
+    giou = inter / union.clamp(min=1e-6) - (hull - union) / hull.clamp(min=1e-6)
+    return (1 - giou).mean()
+
+
+def boxes_at(yy, xx, log_size, offset):
+    """(x0, y0, x1, y1) in pixels from cells and the size/offset heads' values there."""
+    cx = (xx.float() + offset[:, 0]) * STRIDE
+    cy = (yy.float() + offset[:, 1]) * STRIDE
+    w, h = torch.exp(log_size[:, 0]), torch.exp(log_size[:, 1])
+    return torch.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], 1)
+
+
+def batch_tensors(picks, flips):
+    """One normalised NHWC-in-memory batch from (pixels, row) picks; flipped rows mirrored."""
+    raw = np.empty((len(picks), SIZE, SIZE, 3), np.uint8)
+    for j, (pixels, k) in enumerate(picks):
+        raw[j] = pixels[k][:, ::-1] if flips[j] else pixels[k]
+    x = torch.from_numpy(raw).permute(0, 3, 1, 2).float()
+    return x.sub_(127.5).div_(63.75)
 
 
 def decode(peaks, size, offset, threshold, top=40):
@@ -170,9 +194,11 @@ def judge(detection, truth):
     return bool(match)
 
 
-def calibrate(decoded, val, classes, grid):
-    """Per-class score thresholds: for each class the threshold on `grid` with the best F1 on
-    the validation sets (ties to the lower one); recall counts objects at least half visible."""
+def calibrate(decoded, val, classes, grid, min_precision=None):
+    """Per-class score thresholds on `grid` from the validation sets. Without `min_precision`:
+    each class's best F1 (ties to the lower threshold). With it: the best F1 among the thresholds
+    whose precision reaches `min_precision`, and the plain best F1 for a class that reaches it
+    nowhere. Recall counts objects at least half visible."""
     tp = np.zeros((classes, len(grid)))
     fp = np.zeros((classes, len(grid)))
     gt = np.zeros(classes)
@@ -193,7 +219,12 @@ def calibrate(decoded, val, classes, grid):
         p = tp[c] / np.maximum(tp[c] + fp[c], 1)
         r = tp[c] / max(gt[c], 1)
         f1 = 2 * p * r / np.maximum(p + r, 1e-9)
-        out.append(float(grid[int(np.argmax(f1))]))
+        pick = int(np.argmax(f1))
+        if min_precision is not None:
+            meets = [g for g in range(len(grid)) if p[g] >= min_precision and tp[c, g] > 0]
+            if meets:
+                pick = max(meets, key=lambda g: (f1[g], -g))
+        out.append(float(grid[pick]))
     return out
 
 
@@ -202,10 +233,10 @@ def finish(out, cfg, val, cats, supercats, metrics, feature_channels, threads):
     onnx_path = os.path.join(out, "model.onnx")
     if os.path.exists(os.path.join(out, "train_log.csv")):
         plot_log(os.path.join(out, "train_log.csv"), os.path.join(out, "loss.svg"))
-    grid = [round(0.25 + 0.05 * k, 2) for k in range(11)]
+    grid = [round(0.25 + 0.05 * k, 2) for k in range(cfg.get("threshold_steps", 11))]
     # Every threshold is at least the grid's lowest, so one pass at that floor serves both.
     decoded = [onnx_detections(onnx_path, px, threads, min(grid)) for px, _ in val]
-    thresholds = calibrate(decoded, val, len(cats), grid)
+    thresholds = calibrate(decoded, val, len(cats), grid, cfg.get("min_precision"))
     print("per-class thresholds:", dict(zip(cats, thresholds)), flush=True)
     for name, dets, (_, ob) in zip(cfg["val"], decoded, val):
         metrics[f"val:{name}"] = evaluate(dets, ob, supercats, thresholds)
@@ -220,7 +251,7 @@ def finish(out, cfg, val, cats, supercats, metrics, feature_channels, threads):
             "peaks": f"[1,{classes},{CELLS},{CELLS}] per-class centre scores in 0..1, zero where not a 3x3 local maximum",
             "size": f"[1,2,{CELLS},{CELLS}] box width and height in pixels",
             "offset": f"[1,2,{CELLS},{CELLS}] centre offset within the cell, in cells (x, y)",
-            "features": f"[1,{feature_channels},4,4] the encoder's deepest features pooled to 4x4",
+            "features": f"[1,{feature_channels},4,4] the encoder's deepest features max-pooled to 4x4",
         },
         "stride": STRIDE,
         "score_threshold": cfg["score_threshold"],
@@ -265,7 +296,8 @@ def plot_log(csv_path, svg_path):
         rows = list(csv.DictReader(f))
     if len(rows) < 2:
         return
-    series = [("loss", "#222"), ("heat", "#d62728"), ("size", "#1f77b4"), ("offset", "#2ca02c")]
+    series = [("loss", "#222"), ("heat", "#d62728"), ("size", "#1f77b4"), ("offset", "#2ca02c"), ("giou", "#9467bd")]
+    series = [(k, c) for k, c in series if k in rows[0]]
     w, h, m = 640, 360, 48
     xmax = float(rows[-1]["step"])
     ymax = max(float(r["loss"]) for r in rows[len(rows) // 20:]) * 1.1
@@ -290,6 +322,13 @@ def plot_log(csv_path, svg_path):
         f.write("\n".join(out))
 
 
+def export(net, onnx_path):
+    """The ONNX graph roep runs: see model.Exported."""
+    exported = Exported(net).eval()
+    torch.onnx.export(exported, torch.zeros(1, 3, SIZE, SIZE), onnx_path, input_names=["image"],
+                      output_names=["peaks", "size", "offset", "features"], opset_version=17, dynamo=False)
+
+
 def sha256(path):
     h = hashlib.sha256()
     with open(path, "rb") as f:
@@ -304,6 +343,8 @@ def main():
     ap.add_argument("--out", required=True, help="where model.onnx, config.json, metrics.json go")
     ap.add_argument("--data-root", default=None, help="directory the config's dataset paths are relative to (default: its own)")
     ap.add_argument("--smoke", action="store_true", help="a few steps on a few images, to check the pipeline")
+    ap.add_argument("--export-only", action="store_true",
+                    help="no training: export --out/weights.pt (saved by a training run) to model.onnx again, then calibrate as --calibrate-only")
     ap.add_argument("--calibrate-only", action="store_true",
                     help="no training: choose thresholds and rewrite config.json, metrics.json and SHA256SUMS for the model.onnx already in --out")
     args = ap.parse_args()
@@ -314,6 +355,11 @@ def main():
     rng = np.random.default_rng(cfg["seed"])
     torch.set_num_threads(cfg.get("threads", 2))
 
+    if args.export_only:
+        net = Detector(len(load_set(os.path.join(root, cfg["val"][0]))[0]), cfg["width"], cfg.get("head_conv", False))
+        net.load_state_dict(torch.load(os.path.join(args.out, "weights.pt")))
+        export(net.eval(), os.path.join(args.out, "model.onnx"))
+        args.calibrate_only = True
     if args.calibrate_only:
         val = []
         cats = None
@@ -326,7 +372,7 @@ def main():
             old = json.load(f)
         metrics = {k: old[k] for k in ("train_seconds", "steps", "images_seen") if k in old}
         metrics["note"] = "the validation sets also chose the per-class thresholds; roep detect-eval on unseen seeds is the real test"
-        finish(args.out, cfg, val, cats, supercats, metrics, Detector(len(cats), cfg["width"]).feature_channels, cfg.get("threads", 2))
+        finish(args.out, cfg, val, cats, supercats, metrics, Detector(len(cats), cfg["width"], cfg.get("head_conv", False)).feature_channels, cfg.get("threads", 2))
         return
     cats, sets = None, []
     for d in cfg["train"]:
@@ -339,14 +385,14 @@ def main():
     if args.smoke:
         index = index[:64]
     classes = len(cats)
-    net = Detector(classes, cfg["width"]).to(memory_format=torch.channels_last)
+    net = Detector(classes, cfg["width"], cfg.get("head_conv", False)).to(memory_format=torch.channels_last)
     epochs, bs = cfg["epochs"] if not args.smoke else 1, cfg["batch"]
     steps = epochs * (len(index) // bs)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg["lr"], total_steps=steps, pct_start=0.05)
     os.makedirs(args.out, exist_ok=True)
     log = open(os.path.join(args.out, "train_log.csv"), "w")
-    log.write("step,epoch,lr,loss,heat,size,offset,images_per_s\n")
+    log.write("step,epoch,lr,loss,heat,size,offset,giou,images_per_s\n")
     t0, step = time.time(), 0
     for epoch in range(epochs):
         net.train()
@@ -358,7 +404,7 @@ def main():
             for (si, k), fl in zip(pick, flips):
                 xs.append((si, k))
                 objs.append(sets[si][1][k])
-            x = torch.cat([batch_tensors(sets[si][0], [k], flips[j:j + 1]) for j, (si, k) in enumerate(xs)])
+            x = batch_tensors([(sets[si][0], k) for si, k in xs], flips)
             heat, weight, idx, size_t, off_t = targets(objs, classes, flips, cfg)
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.get("bf16", True)):
                 h, sz, of, _ = net(x)
@@ -366,11 +412,13 @@ def main():
             lh = focal(h, torch.from_numpy(heat), torch.from_numpy(weight))
             if len(idx):
                 i, yy, xx = torch.from_numpy(idx).T
-                ls = F.l1_loss(sz[i, :, yy, xx], torch.from_numpy(size_t))
-                lo = F.l1_loss(of[i, :, yy, xx], torch.from_numpy(off_t))
+                size_t, off_t = torch.from_numpy(size_t), torch.from_numpy(off_t)
+                ls = F.l1_loss(sz[i, :, yy, xx], size_t)
+                lo = F.l1_loss(of[i, :, yy, xx], off_t)
+                lg = giou_loss(boxes_at(yy, xx, sz[i, :, yy, xx], of[i, :, yy, xx]), boxes_at(yy, xx, size_t, off_t))
             else:
-                ls = lo = torch.zeros(())
-            loss = lh + cfg["size_weight"] * ls + cfg["offset_weight"] * lo
+                ls = lo = lg = torch.zeros(())
+            loss = lh + cfg["size_weight"] * ls + cfg["offset_weight"] * lo + cfg.get("giou_weight", 0.0) * lg
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -378,16 +426,16 @@ def main():
             step += 1
             if step % 25 == 0 or step == steps:
                 rate = step * bs / (time.time() - t0)
-                log.write(f"{step},{epoch},{sched.get_last_lr()[0]:.6f},{loss.item():.5f},{lh.item():.5f},{ls.item():.5f},{lo.item():.5f},{rate:.1f}\n")
+                log.write(f"{step},{epoch},{sched.get_last_lr()[0]:.6f},{loss.item():.5f},{lh.item():.5f},{ls.item():.5f},{lo.item():.5f},{lg.item():.5f},{rate:.1f}\n")
                 log.flush()
                 eta = (steps - step) * bs / rate
-                print(f"step {step}/{steps} epoch {epoch + 1}/{epochs} loss {loss.item():.3f} (heat {lh.item():.3f} size {ls.item():.3f} offset {lo.item():.3f}) {rate:.0f} img/s, {eta / 60:.1f} min left", flush=True)
+                print(f"step {step}/{steps} epoch {epoch + 1}/{epochs} loss {loss.item():.3f} (heat {lh.item():.3f} size {ls.item():.3f} offset {lo.item():.3f} giou {lg.item():.3f}) {rate:.0f} img/s, {eta / 60:.1f} min left", flush=True)
     train_seconds = time.time() - t0
     net.eval()
-    exported = Exported(net).eval()
-    onnx_path = os.path.join(args.out, "model.onnx")
-    torch.onnx.export(exported, torch.zeros(1, 3, SIZE, SIZE), onnx_path, input_names=["image"],
-                      output_names=["peaks", "size", "offset", "features"], opset_version=17, dynamo=False)
+    # The PyTorch weights too (not committed: the ONNX graph is what roep runs), so a later run
+    # can fine-tune instead of starting over.
+    torch.save(net.state_dict(), os.path.join(args.out, "weights.pt"))
+    export(net, os.path.join(args.out, "model.onnx"))
     metrics = {"train_seconds": round(train_seconds, 1), "steps": step, "images_seen": step * bs,
                "note": "the validation sets also chose the per-class thresholds; roep detect-eval on unseen seeds is the real test"}
     if args.smoke:

@@ -1,5 +1,7 @@
-//! The `detections` observation: the detector's output as a fixed-size set encoding, the same
-//! information the LLM agent gets (labels, boxes, scores), plus the pose change.
+//! What the agent sees of one view, as a fixed-size vector: either the detector's output as a
+//! set encoding (`detections`: labels, boxes, scores, the information the LLM agent gets) or the
+//! trained detector's pooled encoder features of the rendered view (`pixels`), plus the pose
+//! change.
 //!
 //! Training precomputes the encoding of every (scene, pose) pair (only 12 poses), observed
 //! through the same `SimRobot` that evaluation uses, so training and evaluation see the same.
@@ -8,9 +10,10 @@ use rayon::prelude::*;
 use roep_sim::generator::{Generator, Level, SceneType};
 use roep_sim::world::{Direction, CameraModel, N_POSES};
 use roep_sim::Catalog;
-use roep_vision::{Detection, RayCastPerception};
+use roep_vision::Detection;
 
-use crate::robot::{Observation, Robot};
+use crate::perception::Sensing;
+use crate::robot::{Observation, Robot, RobotError};
 use crate::sim_robot::SimRobot;
 
 /// Detections kept per view (the generated levels put at most two objects on the table).
@@ -20,43 +23,86 @@ pub const BOX_FEATURES: usize = 5;
 /// Pose-change features: [first view, last move left, last move right, moves made / 6].
 pub const MOVE_FEATURES: usize = 4;
 
-/// The layout of the observation encoding.
+/// The layout of one view's encoding: `slots` rows of `per_slot` floats, each with a mask bit.
+/// In a checkpoint's config it reads `{"classes": 27}` or `{"features": 1536}`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct Encoding {
-    /// Size of the class one-hot: the catalog's object count.
-    pub classes: usize,
+#[serde(untagged)]
+pub enum Encoding {
+    /// Up to [`MAX_DETECTIONS`] detections, each a class one-hot over the catalog's `classes`
+    /// objects, its box and its score.
+    Detections { classes: usize },
+    /// One slot: the detector's `features` pooled encoder activations.
+    Pixels { features: usize },
 }
 
 impl Encoding {
-    pub fn new(catalog: &Catalog) -> Self {
-        Encoding { classes: catalog.len() }
+    /// The `detections` encoding over `catalog`'s objects.
+    pub fn detections(catalog: &Catalog) -> Self {
+        Encoding::Detections { classes: catalog.len() }
     }
-    /// Floats per detection.
-    pub fn per_detection(&self) -> usize {
-        self.classes + BOX_FEATURES
+    /// Rows per view.
+    pub fn slots(&self) -> usize {
+        match self {
+            Encoding::Detections { .. } => MAX_DETECTIONS,
+            Encoding::Pixels { .. } => 1,
+        }
     }
-    /// Floats per view: the padded detection set.
+    /// Floats per row.
+    pub fn per_slot(&self) -> usize {
+        match *self {
+            Encoding::Detections { classes } => classes + BOX_FEATURES,
+            Encoding::Pixels { features } => features,
+        }
+    }
+    /// Floats per view.
     pub fn per_view(&self) -> usize {
-        MAX_DETECTIONS * self.per_detection()
+        self.slots() * self.per_slot()
     }
 
-    /// Writes one view's detections into `feats` (`per_view` floats) and `mask`
-    /// (`MAX_DETECTIONS`), highest scores first. Labels the catalog does not know are dropped.
-    pub fn encode_view(&self, catalog: &Catalog, detections: &[Detection], feats: &mut [f32], mask: &mut [f32]) {
+    /// Writes one observation into `feats` (`per_view` floats) and `mask` (`slots`).
+    pub fn encode(&self, catalog: &Catalog, obs: &Observation, feats: &mut [f32], mask: &mut [f32]) -> Result<(), RobotError> {
+        match *self {
+            Encoding::Detections { .. } => {
+                self.encode_detections(catalog, &obs.detections, feats, mask);
+                Ok(())
+            }
+            Encoding::Pixels { features } => {
+                let f = obs.features.as_deref().ok_or_else(|| {
+                    RobotError::Perception(
+                        "this view carries no detector features: a `pixels` policy needs trained perception on rendered views (--detector roep or a model directory)".into(),
+                    )
+                })?;
+                if f.len() != features {
+                    return Err(RobotError::Perception(format!(
+                        "the detector gave {} features per view; this policy was trained on {features} (another detector model?)",
+                        f.len()
+                    )));
+                }
+                feats.copy_from_slice(f);
+                mask.fill(1.0);
+                Ok(())
+            }
+        }
+    }
+
+    /// The `detections` encoding of one view, highest scores first; labels the catalog does not
+    /// know are dropped. (A `pixels` encoding has no use for detections and leaves zeros.)
+    pub fn encode_detections(&self, catalog: &Catalog, detections: &[Detection], feats: &mut [f32], mask: &mut [f32]) {
         feats.fill(0.0);
         mask.fill(0.0);
+        let Encoding::Detections { classes } = *self else { return };
         let camera = CameraModel::default();
         let (w, h) = (camera.width as f32, camera.height as f32);
         let mut known: Vec<(usize, &Detection)> =
             detections.iter().filter_map(|d| catalog.by_name(&d.label).map(|o| (o.id.index(), d))).collect();
         known.sort_by(|a, b| b.1.score.total_cmp(&a.1.score));
-        let per = self.per_detection();
+        let per = self.per_slot();
         for (slot, (class, d)) in known.into_iter().take(MAX_DETECTIONS).enumerate() {
             let f = &mut feats[slot * per..(slot + 1) * per];
-            if class < self.classes {
+            if class < classes {
                 f[class] = 1.0;
             }
-            let b = &mut f[self.classes..];
+            let b = &mut f[classes..];
             if let Some(bb) = d.bbox {
                 b[0] = (bb.x0 / w).clamp(0.0, 1.0);
                 b[1] = (bb.y0 / h).clamp(0.0, 1.0);
@@ -99,7 +145,7 @@ pub struct CachedScene {
     pub scene_type: SceneType,
     /// `N_POSES * per_view` floats, pose-major.
     pub feats: Vec<f32>,
-    /// `N_POSES * MAX_DETECTIONS`.
+    /// `N_POSES * slots`.
     pub mask: Vec<f32>,
 }
 
@@ -111,29 +157,34 @@ pub struct ScenePool {
 }
 
 impl ScenePool {
-    /// Samples `0..n` of `level` under `seed`, each observed from all 12 poses, on all cores.
-    pub fn generate(generator: &Generator, enc: Encoding, level: Level, seed: u64, n: usize, perception: RayCastPerception) -> Self {
+    /// Samples `0..n` of `level` under `seed`, each observed from all 12 poses through
+    /// `sensing`, on all cores.
+    pub fn generate<'c>(generator: &Generator<'c>, enc: Encoding, level: Level, seed: u64, n: usize, sensing: Sensing<'c>) -> Result<Self, RobotError> {
+        Ok(ScenePool { level, scenes: Self::scenes(generator, enc, level, seed, 0..n, sensing)? })
+    }
+
+    /// Scenes `range` of `level` under `seed` (the same scene for an index whatever the range,
+    /// so a pool can be made in parts).
+    pub fn scenes<'c>(generator: &Generator<'c>, enc: Encoding, level: Level, seed: u64, range: std::ops::Range<usize>, sensing: Sensing<'c>) -> Result<Vec<CachedScene>, RobotError> {
         let catalog = generator.catalog();
-        let (pv, k) = (enc.per_view(), MAX_DETECTIONS);
-        let scenes = (0..n as u64)
+        let (pv, k) = (enc.per_view(), enc.slots());
+        range
             .into_par_iter()
             .map(|index| {
-                let sample = generator.sample(seed, level, index);
-                let mut robot = SimRobot::new(catalog, sample.scene, perception);
+                let sample = generator.sample(seed, level, index as u64);
+                let mut robot = SimRobot::with_sensing(catalog, sample.scene, sensing)?;
                 let mut feats = vec![0.0; N_POSES as usize * pv];
                 let mut mask = vec![0.0; N_POSES as usize * k];
                 for p in 0..N_POSES as usize {
-                    // Pose p is p steps to the right of the start; `observe` cannot fail in simulation
-                    // but a failure is kept as an empty view rather than a panic.
-                    let dets = robot.observe().map(|o| o.detections).unwrap_or_default();
+                    // Pose p is p steps to the right of the start.
+                    let obs = robot.observe()?;
                     debug_assert_eq!(robot.pose().index(), p);
-                    enc.encode_view(catalog, &dets, &mut feats[p * pv..(p + 1) * pv], &mut mask[p * k..(p + 1) * k]);
-                    let _ = robot.execute(Direction::Right);
+                    enc.encode(catalog, &obs, &mut feats[p * pv..(p + 1) * pv], &mut mask[p * k..(p + 1) * k])?;
+                    robot.execute(Direction::Right)?;
                 }
-                CachedScene { query: sample.query.index() as u32, truth: sample.truth, scene_type: sample.scene_type, feats, mask }
+                Ok(CachedScene { query: sample.query.index() as u32, truth: sample.truth, scene_type: sample.scene_type, feats, mask })
             })
-            .collect();
-        ScenePool { level, scenes }
+            .collect()
     }
 
     pub fn len(&self) -> usize {
@@ -147,12 +198,12 @@ impl ScenePool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use roep_vision::BBox;
+    use roep_vision::{BBox, RayCastPerception};
 
     #[test]
     fn encoding_puts_the_class_box_and_score_in_place() {
         let catalog = Catalog::embedded();
-        let enc = Encoding::new(catalog);
+        let enc = Encoding::detections(catalog);
         let mug = catalog.by_name("mug").expect("mug is in the catalog");
         let dets = vec![
             Detection { label: "not_an_object".into(), score: 1.0, bbox: None },
@@ -160,27 +211,28 @@ mod tests {
         ];
         let mut f = vec![9.0; enc.per_view()];
         let mut m = vec![9.0; MAX_DETECTIONS];
-        enc.encode_view(catalog, &dets, &mut f, &mut m);
+        enc.encode_detections(catalog, &dets, &mut f, &mut m);
+        let classes = catalog.len();
         assert_eq!(m, vec![1.0, 0.0, 0.0, 0.0]);
         assert_eq!(f[mug.id.index()], 1.0);
-        assert_eq!(f[..enc.classes].iter().sum::<f32>(), 1.0);
-        assert_eq!(&f[enc.classes..enc.per_detection()], &[0.25, 0.0, 0.5, 1.0, 0.5]);
-        assert!(f[enc.per_detection()..].iter().all(|&x| x == 0.0));
+        assert_eq!(f[..classes].iter().sum::<f32>(), 1.0);
+        assert_eq!(&f[classes..enc.per_slot()], &[0.25, 0.0, 0.5, 1.0, 0.5]);
+        assert!(f[enc.per_slot()..].iter().all(|&x| x == 0.0));
     }
 
     #[test]
     fn pool_views_match_the_robot_at_each_pose() {
         let catalog = Catalog::embedded();
         let generator = Generator::new(catalog, Default::default());
-        let enc = Encoding::new(catalog);
-        let pool = ScenePool::generate(&generator, enc, Level::L3, 7, 4, RayCastPerception::default());
+        let enc = Encoding::detections(catalog);
+        let pool = ScenePool::generate(&generator, enc, Level::L3, 7, 4, Sensing::ray_cast(RayCastPerception::default())).unwrap();
         assert_eq!(pool.len(), 4);
         let s = generator.sample(7, Level::L3, 2);
         let mut robot = SimRobot::new(catalog, s.scene, RayCastPerception::default());
         robot.execute(Direction::Left).unwrap();
         let obs = robot.observe().unwrap();
         let (mut f, mut m) = (vec![0.0; enc.per_view()], vec![0.0; MAX_DETECTIONS]);
-        enc.encode_view(catalog, &obs.detections, &mut f, &mut m);
+        enc.encode(catalog, &obs, &mut f, &mut m).unwrap();
         let p = obs.pose.index();
         assert_eq!(p, 11);
         assert_eq!(&pool.scenes[2].feats[p * enc.per_view()..(p + 1) * enc.per_view()], &f[..]);

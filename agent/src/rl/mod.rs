@@ -24,4 +24,6 @@ pub enum RlError {
     Io(String, std::io::Error),
     #[error("checkpoint config: {0}")]
     Config(String),
+    #[error("{0}")]
+    Perception(String),
 }

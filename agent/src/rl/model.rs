@@ -1,6 +1,7 @@
-//! The recurrent agent of section 5.5.1 for the `detections` observation.
+//! The recurrent agent of section 5.5.1.
 //!
-//! visual module (set encoder over detections + pose change) -> v_t (256)
+//! visual module -> v_t (256): for `detections` a set encoder over the detections, for `pixels`
+//!   a layer over the frozen detector backbone's pooled features; either with the pose change
 //! word embedding (10-d, learned) -> w
 //! memory, eq. 5.1: m_t = ReLU(W_m m_{t-1} + W_c [v_t, w] + b)   (256)
 //! action head: MLP 256 -> 128 -> 3 (rotate_left, rotate_right, stop) on detach(m_t)
@@ -17,7 +18,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
-use super::features::{Encoding, MAX_DETECTIONS, MOVE_FEATURES};
+use super::features::{Encoding, MOVE_FEATURES};
 
 /// Action indices of the action head's softmax.
 pub const ROTATE_LEFT: usize = 0;
@@ -31,7 +32,7 @@ pub struct ModelConfig {
     pub encoding: Encoding,
     /// Query vocabulary: catalog objects.
     pub vocab: usize,
-    /// Hidden width of the per-detection encoder.
+    /// Hidden width of the per-detection encoder (`detections` only).
     pub det_hidden: usize,
     /// |v_t| (thesis: 256).
     pub visual: usize,
@@ -77,9 +78,9 @@ impl Linear {
 
 /// One step's inputs for a batch of `B` episodes.
 pub struct StepInput {
-    /// `[B, MAX_DETECTIONS, per_detection]`.
+    /// `[B, slots, per_slot]`: the detections, or one row of pixel features.
     pub detections: Tensor,
-    /// `[B, MAX_DETECTIONS, 1]`: 1 for a real detection, 0 for padding.
+    /// `[B, slots, 1]`: 1 for a real detection, 0 for padding.
     pub mask: Tensor,
     /// `[B, MOVE_FEATURES]`.
     pub moves: Tensor,
@@ -96,12 +97,19 @@ pub struct StepOutput {
     pub baseline: Tensor,
 }
 
+/// The visual module's layers, by observation.
+#[derive(Debug, Clone)]
+enum Vision {
+    /// Per-detection MLP (det1, det2), pooled, then `out`.
+    Set { det1: Linear, det2: Linear, out: Linear },
+    /// `proj` over the features, then `out` with the pose change.
+    Pixels { proj: Linear, out: Linear },
+}
+
 #[derive(Debug, Clone)]
 pub struct RlModel {
     pub config: ModelConfig,
-    det1: Linear,
-    det2: Linear,
-    visual: Linear,
+    vision: Vision,
     embedding: Var,
     w_m: Linear,
     w_c: Linear,
@@ -116,11 +124,21 @@ impl RlModel {
     pub fn new(config: ModelConfig, seed: u64) -> Result<Self> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let c = config;
-        let per = c.encoding.per_detection();
-        let det1 = Linear::init(&mut rng, per, c.det_hidden, true)?;
-        let det2 = Linear::init(&mut rng, c.det_hidden, c.det_hidden, true)?;
-        // sum-pool, max-pool, detection count, pose change
-        let visual = Linear::init(&mut rng, 2 * c.det_hidden + 1 + MOVE_FEATURES, c.visual, true)?;
+        let per = c.encoding.per_slot();
+        let vision = match c.encoding {
+            Encoding::Detections { .. } => {
+                let det1 = Linear::init(&mut rng, per, c.det_hidden, true)?;
+                let det2 = Linear::init(&mut rng, c.det_hidden, c.det_hidden, true)?;
+                // sum-pool, max-pool, detection count, pose change
+                let out = Linear::init(&mut rng, 2 * c.det_hidden + 1 + MOVE_FEATURES, c.visual, true)?;
+                Vision::Set { det1, det2, out }
+            }
+            Encoding::Pixels { .. } => {
+                let proj = Linear::init(&mut rng, per, c.visual, true)?;
+                let out = Linear::init(&mut rng, c.visual + MOVE_FEATURES, c.visual, true)?;
+                Vision::Pixels { proj, out }
+            }
+        };
         let emb: Vec<f32> = (0..c.vocab * c.word).map(|_| StandardNormal.sample(&mut rng)).collect();
         let embedding = Var::from_tensor(&Tensor::from_vec(emb, (c.vocab, c.word), &Device::Cpu)?)?;
         let w_m = Linear::init(&mut rng, c.memory, c.memory, false)?;
@@ -129,22 +147,23 @@ impl RlModel {
         let action2 = Linear::init(&mut rng, c.action_hidden, N_ACTIONS, true)?;
         let prediction = Linear::init(&mut rng, c.memory, 2, true)?;
         let baseline = Linear::init(&mut rng, c.memory, 1, true)?;
-        Ok(RlModel { config, det1, det2, visual, embedding, w_m, w_c, action1, action2, prediction, baseline })
+        Ok(RlModel { config, vision, embedding, w_m, w_c, action1, action2, prediction, baseline })
     }
 
     fn named(&self) -> Vec<(String, &Var)> {
         let mut out = vec![("word_embedding".to_string(), &self.embedding)];
-        for (name, l) in [
-            ("visual.det1", &self.det1),
-            ("visual.det2", &self.det2),
-            ("visual.out", &self.visual),
+        let vision = match &self.vision {
+            Vision::Set { det1, det2, out } => vec![("visual.det1", det1), ("visual.det2", det2), ("visual.out", out)],
+            Vision::Pixels { proj, out } => vec![("visual.pixels", proj), ("visual.out", out)],
+        };
+        for (name, l) in vision.into_iter().chain([
             ("memory.w_m", &self.w_m),
             ("memory.w_c", &self.w_c),
             ("action.hidden", &self.action1),
             ("action.out", &self.action2),
             ("prediction", &self.prediction),
             ("baseline", &self.baseline),
-        ] {
+        ]) {
             out.push((format!("{name}.weight"), &l.w));
             if let Some(b) = &l.b {
                 out.push((format!("{name}.bias"), b));
@@ -194,18 +213,27 @@ impl RlModel {
         Tensor::zeros((batch, self.config.memory), DType::F32, &Device::Cpu)
     }
 
-    /// v_t: a per-detection MLP, sum- and max-pooled over the set, with the count and the pose
-    /// change. Padding is zeroed after the MLP, so it adds nothing to either pool (ReLU >= 0).
+    /// v_t. `detections`: a per-detection MLP, sum- and max-pooled over the set, with the count
+    /// and the pose change; padding is zeroed after the MLP, so it adds nothing to either pool
+    /// (ReLU >= 0). `pixels`: a ReLU layer over the features, then one with the pose change.
     pub fn visual(&self, x: &StepInput) -> Result<Tensor> {
         let (b, k, per) = x.detections.dims3()?;
-        let h = self.det1.forward(&x.detections.reshape((b * k, per))?)?.relu()?;
-        let h = self.det2.forward(&h)?.relu()?.reshape((b, k, self.config.det_hidden))?;
-        let h = h.broadcast_mul(&x.mask)?;
-        let sum = h.sum(1)?;
-        let max = h.max(1)?;
-        let count = (x.mask.sum(1)? / MAX_DETECTIONS as f64)?;
-        let v = Tensor::cat(&[&sum, &max, &count, &x.moves], 1)?;
-        self.visual.forward(&v)?.relu()
+        match &self.vision {
+            Vision::Set { det1, det2, out } => {
+                let h = det1.forward(&x.detections.reshape((b * k, per))?)?.relu()?;
+                let h = det2.forward(&h)?.relu()?.reshape((b, k, self.config.det_hidden))?;
+                let h = h.broadcast_mul(&x.mask)?;
+                let sum = h.sum(1)?;
+                let max = h.max(1)?;
+                let count = (x.mask.sum(1)? / k as f64)?;
+                let v = Tensor::cat(&[&sum, &max, &count, &x.moves], 1)?;
+                out.forward(&v)?.relu()
+            }
+            Vision::Pixels { proj, out } => {
+                let h = proj.forward(&x.detections.reshape((b, k * per))?)?.relu()?;
+                out.forward(&Tensor::cat(&[&h, &x.moves], 1)?)?.relu()
+            }
+        }
     }
 
     /// One recurrent step.
@@ -225,14 +253,15 @@ impl RlModel {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rl::features::MAX_DETECTIONS;
     use candle_core::Device;
 
     fn tiny() -> ModelConfig {
-        ModelConfig { encoding: Encoding { classes: 3 }, vocab: 3, det_hidden: 4, visual: 6, word: 2, memory: 5, action_hidden: 4 }
+        ModelConfig { encoding: Encoding::Detections { classes: 3 }, vocab: 3, det_hidden: 4, visual: 6, word: 2, memory: 5, action_hidden: 4 }
     }
 
     fn input(b: usize) -> StepInput {
-        let per = tiny().encoding.per_detection();
+        let per = tiny().encoding.per_slot();
         StepInput {
             detections: Tensor::ones((b, MAX_DETECTIONS, per), DType::F32, &Device::Cpu).unwrap(),
             mask: Tensor::ones((b, MAX_DETECTIONS, 1), DType::F32, &Device::Cpu).unwrap(),
@@ -264,7 +293,30 @@ mod tests {
         assert!(grads.get(m.action1.w.as_tensor()).is_some());
         let grads = out.prediction_logits.sum_all().unwrap().backward().unwrap();
         assert!(grads.get(m.w_c.w.as_tensor()).is_some(), "L_p must train the memory");
-        assert!(grads.get(m.det1.w.as_tensor()).is_some());
+        let Vision::Set { det1, .. } = &m.vision else { panic!("a detections model") };
+        assert!(grads.get(det1.w.as_tensor()).is_some());
+    }
+
+    #[test]
+    fn a_pixels_model_reads_one_feature_row_and_round_trips() {
+        let cfg = ModelConfig { encoding: Encoding::Pixels { features: 7 }, ..tiny() };
+        let m = RlModel::new(cfg, 2).unwrap();
+        let names: Vec<String> = m.tensors(DType::F32).unwrap().into_keys().collect();
+        assert!(names.contains(&"visual.pixels.weight".to_string()) && !names.iter().any(|n| n.contains("det1")), "{names:?}");
+        let x = StepInput {
+            detections: Tensor::ones((3, 1, 7), DType::F32, &Device::Cpu).unwrap(),
+            mask: Tensor::ones((3, 1, 1), DType::F32, &Device::Cpu).unwrap(),
+            moves: Tensor::zeros((3, MOVE_FEATURES), DType::F32, &Device::Cpu).unwrap(),
+        };
+        let word = m.embed(&Tensor::new(&[0u32, 1, 2], &Device::Cpu).unwrap()).unwrap();
+        let out = m.step(&m.initial_memory(3).unwrap(), &word, &x).unwrap();
+        assert_eq!(out.action_logits.dims(), &[3, 3]);
+        let back = RlModel::from_tensors(cfg, &m.tensors(DType::F32).unwrap()).unwrap();
+        let again = back.step(&back.initial_memory(3).unwrap(), &word, &x).unwrap();
+        assert_eq!(again.prediction_logits.to_vec2::<f32>().unwrap(), out.prediction_logits.to_vec2::<f32>().unwrap());
+        // A detections checkpoint's tensors do not load into a pixels model.
+        let det = RlModel::new(tiny(), 2).unwrap();
+        assert!(RlModel::from_tensors(cfg, &det.tensors(DType::F32).unwrap()).is_err());
     }
 
     #[test]
@@ -273,7 +325,7 @@ mod tests {
         let mut x = input(1);
         let mask = Tensor::new(&[[[1f32], [0.], [0.], [0.]]], &Device::Cpu).unwrap();
         x.mask = mask.clone();
-        let per = tiny().encoding.per_detection();
+        let per = tiny().encoding.per_slot();
         let mut y = input(1);
         y.mask = mask;
         let mut d = vec![1f32; MAX_DETECTIONS * per];

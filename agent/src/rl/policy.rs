@@ -5,7 +5,7 @@ use roep_sim::world::Direction;
 use roep_sim::Catalog;
 use std::path::Path;
 
-use super::features::{move_between, move_features, MAX_DETECTIONS, MOVE_FEATURES};
+use super::features::{move_between, move_features, MOVE_FEATURES};
 use super::model::{RlModel, StepInput, ROTATE_LEFT, ROTATE_RIGHT, STOP};
 use super::RlError;
 use crate::policy::{Decision, EpisodeView, Policy, PolicyError, PolicyOutput};
@@ -29,22 +29,28 @@ impl<'c> RlPolicy<'c> {
     /// Action probabilities and p(yes) after the observations so far.
     pub fn probabilities(&self, view: &EpisodeView) -> Result<([f32; 3], f32), PolicyError> {
         let target = view.question.target(self.catalog).ok_or_else(|| PolicyError::UnknownTarget(view.question.text.clone()))?;
-        self.run(target.id.index() as u32, view).map_err(|e| PolicyError::Backend(format!("rl model: {e}")))
+        let enc = self.model.config.encoding;
+        let mut views = Vec::with_capacity(view.observations.len());
+        for obs in view.observations {
+            let (mut f, mut m) = (vec![0f32; enc.per_view()], vec![0f32; enc.slots()]);
+            enc.encode(self.catalog, obs, &mut f, &mut m).map_err(|e| PolicyError::Backend(format!("rl observation: {e}")))?;
+            views.push((f, m));
+        }
+        self.run(target.id.index() as u32, view, &views).map_err(|e| PolicyError::Backend(format!("rl model: {e}")))
     }
 
-    fn run(&self, query: u32, view: &EpisodeView) -> candle_core::Result<([f32; 3], f32)> {
+    fn run(&self, query: u32, view: &EpisodeView, views: &[(Vec<f32>, Vec<f32>)]) -> candle_core::Result<([f32; 3], f32)> {
         let enc = self.model.config.encoding;
         let word = self.model.embed(&Tensor::new(&[query], &Device::Cpu)?)?;
         let mut memory = self.model.initial_memory(1)?;
-        let (mut f, mut m, mut mv) = (vec![0f32; enc.per_view()], vec![0f32; MAX_DETECTIONS], vec![0f32; MOVE_FEATURES]);
+        let mut mv = vec![0f32; MOVE_FEATURES];
         let mut last = None;
-        for (t, obs) in view.observations.iter().enumerate() {
-            enc.encode_view(self.catalog, &obs.detections, &mut f, &mut m);
+        for (t, (obs, (f, m))) in view.observations.iter().zip(views).enumerate() {
             let prev = if t == 0 { None } else { move_between(&view.observations[t - 1], obs) };
             move_features(t, prev, &mut mv);
             let x = StepInput {
-                detections: Tensor::from_slice(&f, (1, MAX_DETECTIONS, enc.per_detection()), &Device::Cpu)?,
-                mask: Tensor::from_slice(&m, (1, MAX_DETECTIONS, 1), &Device::Cpu)?,
+                detections: Tensor::from_slice(f, (1, enc.slots(), enc.per_slot()), &Device::Cpu)?,
+                mask: Tensor::from_slice(m, (1, enc.slots(), 1), &Device::Cpu)?,
                 moves: Tensor::from_slice(&mv, (1, MOVE_FEATURES), &Device::Cpu)?,
             };
             let out = self.model.step(&memory, &word, &x)?;

@@ -5,7 +5,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use roep_sim::world::{Direction, PoseIndex, MAX_MOVES};
 
-use super::features::{move_features, CachedScene, MAX_DETECTIONS, MOVE_FEATURES};
+use super::features::{move_features, CachedScene, MOVE_FEATURES};
 use super::model::{RlModel, StepInput, StepOutput, N_ACTIONS, ROTATE_LEFT, ROTATE_RIGHT, STOP};
 
 /// How actions are chosen during a rollout.
@@ -48,7 +48,7 @@ fn direction(a: usize) -> Option<Direction> {
 pub fn rollout(model: &RlModel, scenes: &[&CachedScene], mut act: Act) -> Result<Rollout> {
     let b = scenes.len();
     let enc = model.config.encoding;
-    let (pv, k, per) = (enc.per_view(), MAX_DETECTIONS, enc.per_detection());
+    let (pv, k, per) = (enc.per_view(), enc.slots(), enc.per_slot());
     let query: Vec<u32> = scenes.iter().map(|s| s.query).collect();
     let word = model.embed(&Tensor::new(query.as_slice(), &Device::Cpu)?)?;
     let mut memory = model.initial_memory(b)?;
@@ -155,13 +155,13 @@ mod tests {
             truth: true,
             scene_type: SceneType::One,
             feats: (0..n * enc.per_view()).map(|i| (i % 7) as f32 / 7.0).collect(),
-            mask: vec![1.0; n * MAX_DETECTIONS],
+            mask: vec![1.0; n * enc.slots()],
         }
     }
 
     #[test]
     fn episodes_stop_within_the_budget_and_replay_reproduces_them() {
-        let enc = Encoding { classes: 3 };
+        let enc = Encoding::Detections { classes: 3 };
         let cfg = ModelConfig { encoding: enc, vocab: 3, det_hidden: 8, visual: 8, word: 2, memory: 8, action_hidden: 8 };
         let model = RlModel::new(cfg, 5).unwrap();
         let scenes: Vec<CachedScene> = (0..16).map(|_| scene(enc)).collect();

@@ -7,16 +7,17 @@ use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use roep_sim::generator::{mix, Generator, Level, SceneType};
-use roep_vision::RayCastPerception;
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::str::FromStr;
 use std::time::Instant;
 
-use super::features::{CachedScene, ScenePool};
+use super::features::{CachedScene, Encoding, ScenePool};
 use super::model::{RlModel, N_ACTIONS};
 use super::reward::RewardKind;
 use super::rollout::{rollout, stacked, Act, Rollout};
+use super::RlError;
+use crate::perception::Sensing;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -242,8 +243,8 @@ impl MetricRow {
 
 /// What the trainer reports while it runs.
 pub enum Progress<'a> {
-    /// Scene pools are being generated.
-    Generating { level: Level, scenes: usize },
+    /// A scene pool is being generated: `done` of `scenes` so far.
+    Generating { level: Level, scenes: usize, done: usize },
     /// `done` of `total` training episodes.
     Episodes { done: usize, total: usize },
     Row(&'a MetricRow),
@@ -366,31 +367,47 @@ fn entropy(action_logp: &Tensor, m: &Masks, b: usize, t: usize) -> Result<Tensor
 pub struct Trainer<'g, 'c> {
     pub config: TrainConfig,
     generator: &'g Generator<'c>,
-    perception: RayCastPerception,
+    sensing: Sensing<'c>,
+    encoding: Encoding,
 }
 
+/// Scenes cached per progress report.
+const POOL_CHUNK: usize = 256;
+
 impl<'g, 'c> Trainer<'g, 'c> {
-    /// `generator` draws the training scenes (with the held-out pairs excluded, if any).
-    pub fn new(config: TrainConfig, generator: &'g Generator<'c>, perception: RayCastPerception) -> Self {
-        Trainer { config, generator, perception }
+    /// `generator` draws the training scenes (with the held-out pairs excluded, if any); every
+    /// view is observed through `sensing` and written as `encoding`.
+    pub fn new(config: TrainConfig, generator: &'g Generator<'c>, sensing: Sensing<'c>, encoding: Encoding) -> Self {
+        Trainer { config, generator, sensing, encoding }
     }
 
-    fn pool(&self, level: Level, n: usize, stream: u64) -> ScenePool {
-        let enc = super::features::Encoding::new(self.generator.catalog());
-        ScenePool::generate(self.generator, enc, level, mix(self.config.data_seed, stream), n, self.perception)
+    fn pool(&self, level: Level, n: usize, stream: u64, progress: &mut dyn FnMut(Progress)) -> std::result::Result<ScenePool, RlError> {
+        let seed = mix(self.config.data_seed, stream);
+        let mut scenes = Vec::with_capacity(n);
+        progress(Progress::Generating { level, scenes: n, done: 0 });
+        while scenes.len() < n {
+            let range = scenes.len()..(scenes.len() + POOL_CHUNK).min(n);
+            let part = ScenePool::scenes(self.generator, self.encoding, level, seed, range, self.sensing)
+                .map_err(|e| RlError::Perception(format!("caching {level} scenes: {e}")))?;
+            scenes.extend(part);
+            progress(Progress::Generating { level, scenes: n, done: scenes.len() });
+        }
+        Ok(ScenePool { level, scenes })
     }
 
     /// The validation scenes: L4 from the training distribution, disjoint seed stream.
-    pub fn validation_pool(&self) -> ScenePool {
-        self.pool(Level::L4, self.config.val_episodes, 0x7a11d)
+    pub fn validation_pool(&self, progress: &mut dyn FnMut(Progress)) -> std::result::Result<ScenePool, RlError> {
+        self.pool(Level::L4, self.config.val_episodes, 0x7a11d, progress)
     }
 
     /// Trains `model` (fresh or a checkpoint to continue) through every stage.
-    pub fn run(&self, model: RlModel, progress: &mut dyn FnMut(Progress)) -> Result<TrainOutcome> {
+    pub fn run(&self, model: RlModel, progress: &mut dyn FnMut(Progress)) -> std::result::Result<TrainOutcome, RlError> {
         let cfg = &self.config;
+        if model.config.encoding != self.encoding {
+            return Err(RlError::Config(format!("the model reads {:?} but the trainer encodes {:?}", model.config.encoding, self.encoding)));
+        }
         let started = Instant::now();
-        progress(Progress::Generating { level: Level::L4, scenes: cfg.val_episodes });
-        let val = self.validation_pool();
+        let val = self.validation_pool(progress)?;
         let mut pool_seconds = started.elapsed().as_secs_f64();
         let mut train_seconds = 0.0;
         let mut opt = AdamW::new(model.vars(), ParamsAdamW { lr: cfg.lr, weight_decay: 0.0, ..Default::default() })?;
@@ -436,8 +453,7 @@ impl<'g, 'c> Trainer<'g, 'c> {
             last_level = stage.level;
             let t0 = Instant::now();
             let n_pool = stage.episodes.min(cfg.pool);
-            progress(Progress::Generating { level: stage.level, scenes: n_pool });
-            let pool = self.pool(stage.level, n_pool, 0x7a1 + si as u64);
+            let pool = self.pool(stage.level, n_pool, 0x7a1 + si as u64, progress)?;
             pool_seconds += t0.elapsed().as_secs_f64();
             let mut stage_done = 0;
             while stage_done < stage.episodes {

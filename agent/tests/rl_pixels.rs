@@ -1,0 +1,62 @@
+//! The RL agent's `pixels` observation: cached views are the trained detector's features of the
+//! rendered view at each pose, and a pixels policy refuses views that carry none.
+
+use roep_agent::perception::Sensing;
+use roep_agent::policy::{EpisodeView, Policy, Question};
+use roep_agent::rl::features::{Encoding, ScenePool};
+use roep_agent::rl::{ModelConfig, RlModel, RlPolicy};
+use roep_agent::robot::Robot;
+use roep_agent::sim_robot::SimRobot;
+use roep_render::{RenderOptions, RendererPool};
+use roep_sim::generator::{Generator, Level};
+use roep_sim::world::{Direction, N_POSES};
+use roep_sim::Catalog;
+use roep_vision::runtime::RuntimeOptions;
+use roep_vision::{DetectorPool, RayCastPerception, TrainedDetector};
+
+#[test]
+fn pixel_pools_hold_the_detector_features_of_every_pose_and_policies_need_them() {
+    std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    let c = Catalog::embedded();
+    let renderers = RendererPool::new(c, RenderOptions::default()).unwrap();
+    let dir = TrainedDetector::locate().expect("the model is committed");
+    let detectors = DetectorPool::new(&dir, c, RuntimeOptions { threads: 1 }).unwrap();
+    let features = detectors.take().unwrap().feature_len();
+    let enc = Encoding::Pixels { features };
+    let generator = Generator::new(c, Default::default());
+    let sensing = Sensing::trained(&renderers, &detectors);
+    let pool = ScenePool::generate(&generator, enc, Level::L4, 3, 2, sensing).unwrap();
+    assert_eq!(pool.len(), 2);
+    for (i, cached) in pool.scenes.iter().enumerate() {
+        assert_eq!(cached.feats.len(), N_POSES as usize * features);
+        assert!(cached.mask.iter().all(|&m| m == 1.0));
+        // Walking left from the start reaches pose 11, then 10: the same features as the pool's.
+        let sample = generator.sample(3, Level::L4, i as u64);
+        let mut robot = SimRobot::with_sensing(c, sample.scene, sensing).unwrap();
+        for p in [0usize, 11, 10] {
+            let obs = robot.observe().unwrap();
+            assert_eq!(obs.pose.index(), p);
+            let f = obs.features.expect("trained perception carries features");
+            assert_eq!(&cached.feats[p * features..(p + 1) * features], &f[..], "scene {i} pose {p}");
+            robot.execute(Direction::Left).unwrap();
+        }
+        let view = |p: usize| &cached.feats[p * features..(p + 1) * features];
+        assert!(view(0).iter().all(|v| v.is_finite() && *v >= 0.0), "pooled ReLU activations");
+        assert_ne!(view(0), view(6), "opposite sides of the table look different");
+    }
+
+    // A pixels policy on a ray-cast observation: a clear error, not a guess.
+    let model = RlModel::new(ModelConfig::thesis(enc, c.len()), 0).unwrap();
+    let mut policy = RlPolicy::new(c, model);
+    let sample = generator.sample(3, Level::L4, 0);
+    let mut blind = SimRobot::new(c, sample.scene.clone(), RayCastPerception::default());
+    let obs = vec![blind.observe().unwrap()];
+    let q = Question::about(c.get(sample.query));
+    let view = EpisodeView { question: &q, observations: &obs, moves: 0, moves_left: 6 };
+    let e = policy.decide(&view).unwrap_err().to_string();
+    assert!(e.contains("carries no detector features"), "{e}");
+    let mut seeing = SimRobot::with_sensing(c, sample.scene, sensing).unwrap();
+    let obs = vec![seeing.observe().unwrap()];
+    let view = EpisodeView { question: &q, observations: &obs, moves: 0, moves_left: 6 };
+    policy.decide(&view).expect("an untrained policy still decides");
+}
