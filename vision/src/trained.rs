@@ -141,10 +141,20 @@ impl<'c> TrainedDetector<'c> {
 
     /// Everything at or above its class's threshold.
     fn confident(&mut self, image: &RgbImage) -> Result<Vec<Found>, VisionError> {
+        Ok(self.confident_run(image, false)?.0)
+    }
+
+    /// [`Self::confident`], and the features too when `features` is set, from one run.
+    fn confident_run(&mut self, image: &RgbImage, features: bool) -> Result<(Vec<Found>, Vec<f32>), VisionError> {
         let lowest = self.thresholds.iter().copied().fold(f32::INFINITY, f32::min);
-        let mut found = self.find(image, lowest)?;
+        let (mut found, feats) = self.run(image, lowest, features)?;
         found.retain(|f| self.threshold(f.object).is_some_and(|t| f.score >= t));
-        Ok(found)
+        Ok((found, feats))
+    }
+
+    /// Found objects as detections labelled with catalog names.
+    fn labelled(&self, found: Vec<Found>) -> Vec<Detection> {
+        found.into_iter().map(|f| Detection { label: self.catalog.get(f.object).name.clone(), score: f.score, bbox: Some(f.bbox) }).collect()
     }
 
     /// Length of [`Self::features`]' vector.
@@ -199,21 +209,14 @@ impl<'c> TrainedDetector<'c> {
 
     /// Everything the detector sees at its own threshold, labelled with catalog names.
     pub fn detect_all(&mut self, image: &RgbImage) -> Result<Vec<Detection>, VisionError> {
-        let catalog = self.catalog;
-        Ok(self.confident(image)?.into_iter().map(|f| Detection { label: catalog.get(f.object).name.clone(), score: f.score, bbox: Some(f.bbox) }).collect())
+        let found = self.confident(image)?;
+        Ok(self.labelled(found))
     }
 
     /// [`Self::detect_all`] and [`Self::features`] from one run of the network.
     pub fn detect_with_features(&mut self, image: &RgbImage) -> Result<(Vec<Detection>, Vec<f32>), VisionError> {
-        let lowest = self.thresholds.iter().copied().fold(f32::INFINITY, f32::min);
-        let (found, feats) = self.run(image, lowest, true)?;
-        let catalog = self.catalog;
-        let detections = found
-            .into_iter()
-            .filter(|f| self.threshold(f.object).is_some_and(|t| f.score >= t))
-            .map(|f| Detection { label: catalog.get(f.object).name.clone(), score: f.score, bbox: Some(f.bbox) })
-            .collect();
-        Ok((detections, feats))
+        let (found, feats) = self.confident_run(image, true)?;
+        Ok((self.labelled(found), feats))
     }
 }
 
