@@ -1,6 +1,6 @@
 //! Training throughput of the RL baseline: scene-pool generation and episodes per second of
 //! REINFORCE and PPO updates, batched on all cores, for the `detections` observation (ray-cast
-//! ground truth) and the `pixels` one (rendered views through the shipped detector's backbone).
+//! ground truth) and the `pixels` one (rendered views through the shipped detector's score maps).
 //! `cargo bench -p roep-agent --bench rl_train` (RL_BENCH_EPISODES sets the episodes per
 //! algorithm, default 20000).
 
@@ -57,8 +57,7 @@ fn main() {
     let renderers = RendererPool::new(catalog, RenderOptions::default()).expect("a renderer (Vulkan or GL)");
     let dir = TrainedDetector::locate().expect("the shipped detector");
     let detectors = DetectorPool::new(&dir, catalog, RuntimeOptions { threads: 1 }).expect("the detector loads");
-    let features = detectors.take().expect("a detector").feature_len();
-    let pixels = Encoding::Pixels { features };
+    let pixels = Encoding::pixels(detectors.take().expect("a detector").feature_shape()).expect("square score maps");
     let sensing = Sensing::trained(&renderers, &detectors);
     let scenes = 200;
     let cfg = TrainConfig {

@@ -21,8 +21,8 @@ pub struct Observation {
     /// Path of the saved camera view, when the robot keeps images.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub image_path: Option<String>,
-    /// The trained detector's pooled encoder features of this view, when perception ran it
-    /// (what the RL agent's `pixels` observation reads).
+    /// The trained detector's `features` output for this view (its class score maps,
+    /// max-pooled), when perception ran it: what the RL agent's `pixels` observation reads.
     #[serde(skip)]
     pub features: Option<Vec<f32>>,
 }

@@ -1,5 +1,6 @@
-//! The RL agent's `pixels` observation: cached views are the trained detector's features of the
-//! rendered view at each pose, and a pixels policy refuses views that carry none.
+//! The RL agent's `pixels` observation: cached views are the trained detector's class score maps
+//! of the rendered view at each pose, one row per grid cell, and a pixels policy refuses views
+//! that carry none.
 
 use roep_agent::perception::Sensing;
 use roep_agent::policy::{EpisodeView, Policy, Question};
@@ -21,14 +22,17 @@ fn pixel_pools_hold_the_detector_features_of_every_pose_and_policies_need_them()
     let renderers = RendererPool::new(c, RenderOptions::default()).unwrap();
     let dir = TrainedDetector::locate().expect("the model is committed");
     let detectors = DetectorPool::new(&dir, c, RuntimeOptions { threads: 1 }).unwrap();
-    let features = detectors.take().unwrap().feature_len();
-    let enc = Encoding::Pixels { features };
+    let shape = detectors.take().unwrap().feature_shape();
+    let enc = Encoding::pixels(shape).expect("a square grid of class maps");
+    let Encoding::Pixels { channels, grid } = enc else { unreachable!() };
+    assert_eq!((channels, grid), (c.len(), 4), "the shipped detector: one 4x4 score map per catalog object");
+    let per_view = enc.per_view();
     let generator = Generator::new(c, Default::default());
     let sensing = Sensing::trained(&renderers, &detectors);
     let pool = ScenePool::generate(&generator, enc, Level::L4, 3, 2, sensing).unwrap();
     assert_eq!(pool.len(), 2);
     for (i, cached) in pool.scenes.iter().enumerate() {
-        assert_eq!(cached.feats.len(), N_POSES as usize * features);
+        assert_eq!(cached.feats.len(), N_POSES as usize * per_view);
         assert!(cached.mask.iter().all(|&m| m == 1.0));
         // Walking left from the start reaches pose 11, then 10: the same features as the pool's.
         let sample = generator.sample(3, Level::L4, i as u64);
@@ -36,12 +40,14 @@ fn pixel_pools_hold_the_detector_features_of_every_pose_and_policies_need_them()
         for p in [0usize, 11, 10] {
             let obs = robot.observe().unwrap();
             assert_eq!(obs.pose.index(), p);
-            let f = obs.features.expect("trained perception carries features");
-            assert_eq!(&cached.feats[p * features..(p + 1) * features], &f[..], "scene {i} pose {p}");
+            assert_eq!(obs.features.as_ref().map(Vec::len), Some(channels * grid * grid), "trained perception carries features");
+            let (mut f, mut m) = (vec![0.0; per_view], vec![0.0; enc.slots()]);
+            enc.encode(c, &obs, &mut f, &mut m).unwrap();
+            assert_eq!(&cached.feats[p * per_view..(p + 1) * per_view], &f[..], "scene {i} pose {p}");
             robot.execute(Direction::Left).unwrap();
         }
-        let view = |p: usize| &cached.feats[p * features..(p + 1) * features];
-        assert!(view(0).iter().all(|v| v.is_finite() && *v >= 0.0), "pooled ReLU activations");
+        let view = |p: usize| &cached.feats[p * per_view..(p + 1) * per_view];
+        assert!(view(0).iter().all(|v| (0.0..=1.0).contains(v)), "scores and cell centres lie in [0, 1]");
         assert_ne!(view(0), view(6), "opposite sides of the table look different");
     }
 

@@ -28,9 +28,10 @@ use super::common::{parse_count, parse_seed};
 ///
 /// Observations: `detections` reads the simulator's ray-cast ground-truth detections while
 /// training (cheap: no rendering), the same set encoding the trained detector's output gets at
-/// evaluation. `pixels` renders every (scene, pose) view once and caches the trained
-/// detector's frozen backbone features (1,536 floats), so its pools cost about 14 ms a view:
-/// keep --pool and --val-episodes small (a few thousand).
+/// evaluation. `pixels` renders every (scene, pose) view once and caches the frozen trained
+/// detector's dense class evidence (27 score maps max-pooled to 4x4: 432 floats, no
+/// thresholds or boxes), so its pools cost about 10 ms a view: keep --pool and
+/// --val-episodes to a few thousand.
 ///
 /// Examples:
 ///   roep train --algo reinforce --reward ch5 --curriculum thesis --episodes 300000 --out runs/rl
@@ -50,7 +51,7 @@ pub struct Args {
     #[arg(long, default_value = "thesis")]
     pub curriculum: Curriculum,
     /// detections (the detector's output) or pixels (rendered views through the frozen
-    /// backbone of --detector).
+    /// network of --detector: its per-class score maps, pooled to a 4x4 grid, no thresholds).
     #[arg(long, default_value = "detections")]
     pub obs: ObsKind,
     /// With --obs pixels: the trained detector whose features the agent reads (`roep`, the
@@ -162,7 +163,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.obs == ObsKind::Detections && args.detector != "roep" {
         bail!("--detector applies to --obs pixels (detections training reads ray-cast ground truth)");
     }
-    // Pixels: a renderer per worker and the detector whose backbone features are the input.
+    // Pixels: a renderer per worker and the detector whose class score maps are the input.
     let (renderers, detectors, stamp) = match args.obs {
         ObsKind::Detections => (None, None, None),
         ObsKind::Pixels => {
@@ -178,7 +179,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         _ => Sensing::ray_cast(RayCastPerception::default()),
     };
     let enc = match &detectors {
-        Some(d) => Encoding::Pixels { features: d.take()?.feature_len() },
+        Some(d) => {
+            let shape = d.take()?.feature_shape();
+            Encoding::pixels(shape)
+                .with_context(|| format!("the detector's `features` output is {shape:?}: --obs pixels needs [channels, n, n] score maps (re-export it with vision/train/train.py)"))?
+        }
         None => Encoding::detections(catalog),
     };
     let held = holdout(catalog, args.holdout, args.holdout_seed)?;

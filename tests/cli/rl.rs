@@ -23,7 +23,7 @@ fn a_pixels_agent_trains_on_detector_features_and_evaluates_only_with_that_detec
     assert!(table.contains("L4"), "{table}");
     let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
     assert_eq!(cfg["obs"], "pixels");
-    assert_eq!(cfg["model"]["encoding"]["features"], 1536, "{cfg}");
+    assert_eq!(cfg["model"]["encoding"], serde_json::json!({"channels": 27, "grid": 4}), "{cfg}");
     assert_eq!(cfg["detector"]["sha256"].as_str().unwrap().len(), 64, "{cfg}");
     let metrics: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     assert_eq!(metrics["levels"].as_array().unwrap().len(), 4);

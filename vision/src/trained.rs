@@ -61,7 +61,8 @@ pub struct TrainedDetector<'c> {
     size: u32,
     /// Score each class needs, in class order.
     thresholds: Vec<f32>,
-    feature_len: usize,
+    /// `features`' shape without the batch: [channels, height, width].
+    feature_shape: [usize; 3],
 }
 
 impl<'c> TrainedDetector<'c> {
@@ -103,12 +104,16 @@ impl<'c> TrainedDetector<'c> {
             TensorSpec::new("offset", TensorElementType::Float32, &[Some(1), Some(2), Some(cells), Some(cells)]),
             TensorSpec::new("features", TensorElementType::Float32, &[Some(1), None, None, None]),
         ], fix)?;
-        let feature_len = out[3][1..].iter().product::<i64>().max(0) as usize;
+        let dims = &out[3][1..];
+        if dims.iter().any(|&d| d <= 0) {
+            return Err(VisionError::DetectorConfig { path: path.clone(), reason: format!("output `features` has shape {:?}: it needs fixed sizes ({fix})", out[3]) });
+        }
+        let feature_shape = [dims[0] as usize, dims[1] as usize, dims[2] as usize];
         if let Some(n) = cfg.class_thresholds.keys().find(|n| !cfg.classes.contains(n)) {
             return Err(VisionError::DetectorConfig { path: dir.join("config.json"), reason: format!("class_thresholds names `{n}`, which is not in classes") });
         }
         let thresholds = cfg.classes.iter().map(|n| cfg.class_thresholds.get(n).copied().unwrap_or(cfg.score_threshold)).collect();
-        Ok(TrainedDetector { catalog, session, path, classes, stride: cfg.stride, size: s as u32, thresholds, feature_len })
+        Ok(TrainedDetector { catalog, session, path, classes, stride: cfg.stride, size: s as u32, thresholds, feature_shape })
     }
 
     /// The shipped model (or `$ROEP_DETECTOR`).
@@ -159,7 +164,12 @@ impl<'c> TrainedDetector<'c> {
 
     /// Length of [`Self::features`]' vector.
     pub fn feature_len(&self) -> usize {
-        self.feature_len
+        self.feature_shape.iter().product()
+    }
+
+    /// [`Self::features`]' layout: `[channels, height, width]`, channel-major.
+    pub fn feature_shape(&self) -> [usize; 3] {
+        self.feature_shape
     }
 
     /// Every object scoring at least `min_score`, best first, one box per object.
@@ -167,7 +177,8 @@ impl<'c> TrainedDetector<'c> {
         Ok(self.run(image, min_score, false)?.0)
     }
 
-    /// The encoder's pooled features of `image` (what the RL agent's pixel observation reads).
+    /// The detector's dense class evidence for `image`: its per-class score maps before peak
+    /// suppression, max-pooled to 4x4 (what the RL agent's pixel observation reads).
     pub fn features(&mut self, image: &RgbImage) -> Result<Vec<f32>, VisionError> {
         Ok(self.run(image, f32::INFINITY, true)?.1)
     }

@@ -42,7 +42,6 @@ class Detector(nn.Module):
         self.offset = nn.Conv2d(w, 2, 1)
         # Focal-loss practice: start every class near p = 0.01 so the loss is not swamped early.
         nn.init.constant_(self.heat.bias, -4.6)
-        self.feature_channels = 3 * w
 
     def forward(self, x):
         """x: [B,3,256,256] normalised. Returns raw heat logits, log-size (pixels) and offset."""
@@ -61,8 +60,8 @@ STD = (0.25, 0.25, 0.25)
 
 class Exported(nn.Module):
     """What the ONNX graph computes: uint8-range RGB in, peak-suppressed class scores, box sizes
-    in pixels, offsets in cells and max-pooled encoder features out (the features are what the
-    RL agent's `pixels` observation reads)."""
+    in pixels, offsets in cells and `features` out: the per-class score maps before peak
+    suppression, max-pooled to 4x4 (what the RL agent's `pixels` observation reads)."""
 
     def __init__(self, net: Detector):
         super().__init__()
@@ -75,7 +74,9 @@ class Exported(nn.Module):
         heat, size, offset, c = self.net(x)
         heat = torch.sigmoid(heat)
         peaks = heat * (F.max_pool2d(heat, 3, 1, 1) == heat).to(heat.dtype)
-        # Max, not mean: a 3-pixel key lights one of the 16x16 cells, and a 4x4 mean would
-        # dilute it among fifteen cells of table (the RL agent read 73% that way, session 5).
-        features = F.adaptive_max_pool2d(c, 4)
+        # The dense class evidence, not the encoder's 96 channels: from those (max- or
+        # mean-pooled, 1,536 numbers) the RL agent never learnt which object was in view (L4
+        # 71.5%, session 5). Max, not mean: a 3-pixel key lights one of the 64x64 cells, and a
+        # mean would dilute it among 255 cells of table. No thresholds, no boxes, no NMS.
+        features = F.adaptive_max_pool2d(heat, 4)
         return peaks, torch.exp(size), offset, features

@@ -228,7 +228,7 @@ def calibrate(decoded, val, classes, grid, min_precision=None):
     return out
 
 
-def finish(out, cfg, val, cats, supercats, metrics, feature_channels, threads):
+def finish(out, cfg, val, cats, supercats, metrics, threads):
     """Thresholds, validation metrics, config, checksums for an exported model.onnx in `out`."""
     onnx_path = os.path.join(out, "model.onnx")
     if os.path.exists(os.path.join(out, "train_log.csv")):
@@ -251,7 +251,7 @@ def finish(out, cfg, val, cats, supercats, metrics, feature_channels, threads):
             "peaks": f"[1,{classes},{CELLS},{CELLS}] per-class centre scores in 0..1, zero where not a 3x3 local maximum",
             "size": f"[1,2,{CELLS},{CELLS}] box width and height in pixels",
             "offset": f"[1,2,{CELLS},{CELLS}] centre offset within the cell, in cells (x, y)",
-            "features": f"[1,{feature_channels},4,4] the encoder's deepest features max-pooled to 4x4",
+            "features": f"[1,{classes},4,4] per-class centre scores in 0..1 before peak suppression, max-pooled to 4x4 (the RL agent's pixels observation)",
         },
         "stride": STRIDE,
         "score_threshold": cfg["score_threshold"],
@@ -372,7 +372,7 @@ def main():
             old = json.load(f)
         metrics = {k: old[k] for k in ("train_seconds", "steps", "images_seen") if k in old}
         metrics["note"] = "the validation sets also chose the per-class thresholds; roep detect-eval on unseen seeds is the real test"
-        finish(args.out, cfg, val, cats, supercats, metrics, Detector(len(cats), cfg["width"], cfg.get("head_conv", False)).feature_channels, cfg.get("threads", 2))
+        finish(args.out, cfg, val, cats, supercats, metrics, cfg.get("threads", 2))
         return
     cats, sets = None, []
     for d in cfg["train"]:
@@ -394,42 +394,45 @@ def main():
     log = open(os.path.join(args.out, "train_log.csv"), "w")
     log.write("step,epoch,lr,loss,heat,size,offset,giou,images_per_s\n")
     t0, step = time.time(), 0
-    for epoch in range(epochs):
-        net.train()
-        order = rng.permutation(len(index))
-        for s in range(0, len(order) - bs + 1, bs):
-            pick = [index[i] for i in order[s:s + bs]]
-            flips = rng.random(bs) < 0.5
-            xs, objs = [], []
-            for (si, k), fl in zip(pick, flips):
-                xs.append((si, k))
-                objs.append(sets[si][1][k])
-            x = batch_tensors([(sets[si][0], k) for si, k in xs], flips)
-            heat, weight, idx, size_t, off_t = targets(objs, classes, flips, cfg)
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.get("bf16", True)):
-                h, sz, of, _ = net(x)
-            h, sz, of = h.float(), sz.float(), of.float()
-            lh = focal(h, torch.from_numpy(heat), torch.from_numpy(weight))
-            if len(idx):
-                i, yy, xx = torch.from_numpy(idx).T
-                size_t, off_t = torch.from_numpy(size_t), torch.from_numpy(off_t)
-                ls = F.l1_loss(sz[i, :, yy, xx], size_t)
-                lo = F.l1_loss(of[i, :, yy, xx], off_t)
-                lg = giou_loss(boxes_at(yy, xx, sz[i, :, yy, xx], of[i, :, yy, xx]), boxes_at(yy, xx, size_t, off_t))
-            else:
-                ls = lo = lg = torch.zeros(())
-            loss = lh + cfg["size_weight"] * ls + cfg["offset_weight"] * lo + cfg.get("giou_weight", 0.0) * lg
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
-            step += 1
-            if step % 25 == 0 or step == steps:
-                rate = step * bs / (time.time() - t0)
-                log.write(f"{step},{epoch},{sched.get_last_lr()[0]:.6f},{loss.item():.5f},{lh.item():.5f},{ls.item():.5f},{lo.item():.5f},{lg.item():.5f},{rate:.1f}\n")
-                log.flush()
-                eta = (steps - step) * bs / rate
-                print(f"step {step}/{steps} epoch {epoch + 1}/{epochs} loss {loss.item():.3f} (heat {lh.item():.3f} size {ls.item():.3f} offset {lo.item():.3f} giou {lg.item():.3f}) {rate:.0f} img/s, {eta / 60:.1f} min left", flush=True)
+
+    def batches():
+        """(epoch, input batch, targets) in training order; the only user of `rng`."""
+        for epoch in range(epochs):
+            order = rng.permutation(len(index))
+            for s in range(0, len(order) - bs + 1, bs):
+                pick = [index[i] for i in order[s:s + bs]]
+                flips = rng.random(bs) < 0.5
+                x = batch_tensors([(sets[si][0], k) for si, k in pick], flips)
+                yield epoch, x, targets([sets[si][1][k] for si, k in pick], classes, flips, cfg)
+
+    net.train()
+    # Batches are made in this thread: a prefetching thread beside PyTorch's two threads on two
+    # cores cut the step rate from about 90 to 66 images/s (session 6).
+    for epoch, x, (heat, weight, idx, size_t, off_t) in batches():
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.get("bf16", True)):
+            h, sz, of, _ = net(x)
+        h, sz, of = h.float(), sz.float(), of.float()
+        lh = focal(h, torch.from_numpy(heat), torch.from_numpy(weight))
+        if len(idx):
+            i, yy, xx = torch.from_numpy(idx).T
+            size_t, off_t = torch.from_numpy(size_t), torch.from_numpy(off_t)
+            ls = F.l1_loss(sz[i, :, yy, xx], size_t)
+            lo = F.l1_loss(of[i, :, yy, xx], off_t)
+            lg = giou_loss(boxes_at(yy, xx, sz[i, :, yy, xx], of[i, :, yy, xx]), boxes_at(yy, xx, size_t, off_t))
+        else:
+            ls = lo = lg = torch.zeros(())
+        loss = lh + cfg["size_weight"] * ls + cfg["offset_weight"] * lo + cfg.get("giou_weight", 0.0) * lg
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        step += 1
+        if step % 25 == 0 or step == steps:
+            rate = step * bs / (time.time() - t0)
+            log.write(f"{step},{epoch},{sched.get_last_lr()[0]:.6f},{loss.item():.5f},{lh.item():.5f},{ls.item():.5f},{lo.item():.5f},{lg.item():.5f},{rate:.1f}\n")
+            log.flush()
+            eta = (steps - step) * bs / rate
+            print(f"step {step}/{steps} epoch {epoch + 1}/{epochs} loss {loss.item():.3f} (heat {lh.item():.3f} size {ls.item():.3f} offset {lo.item():.3f} giou {lg.item():.3f}) {rate:.0f} img/s, {eta / 60:.1f} min left", flush=True)
     train_seconds = time.time() - t0
     net.eval()
     # The PyTorch weights too (not committed: the ONNX graph is what roep runs), so a later run
@@ -440,7 +443,7 @@ def main():
                "note": "the validation sets also chose the per-class thresholds; roep detect-eval on unseen seeds is the real test"}
     if args.smoke:
         val = [(px[:64], ob[:64]) for px, ob in val]
-    finish(args.out, cfg, val, cats, supercats, metrics, net.feature_channels, cfg.get("threads", 2))
+    finish(args.out, cfg, val, cats, supercats, metrics, cfg.get("threads", 2))
     print(f"wrote {args.out} in {train_seconds / 60:.1f} min of training")
 
 

@@ -139,11 +139,11 @@ mod tests {
         std::fs::write(det.path().join("model.onnx"), b"not really a model").unwrap();
         let sha256 = roep_vision::model_checksum(det.path()).unwrap();
         let stamp = DetectorStamp { dir: det.path().display().to_string(), sha256 };
-        let (model, cfg) = config(Encoding::Pixels { features: 12 }, ObsKind::Pixels, Some(stamp));
+        let (model, cfg) = config(Encoding::Pixels { channels: 3, grid: 2 }, ObsKind::Pixels, Some(stamp));
         let dir = tempfile::tempdir().unwrap();
         save(dir.path(), &model, &cfg).unwrap();
         let (back, back_cfg) = load(dir.path(), catalog).unwrap();
-        assert_eq!(back.config.encoding, Encoding::Pixels { features: 12 });
+        assert_eq!(back.config.encoding, Encoding::Pixels { channels: 3, grid: 2 });
         back_cfg.check_detector(det.path()).unwrap();
         // Another model file is refused, with both checksums' owner named.
         let other = tempfile::tempdir().unwrap();
@@ -156,11 +156,11 @@ mod tests {
     fn inconsistent_checkpoints_are_refused() {
         let catalog = Catalog::embedded();
         let dir = tempfile::tempdir().unwrap();
-        let (model, cfg) = config(Encoding::Pixels { features: 12 }, ObsKind::Detections, None);
+        let (model, cfg) = config(Encoding::Pixels { channels: 3, grid: 2 }, ObsKind::Detections, None);
         save(dir.path(), &model, &cfg).unwrap();
         let e = load(dir.path(), catalog).unwrap_err().to_string();
         assert!(e.contains("`obs` is Detections"), "{e}");
-        let (model, cfg) = config(Encoding::Pixels { features: 12 }, ObsKind::Pixels, None);
+        let (model, cfg) = config(Encoding::Pixels { channels: 3, grid: 2 }, ObsKind::Pixels, None);
         save(dir.path(), &model, &cfg).unwrap();
         let e = load(dir.path(), catalog).unwrap_err().to_string();
         assert!(e.contains("must name its detector"), "{e}");

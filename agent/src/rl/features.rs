@@ -1,7 +1,7 @@
 //! What the agent sees of one view, as a fixed-size vector: either the detector's output as a
 //! set encoding (`detections`: labels, boxes, scores, the information the LLM agent gets) or the
-//! trained detector's pooled encoder features of the rendered view (`pixels`), plus the pose
-//! change.
+//! frozen trained detector's dense class evidence for the rendered view (`pixels`: score maps
+//! max-pooled to 4x4, before any threshold), plus the pose change.
 //!
 //! Training precomputes the encoding of every (scene, pose) pair (only 12 poses), observed
 //! through the same `SimRobot` that evaluation uses, so training and evaluation see the same.
@@ -23,16 +23,22 @@ pub const BOX_FEATURES: usize = 5;
 /// Pose-change features: [first view, last move left, last move right, moves made / 6].
 pub const MOVE_FEATURES: usize = 4;
 
+/// Per-cell scalars after the class evidence: the cell centre's x and y in [0,1].
+pub const CELL_FEATURES: usize = 2;
+
 /// The layout of one view's encoding: `slots` rows of `per_slot` floats, each with a mask bit.
-/// In a checkpoint's config it reads `{"classes": 27}` or `{"features": 1536}`.
+/// In a checkpoint's config it reads `{"classes": 27}` or `{"channels": 27, "grid": 4}`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(untagged)]
 pub enum Encoding {
     /// Up to [`MAX_DETECTIONS`] detections, each a class one-hot over the catalog's `classes`
     /// objects, its box and its score.
     Detections { classes: usize },
-    /// One slot: the detector's `features` pooled encoder activations.
-    Pixels { features: usize },
+    /// The detector's `features` output, `channels` maps of `grid` x `grid` cells (its per-class
+    /// score maps max-pooled: no thresholds, boxes or peak suppression), as one row per cell:
+    /// the cell's `channels` values and its centre. The same set encoder reads these rows as
+    /// reads detections, so what it learns of a class in one cell holds in every other.
+    Pixels { channels: usize, grid: usize },
 }
 
 impl Encoding {
@@ -40,18 +46,23 @@ impl Encoding {
     pub fn detections(catalog: &Catalog) -> Self {
         Encoding::Detections { classes: catalog.len() }
     }
+    /// The `pixels` encoding of a detector whose `features` output is `[channels, h, w]`;
+    /// `None` unless the grid is square and not empty.
+    pub fn pixels([channels, h, w]: [usize; 3]) -> Option<Self> {
+        (h == w && h > 0 && channels > 0).then_some(Encoding::Pixels { channels, grid: h })
+    }
     /// Rows per view.
     pub fn slots(&self) -> usize {
-        match self {
+        match *self {
             Encoding::Detections { .. } => MAX_DETECTIONS,
-            Encoding::Pixels { .. } => 1,
+            Encoding::Pixels { grid, .. } => grid * grid,
         }
     }
     /// Floats per row.
     pub fn per_slot(&self) -> usize {
         match *self {
             Encoding::Detections { classes } => classes + BOX_FEATURES,
-            Encoding::Pixels { features } => features,
+            Encoding::Pixels { channels, .. } => channels + CELL_FEATURES,
         }
     }
     /// Floats per view.
@@ -66,19 +77,29 @@ impl Encoding {
                 self.encode_detections(catalog, &obs.detections, feats, mask);
                 Ok(())
             }
-            Encoding::Pixels { features } => {
+            Encoding::Pixels { channels, grid } => {
                 let f = obs.features.as_deref().ok_or_else(|| {
                     RobotError::Perception(
                         "this view carries no detector features: a `pixels` policy needs trained perception on rendered views (--detector roep or a model directory)".into(),
                     )
                 })?;
-                if f.len() != features {
+                let cells = grid * grid;
+                if f.len() != channels * cells {
                     return Err(RobotError::Perception(format!(
-                        "the detector gave {} features per view; this policy was trained on {features} (another detector model?)",
+                        "the detector gave {} features per view; this policy was trained on {channels} maps of {grid}x{grid} (another detector model?)",
                         f.len()
                     )));
                 }
-                feats.copy_from_slice(f);
+                // `f` is channel-major ([channels][row][col]); each row of `feats` is one cell.
+                let per = self.per_slot();
+                for cell in 0..cells {
+                    let row = &mut feats[cell * per..(cell + 1) * per];
+                    for (c, v) in row[..channels].iter_mut().enumerate() {
+                        *v = f[c * cells + cell];
+                    }
+                    row[channels] = ((cell % grid) as f32 + 0.5) / grid as f32;
+                    row[channels + 1] = ((cell / grid) as f32 + 0.5) / grid as f32;
+                }
                 mask.fill(1.0);
                 Ok(())
             }
@@ -218,6 +239,34 @@ mod tests {
         assert_eq!(f[..classes].iter().sum::<f32>(), 1.0);
         assert_eq!(&f[classes..enc.per_slot()], &[0.25, 0.0, 0.5, 1.0, 0.5]);
         assert!(f[enc.per_slot()..].iter().all(|&x| x == 0.0));
+    }
+
+    #[test]
+    fn pixels_rows_are_grid_cells_with_their_centres() {
+        assert_eq!(Encoding::pixels([2, 2, 3]), None, "a grid must be square");
+        let enc = Encoding::pixels([2, 2, 2]).unwrap();
+        assert_eq!((enc.slots(), enc.per_slot()), (4, 2 + CELL_FEATURES));
+        let catalog = Catalog::embedded();
+        // Channel-major, as the detector writes it: channel 0 is 0..4, channel 1 is 10..14.
+        let mut obs = Observation {
+            pose: roep_sim::world::PoseIndex::START,
+            detections: Vec::new(),
+            base: None,
+            scan: None,
+            image_path: None,
+            features: Some(vec![0.0, 1.0, 2.0, 3.0, 10.0, 11.0, 12.0, 13.0]),
+        };
+        let (mut f, mut m) = (vec![9.0; enc.per_view()], vec![0.0; enc.slots()]);
+        enc.encode(catalog, &obs, &mut f, &mut m).unwrap();
+        assert_eq!(m, vec![1.0; 4]);
+        assert_eq!(&f[..4], &[0.0, 10.0, 0.25, 0.25], "cell (row 0, col 0)");
+        assert_eq!(&f[4..8], &[1.0, 11.0, 0.75, 0.25], "cell (row 0, col 1)");
+        assert_eq!(&f[12..], &[3.0, 13.0, 0.75, 0.75], "cell (row 1, col 1)");
+        obs.features = Some(vec![0.0; 6]);
+        let err = enc.encode(catalog, &obs, &mut f, &mut m).unwrap_err().to_string();
+        assert!(err.contains("6 features") && err.contains("2 maps of 2x2"), "{err}");
+        obs.features = None;
+        assert!(enc.encode(catalog, &obs, &mut f, &mut m).unwrap_err().to_string().contains("no detector features"));
     }
 
     #[test]

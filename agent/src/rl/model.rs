@@ -1,7 +1,8 @@
 //! The recurrent agent of section 5.5.1.
 //!
-//! visual module -> v_t (256): for `detections` a set encoder over the detections, for `pixels`
-//!   a layer over the frozen detector backbone's pooled features; either with the pose change
+//! visual module -> v_t (256): a set encoder over rows, with the pose change; the rows are the
+//!   detections (`detections`) or the cells of the frozen detector's pooled class score maps
+//!   (`pixels`)
 //! word embedding (10-d, learned) -> w
 //! memory, eq. 5.1: m_t = ReLU(W_m m_{t-1} + W_c [v_t, w] + b)   (256)
 //! action head: MLP 256 -> 128 -> 3 (rotate_left, rotate_right, stop) on detach(m_t)
@@ -32,7 +33,7 @@ pub struct ModelConfig {
     pub encoding: Encoding,
     /// Query vocabulary: catalog objects.
     pub vocab: usize,
-    /// Hidden width of the per-detection encoder (`detections` only).
+    /// Hidden width of the per-row (detection or grid cell) encoder.
     pub det_hidden: usize,
     /// |v_t| (thesis: 256).
     pub visual: usize,
@@ -78,9 +79,9 @@ impl Linear {
 
 /// One step's inputs for a batch of `B` episodes.
 pub struct StepInput {
-    /// `[B, slots, per_slot]`: the detections, or one row of pixel features.
+    /// `[B, slots, per_slot]`: the detections, or the grid cells of the pixel features.
     pub detections: Tensor,
-    /// `[B, slots, 1]`: 1 for a real detection, 0 for padding.
+    /// `[B, slots, 1]`: 1 for a real detection (every grid cell is real), 0 for padding.
     pub mask: Tensor,
     /// `[B, MOVE_FEATURES]`.
     pub moves: Tensor,
@@ -97,13 +98,13 @@ pub struct StepOutput {
     pub baseline: Tensor,
 }
 
-/// The visual module's layers, by observation.
+/// The visual module: a per-row MLP (det1, det2), pooled over the rows, then `out` with the
+/// pose change. The same for both observations; only the row width differs.
 #[derive(Debug, Clone)]
-enum Vision {
-    /// Per-detection MLP (det1, det2), pooled, then `out`.
-    Set { det1: Linear, det2: Linear, out: Linear },
-    /// `proj` over the features, then `out` with the pose change.
-    Pixels { proj: Linear, out: Linear },
+struct Vision {
+    det1: Linear,
+    det2: Linear,
+    out: Linear,
 }
 
 #[derive(Debug, Clone)]
@@ -125,20 +126,11 @@ impl RlModel {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let c = config;
         let per = c.encoding.per_slot();
-        let vision = match c.encoding {
-            Encoding::Detections { .. } => {
-                let det1 = Linear::init(&mut rng, per, c.det_hidden, true)?;
-                let det2 = Linear::init(&mut rng, c.det_hidden, c.det_hidden, true)?;
-                // sum-pool, max-pool, detection count, pose change
-                let out = Linear::init(&mut rng, 2 * c.det_hidden + 1 + MOVE_FEATURES, c.visual, true)?;
-                Vision::Set { det1, det2, out }
-            }
-            Encoding::Pixels { .. } => {
-                let proj = Linear::init(&mut rng, per, c.visual, true)?;
-                let out = Linear::init(&mut rng, c.visual + MOVE_FEATURES, c.visual, true)?;
-                Vision::Pixels { proj, out }
-            }
-        };
+        let det1 = Linear::init(&mut rng, per, c.det_hidden, true)?;
+        let det2 = Linear::init(&mut rng, c.det_hidden, c.det_hidden, true)?;
+        // sum-pool, max-pool, row count, pose change
+        let out = Linear::init(&mut rng, 2 * c.det_hidden + 1 + MOVE_FEATURES, c.visual, true)?;
+        let vision = Vision { det1, det2, out };
         let emb: Vec<f32> = (0..c.vocab * c.word).map(|_| StandardNormal.sample(&mut rng)).collect();
         let embedding = Var::from_tensor(&Tensor::from_vec(emb, (c.vocab, c.word), &Device::Cpu)?)?;
         let w_m = Linear::init(&mut rng, c.memory, c.memory, false)?;
@@ -152,18 +144,18 @@ impl RlModel {
 
     fn named(&self) -> Vec<(String, &Var)> {
         let mut out = vec![("word_embedding".to_string(), &self.embedding)];
-        let vision = match &self.vision {
-            Vision::Set { det1, det2, out } => vec![("visual.det1", det1), ("visual.det2", det2), ("visual.out", out)],
-            Vision::Pixels { proj, out } => vec![("visual.pixels", proj), ("visual.out", out)],
-        };
-        for (name, l) in vision.into_iter().chain([
+        let v = &self.vision;
+        for (name, l) in [
+            ("visual.det1", &v.det1),
+            ("visual.det2", &v.det2),
+            ("visual.out", &v.out),
             ("memory.w_m", &self.w_m),
             ("memory.w_c", &self.w_c),
             ("action.hidden", &self.action1),
             ("action.out", &self.action2),
             ("prediction", &self.prediction),
             ("baseline", &self.baseline),
-        ]) {
+        ] {
             out.push((format!("{name}.weight"), &l.w));
             if let Some(b) = &l.b {
                 out.push((format!("{name}.bias"), b));
@@ -213,27 +205,19 @@ impl RlModel {
         Tensor::zeros((batch, self.config.memory), DType::F32, &Device::Cpu)
     }
 
-    /// v_t. `detections`: a per-detection MLP, sum- and max-pooled over the set, with the count
-    /// and the pose change; padding is zeroed after the MLP, so it adds nothing to either pool
-    /// (ReLU >= 0). `pixels`: a ReLU layer over the features, then one with the pose change.
+    /// v_t: a per-row MLP, sum- and max-pooled over the rows, with the row count and the pose
+    /// change; padding is zeroed after the MLP, so it adds nothing to either pool (ReLU >= 0).
     pub fn visual(&self, x: &StepInput) -> Result<Tensor> {
         let (b, k, per) = x.detections.dims3()?;
-        match &self.vision {
-            Vision::Set { det1, det2, out } => {
-                let h = det1.forward(&x.detections.reshape((b * k, per))?)?.relu()?;
-                let h = det2.forward(&h)?.relu()?.reshape((b, k, self.config.det_hidden))?;
-                let h = h.broadcast_mul(&x.mask)?;
-                let sum = h.sum(1)?;
-                let max = h.max(1)?;
-                let count = (x.mask.sum(1)? / k as f64)?;
-                let v = Tensor::cat(&[&sum, &max, &count, &x.moves], 1)?;
-                out.forward(&v)?.relu()
-            }
-            Vision::Pixels { proj, out } => {
-                let h = proj.forward(&x.detections.reshape((b, k * per))?)?.relu()?;
-                out.forward(&Tensor::cat(&[&h, &x.moves], 1)?)?.relu()
-            }
-        }
+        let Vision { det1, det2, out } = &self.vision;
+        let h = det1.forward(&x.detections.reshape((b * k, per))?)?.relu()?;
+        let h = det2.forward(&h)?.relu()?.reshape((b, k, self.config.det_hidden))?;
+        let h = h.broadcast_mul(&x.mask)?;
+        let sum = h.sum(1)?;
+        let max = h.max(1)?;
+        let count = (x.mask.sum(1)? / k as f64)?;
+        let v = Tensor::cat(&[&sum, &max, &count, &x.moves], 1)?;
+        out.forward(&v)?.relu()
     }
 
     /// One recurrent step.
@@ -293,19 +277,17 @@ mod tests {
         assert!(grads.get(m.action1.w.as_tensor()).is_some());
         let grads = out.prediction_logits.sum_all().unwrap().backward().unwrap();
         assert!(grads.get(m.w_c.w.as_tensor()).is_some(), "L_p must train the memory");
-        let Vision::Set { det1, .. } = &m.vision else { panic!("a detections model") };
-        assert!(grads.get(det1.w.as_tensor()).is_some());
+        assert!(grads.get(m.vision.det1.w.as_tensor()).is_some());
     }
 
     #[test]
-    fn a_pixels_model_reads_one_feature_row_and_round_trips() {
-        let cfg = ModelConfig { encoding: Encoding::Pixels { features: 7 }, ..tiny() };
+    fn a_pixels_model_reads_grid_cells_and_round_trips() {
+        let enc = Encoding::pixels([3, 2, 2]).unwrap();
+        let cfg = ModelConfig { encoding: enc, ..tiny() };
         let m = RlModel::new(cfg, 2).unwrap();
-        let names: Vec<String> = m.tensors(DType::F32).unwrap().into_keys().collect();
-        assert!(names.contains(&"visual.pixels.weight".to_string()) && !names.iter().any(|n| n.contains("det1")), "{names:?}");
         let x = StepInput {
-            detections: Tensor::ones((3, 1, 7), DType::F32, &Device::Cpu).unwrap(),
-            mask: Tensor::ones((3, 1, 1), DType::F32, &Device::Cpu).unwrap(),
+            detections: Tensor::ones((3, enc.slots(), enc.per_slot()), DType::F32, &Device::Cpu).unwrap(),
+            mask: Tensor::ones((3, enc.slots(), 1), DType::F32, &Device::Cpu).unwrap(),
             moves: Tensor::zeros((3, MOVE_FEATURES), DType::F32, &Device::Cpu).unwrap(),
         };
         let word = m.embed(&Tensor::new(&[0u32, 1, 2], &Device::Cpu).unwrap()).unwrap();
@@ -314,9 +296,10 @@ mod tests {
         let back = RlModel::from_tensors(cfg, &m.tensors(DType::F32).unwrap()).unwrap();
         let again = back.step(&back.initial_memory(3).unwrap(), &word, &x).unwrap();
         assert_eq!(again.prediction_logits.to_vec2::<f32>().unwrap(), out.prediction_logits.to_vec2::<f32>().unwrap());
-        // A detections checkpoint's tensors do not load into a pixels model.
+        // A detections checkpoint's tensors (rows of another width) do not load into it.
         let det = RlModel::new(tiny(), 2).unwrap();
-        assert!(RlModel::from_tensors(cfg, &det.tensors(DType::F32).unwrap()).is_err());
+        let err = RlModel::from_tensors(cfg, &det.tensors(DType::F32).unwrap()).unwrap_err().to_string();
+        assert!(err.contains("visual.det1.weight"), "{err}");
     }
 
     #[test]
