@@ -21,7 +21,11 @@ need_free_gib() { # DIR GIB WHAT
   fi
 }
 if [ ! -x "$root/.venv/bin/python" ]; then need_free_gib "$root" 2 "the Python environment (.venv)"; fi
-if [ ! -d "${CARGO_TARGET_DIR:-$root/target}/debug" ]; then need_free_gib "$root" 6 "the first cargo build"; fi
+target_dir="${CARGO_TARGET_DIR:-$root/target}"
+if [ ! -d "$target_dir/debug" ]; then
+  # The disk the build writes to: the target directory's, once it exists.
+  if [ -d "$target_dir" ]; then need_free_gib "$target_dir" 6 "the first cargo build"; else need_free_gib "$root" 6 "the first cargo build"; fi
+fi
 
 # --- system packages ----------------------------------------------------------------------
 apt_pkgs=()
