@@ -45,7 +45,12 @@ class Detector(nn.Module):
 
     def forward(self, x):
         """x: [B,3,256,256] normalised. Returns raw heat logits, log-size (pixels) and offset."""
-        a = self.a(F.pixel_unshuffle(x, STRIDE))
+        return self.folded(F.pixel_unshuffle(x, STRIDE))
+
+    def folded(self, f):
+        """The same on the view already folded 4x4 ([B,48,64,64], as `pixel_unshuffle` lays it
+        out): training folds its batches while copying them, which saves a pass over them."""
+        a = self.a(f)
         b = self.b(a)
         c = self.c(b)
         b2 = self.up_b(b + F.interpolate(self.lat_c(c), scale_factor=2, mode="nearest"))

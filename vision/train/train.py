@@ -98,13 +98,69 @@ def targets(objects, classes, flips, cfg):
     return heat, weight, np.array(idx, np.int64).reshape(-1, 3), np.array(size, np.float32).reshape(-1, 2), np.array(off, np.float32).reshape(-1, 2)
 
 
-def focal(logits, heat, weight):
-    """CenterNet's penalty-reduced focal loss, summed and divided by the number of peaks.
-    Written on the logits (log-sigmoid) so the 27 x 64 x 64 maps cost few passes over memory."""
+LOG_FLOOR = math.log(1e-4)
+
+
+def focal_terms(x, heat, weight):
+    """CenterNet's penalty-reduced focal loss on the logits x (p = sigmoid(x)), summed over the
+    maps and divided by the number of peaks, and its gradient in closed form:
+
+        peaks:  loss -(1 - p)^2 log p,              gradient -(1 - p)^2 [(1 - p) [log p > floor] - 2 p log p]
+        others: loss -p^2 (1 - heat)^4 w log(1 - p), gradient -p^2 (1 - heat)^4 w [2 (1 - p) log(1 - p) - p [log(1 - p) > floor]]
+
+    with both logs floored at log 1e-4 (where the floor holds, its log has no gradient)."""
+    pos = heat.eq(1)
+    n = pos.sum().clamp(min=1).to(x.dtype)
+    p = torch.sigmoid(x)
+    q = 1 - p
+    wn = ((1 - heat) ** 4 * weight).masked_fill(pos, 0.0)
+    log_p = F.logsigmoid(x)
+    log_q = log_p - x  # log(1 - p)
+    live_p, live_q = log_p > LOG_FLOOR, log_q > LOG_FLOOR
+    log_p, log_q = log_p.clamp(min=LOG_FLOOR), log_q.clamp(min=LOG_FLOOR)
+    qq, pp = q * q, p * p
+    loss = -(torch.where(pos, log_p * qq, 0.0).sum() + (log_q * pp * wn).sum()) / n
+    grad = -torch.where(pos, qq * (q * live_p - 2 * p * log_p), pp * wn * (2 * q * log_q - p * live_q)) / n
+    return loss, grad
+
+
+# torch.compile fuses the twenty-odd passes over the 32 x 27 x 64 x 64 maps into one loop: the
+# loss with autograd ops and its backward were about 130 of the step's 355 ms, this is 13 ms
+# (session 7 profile). The first call compiles (about 20 s, needs a C++ compiler).
+_focal_terms = None
+
+
+class FocalLoss(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, logits, heat, weight, compiled):
+        global _focal_terms
+        fn = focal_terms
+        if compiled:
+            if _focal_terms is None:
+                _focal_terms = torch.compile(focal_terms, dynamic=False)
+            fn = _focal_terms
+        loss, grad = fn(logits.detach(), heat, weight)
+        ctx.save_for_backward(grad)
+        return loss
+
+    @staticmethod
+    def backward(ctx, g):
+        (grad,) = ctx.saved_tensors
+        return grad * g, None, None, None
+
+
+def focal(logits, heat, weight, compiled=False):
+    """The focal loss of `focal_terms`, differentiable in `logits`; `compiled` runs it through
+    torch.compile."""
+    return FocalLoss.apply(logits, heat, weight, compiled)
+
+
+def focal_reference(logits, heat, weight):
+    """The same loss through autograd ops (`--check-loss` compares FocalLoss with it)."""
     p = torch.sigmoid(logits)
     pos = heat.eq(1)
-    log_p = F.logsigmoid(logits).clamp(min=math.log(1e-4))
-    log_not_p = F.logsigmoid(-logits).clamp(min=math.log(1e-4))
+    log_p = F.logsigmoid(logits).clamp(min=LOG_FLOOR)
+    log_not_p = F.logsigmoid(-logits).clamp(min=LOG_FLOOR)
     pos_loss = (log_p * (1 - p) ** 2)[pos].sum()
     neg_loss = (log_not_p * p ** 2 * ((1 - heat) ** 4 * weight).masked_fill(pos, 0.0)).sum()
     return -(pos_loss + neg_loss) / pos.sum().clamp(min=1)
@@ -132,11 +188,16 @@ def boxes_at(yy, xx, log_size, offset):
 
 
 def batch_tensors(picks, flips):
-    """One normalised NHWC-in-memory batch from (pixels, row) picks; flipped rows mirrored."""
+    """One normalised batch from (pixels, row) picks, flipped rows mirrored, folded 4x4 into
+    [B,48,64,64] with the channel order of `pixel_unshuffle` and channels-last memory (what the
+    network's first convolution reads, see `Detector.folded`)."""
     raw = np.empty((len(picks), SIZE, SIZE, 3), np.uint8)
     for j, (pixels, k) in enumerate(picks):
         raw[j] = pixels[k][:, ::-1] if flips[j] else pixels[k]
-    x = torch.from_numpy(raw).permute(0, 3, 1, 2).float()
+    # (b, y, i, x, j, c) -> (b, y, x, c, i, j): pixel (c, 4y+i, 4x+j) lands in channel 16c+4i+j.
+    folded = raw.reshape(len(picks), CELLS, STRIDE, CELLS, STRIDE, 3).transpose(0, 1, 3, 5, 2, 4)
+    folded = np.ascontiguousarray(folded).reshape(len(picks), CELLS, CELLS, 3 * STRIDE * STRIDE)
+    x = torch.from_numpy(folded).permute(0, 3, 1, 2).float()
     return x.sub_(127.5).div_(63.75)
 
 
@@ -194,11 +255,9 @@ def judge(detection, truth):
     return bool(match)
 
 
-def calibrate(decoded, val, classes, grid, min_precision=None):
-    """Per-class score thresholds on `grid` from the validation sets. Without `min_precision`:
-    each class's best F1 (ties to the lower threshold). With it: the best F1 among the thresholds
-    whose precision reaches `min_precision`, and the plain best F1 for a class that reaches it
-    nowhere. Recall counts objects at least half visible."""
+def counts(decoded, val, classes, grid):
+    """Right and wrong detections per class at each threshold of `grid`, and the objects at least
+    half visible per class, over the validation sets."""
     tp = np.zeros((classes, len(grid)))
     fp = np.zeros((classes, len(grid)))
     gt = np.zeros(classes)
@@ -214,6 +273,15 @@ def calibrate(decoded, val, classes, grid, min_precision=None):
                 for g, th in enumerate(grid):
                     if d[1] >= th:
                         (tp if right else fp)[d[0], g] += 1
+    return tp, fp, gt
+
+
+def calibrate(decoded, val, classes, grid, min_precision=None):
+    """Per-class score thresholds on `grid` from the validation sets. Without `min_precision`:
+    each class's best F1 (ties to the lower threshold). With it: the best F1 among the thresholds
+    whose precision reaches `min_precision`, and the plain best F1 for a class that reaches it
+    nowhere. Recall counts objects at least half visible."""
+    tp, fp, gt = counts(decoded, val, classes, grid)
     out = []
     for c in range(classes):
         p = tp[c] / np.maximum(tp[c] + fp[c], 1)
@@ -228,6 +296,38 @@ def calibrate(decoded, val, classes, grid, min_precision=None):
     return out
 
 
+def calibrate_categories(decoded, val, supercats, grid, floors):
+    """Per-class thresholds on `grid` that hold each size category's precision, not each
+    class's, at its floor (`floors`, e.g. {"Small": 0.955}): the targets are per category, and a
+    per-class floor spends recall where a class has few validation detections (session 7: coin
+    was held at 0.85 for 14% recall). Greedy, per category: every class starts at the top of
+    the grid; the lowering (any class, to any lower grid value) with the most right detections
+    per wrong one is taken while the category stays at its floor and the lowering adds more
+    right than wrong detections. A category without a floor keeps the top of the grid."""
+    classes = len(supercats)
+    tp, fp, _ = counts(decoded, val, classes, grid)
+    top = len(grid) - 1
+    pick = [top] * classes
+    for cat, floor in floors.items():
+        members = [c for c in range(classes) if supercats[c] == cat]
+        while True:
+            right = sum(tp[c, pick[c]] for c in members)
+            wrong = sum(fp[c, pick[c]] for c in members)
+            best = None
+            for c in members:
+                for g in range(pick[c]):
+                    dt, dw = tp[c, g] - tp[c, pick[c]], fp[c, g] - fp[c, pick[c]]
+                    if dt <= dw or (right + dt) / max(right + dt + wrong + dw, 1) < floor:
+                        continue
+                    key = (dt / max(dw, 0.5), -g)
+                    if best is None or key > best[0]:
+                        best = (key, c, g)
+            if best is None:
+                break
+            pick[best[1]] = best[2]
+    return [float(grid[g]) for g in pick]
+
+
 def finish(out, cfg, val, cats, supercats, metrics, threads):
     """Thresholds, validation metrics, config, checksums for an exported model.onnx in `out`."""
     onnx_path = os.path.join(out, "model.onnx")
@@ -236,7 +336,10 @@ def finish(out, cfg, val, cats, supercats, metrics, threads):
     grid = [round(0.25 + 0.05 * k, 2) for k in range(cfg.get("threshold_steps", 11))]
     # Every threshold is at least the grid's lowest, so one pass at that floor serves both.
     decoded = [onnx_detections(onnx_path, px, threads, min(grid)) for px, _ in val]
-    thresholds = calibrate(decoded, val, len(cats), grid, cfg.get("min_precision"))
+    if "category_precision" in cfg:
+        thresholds = calibrate_categories(decoded, val, supercats, grid, cfg["category_precision"])
+    else:
+        thresholds = calibrate(decoded, val, len(cats), grid, cfg.get("min_precision"))
     print("per-class thresholds:", dict(zip(cats, thresholds)), flush=True)
     for name, dets, (_, ob) in zip(cfg["val"], decoded, val):
         metrics[f"val:{name}"] = evaluate(dets, ob, supercats, thresholds)
@@ -337,17 +440,45 @@ def sha256(path):
     return h.hexdigest()
 
 
+def check_loss():
+    """FocalLoss against `focal_reference` on logits big enough to reach the log floor."""
+    torch.manual_seed(0)
+    x = torch.randn(4, 27, 16, 16, dtype=torch.float64) * 6
+    heat = torch.rand(x.shape, dtype=torch.float64) ** 3
+    heat[heat > 0.9] = 1.0
+    weight = (torch.rand(x.shape, dtype=torch.float64) > 0.1).double()
+    ref_x = x.clone().requires_grad_()
+    ref = focal_reference(ref_x, heat, weight)
+    ref.backward()
+    for compiled in (False, True):
+        fx = x.clone().requires_grad_()
+        loss = focal(fx, heat, weight, compiled)
+        loss.backward()
+        dl, dg = abs(loss.item() - ref.item()), (fx.grad - ref_x.grad).abs().max().item()
+        print(f"{'compiled' if compiled else 'eager'}: loss {loss.item():.6f} (autograd {ref.item():.6f}), max gradient difference {dg:.2e}")
+        if dl > 1e-9 * abs(ref.item()) or dg > 1e-12:
+            raise SystemExit("the fused focal loss disagrees with autograd")
+    print("focal loss: ok")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--config", required=True, help="training config (JSON): datasets, epochs, batch, lr, seed")
-    ap.add_argument("--out", required=True, help="where model.onnx, config.json, metrics.json go")
+    ap.add_argument("--config", help="training config (JSON): datasets, epochs, batch, lr, seed")
+    ap.add_argument("--out", help="where model.onnx, config.json, metrics.json go")
     ap.add_argument("--data-root", default=None, help="directory the config's dataset paths are relative to (default: its own)")
     ap.add_argument("--smoke", action="store_true", help="a few steps on a few images, to check the pipeline")
     ap.add_argument("--export-only", action="store_true",
                     help="no training: export --out/weights.pt (saved by a training run) to model.onnx again, then calibrate as --calibrate-only")
+    ap.add_argument("--check-loss", action="store_true",
+                    help="no training: check the fused focal loss and its closed-form gradient (eager and compiled) against autograd, then exit")
     ap.add_argument("--calibrate-only", action="store_true",
                     help="no training: choose thresholds and rewrite config.json, metrics.json and SHA256SUMS for the model.onnx already in --out")
     args = ap.parse_args()
+    if args.check_loss:
+        check_loss()
+        return
+    if not args.config or not args.out:
+        ap.error("--config and --out are required (except with --check-loss)")
     with open(args.config) as f:
         cfg = json.load(f)
     root = args.data_root or os.path.dirname(os.path.abspath(args.config))
@@ -410,9 +541,9 @@ def main():
     # cores cut the step rate from about 90 to 66 images/s (session 6).
     for epoch, x, (heat, weight, idx, size_t, off_t) in batches():
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.get("bf16", True)):
-            h, sz, of, _ = net(x)
+            h, sz, of, _ = net.folded(x)
         h, sz, of = h.float(), sz.float(), of.float()
-        lh = focal(h, torch.from_numpy(heat), torch.from_numpy(weight))
+        lh = focal(h, torch.from_numpy(heat), torch.from_numpy(weight), cfg.get("compile_loss", False))
         if len(idx):
             i, yy, xx = torch.from_numpy(idx).T
             size_t, off_t = torch.from_numpy(size_t), torch.from_numpy(off_t)
