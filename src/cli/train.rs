@@ -37,7 +37,8 @@ use super::common::{parse_count, parse_seed};
 ///   roep train --algo reinforce --reward ch5 --curriculum thesis --episodes 300000 --out runs/rl
 ///   roep train --algo ppo --reward clipped-linear --curriculum none --episodes 50000 --seed 2 --out runs/ppo
 ///   roep train --holdout 21 --holdout-seed 0 --episodes 300000 --out runs/holdout21
-///   roep train --obs pixels --curriculum none --pool 4000 --val-episodes 500 --episodes 200000 --out runs/pixels
+///   roep train --obs pixels --curriculum thesis --stage-episodes 0,0,200000,500000 --one-pool --requery \
+///     --entropy 0.2 --pool 8000 --val-episodes 500 --eval-every 20000 --batch 128 --out runs/pixels
 #[derive(clap::Args, Debug)]
 #[command(verbatim_doc_comment)]
 pub struct Args {
@@ -104,6 +105,17 @@ pub struct Args {
     /// the 9:9:4:4 split of --episodes, which then is their sum).
     #[arg(long, value_delimiter = ',')]
     pub stage_episodes: Option<Vec<usize>>,
+    /// Ask every training episode a fresh question about its cached scene (yes or no with
+    /// probability 1/2, about an object on the table or one that is not, as the generator
+    /// draws them): a rendered scene then serves about 27 questions. Validation and the final
+    /// evaluation keep the generator's own questions.
+    #[arg(long)]
+    pub requery: bool,
+    /// Cache one L4 pool of --pool scenes and let each curriculum stage draw its level's scene
+    /// type from it (L1: one object, L2: two visible, L3: two with one hidden), instead of
+    /// caching a pool per stage: one rendering pass instead of four, for --obs pixels.
+    #[arg(long)]
+    pub one_pool: bool,
     /// PPO: update epochs per batch.
     #[arg(long, default_value_t = 4)]
     pub ppo_epochs: usize,
@@ -214,6 +226,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         val_episodes: args.val_episodes.max(1),
         eval_every: args.eval_every.max(1),
         holdout: args.holdout.map(|n| (n, args.holdout_seed)),
+        requery: args.requery,
+        one_pool: args.one_pool,
         ..Default::default()
     };
     let model = match &args.init {

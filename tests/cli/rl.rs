@@ -50,3 +50,17 @@ fn a_detections_agent_trains_and_pixels_flags_are_refused_for_it() {
     let e = roep(&["train", "--obs", "detections", "--detector", "some/dir", "--out", tmp("x").to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&e.stderr).contains("--detector applies to --obs pixels"), "{}", String::from_utf8_lossy(&e.stderr));
 }
+
+#[test]
+fn the_shipped_pixels_checkpoint_reads_the_shipped_detector_and_answers() {
+    let json = tmp("shipped-pixels.json");
+    ok(&roep(&[
+        "eval", "--policy", "rl", "--checkpoint", "agent/models/rl-pixels", "--level", "L4", "--episodes", "40", "--seed", "3", "--quiet",
+        "--json", json.to_str().unwrap(),
+    ]));
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let text = doc.to_string();
+    let acc = doc.pointer("/levels/0/accuracy").and_then(|v| v.as_f64()).unwrap_or_else(|| panic!("no accuracy in {text}"));
+    // 99.4% over 1000 episodes when measured; 40 episodes are a smoke test of the pair, not a score.
+    assert!(acc >= 0.85, "{text}");
+}

@@ -6,11 +6,14 @@
 //! Training precomputes the encoding of every (scene, pose) pair (only 12 poses), observed
 //! through the same `SimRobot` that evaluation uses, so training and evaluation see the same.
 
+use rand::seq::SliceRandom;
+use rand::Rng;
 use rayon::prelude::*;
 use roep_sim::generator::{Generator, Level, SceneType};
 use roep_sim::world::{Direction, CameraModel, N_POSES};
 use roep_sim::Catalog;
 use roep_vision::Detection;
+use std::sync::Arc;
 
 use crate::perception::Sensing;
 use crate::robot::{Observation, Robot, RobotError};
@@ -158,16 +161,41 @@ pub fn move_between(prev: &Observation, next: &Observation) -> Option<Direction>
     }
 }
 
-/// One training scene with every pose's view encoded.
+/// One training scene with every pose's view encoded, and its question.
 #[derive(Debug, Clone)]
 pub struct CachedScene {
     pub query: u32,
     pub truth: bool,
     pub scene_type: SceneType,
-    /// `N_POSES * per_view` floats, pose-major.
-    pub feats: Vec<f32>,
+    /// Catalog indices of the objects on the table.
+    pub objects: Vec<u32>,
+    /// `N_POSES * per_view` floats, pose-major. Shared: the views depend on the scene alone, so
+    /// a scene asked another question (`requeried`) keeps them without a copy.
+    pub feats: Arc<[f32]>,
     /// `N_POSES * slots`.
-    pub mask: Vec<f32>,
+    pub mask: Arc<[f32]>,
+}
+
+impl CachedScene {
+    /// The same scene and views with a new question, drawn as the generator draws one for a
+    /// scene like it: yes or no with probability 1/2 each; a yes asks about one of the objects on
+    /// the table, a no about one of `ids` (the object set) that is not. A pool of rendered scenes
+    /// then stands for about 27 times as many episodes at no rendering cost.
+    pub fn requeried(&self, ids: &[u32], rng: &mut impl Rng) -> CachedScene {
+        let truth = rng.gen_bool(0.5);
+        let absent: Vec<u32>;
+        let from = if truth {
+            &self.objects
+        } else {
+            absent = ids.iter().copied().filter(|i| !self.objects.contains(i)).collect();
+            &absent
+        };
+        match from.choose(rng) {
+            Some(&query) => CachedScene { query, truth, ..self.clone() },
+            // No object on the table, or every object on it: keep the generator's question.
+            None => self.clone(),
+        }
+    }
 }
 
 /// A pool of cached scenes of one level.
@@ -193,6 +221,7 @@ impl ScenePool {
             .into_par_iter()
             .map(|index| {
                 let sample = generator.sample(seed, level, index as u64);
+                let objects = sample.scene.objects.iter().map(|o| o.id.index() as u32).collect();
                 let mut robot = SimRobot::with_sensing(catalog, sample.scene, sensing)?;
                 let mut feats = vec![0.0; N_POSES as usize * pv];
                 let mut mask = vec![0.0; N_POSES as usize * k];
@@ -203,7 +232,14 @@ impl ScenePool {
                     enc.encode(catalog, &obs, &mut feats[p * pv..(p + 1) * pv], &mut mask[p * k..(p + 1) * k])?;
                     robot.execute(Direction::Right)?;
                 }
-                Ok(CachedScene { query: sample.query.index() as u32, truth: sample.truth, scene_type: sample.scene_type, feats, mask })
+                Ok(CachedScene {
+                    query: sample.query.index() as u32,
+                    truth: sample.truth,
+                    scene_type: sample.scene_type,
+                    objects,
+                    feats: feats.into(),
+                    mask: mask.into(),
+                })
             })
             .collect()
     }
@@ -219,6 +255,7 @@ impl ScenePool {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use rand::SeedableRng;
     use roep_vision::{BBox, RayCastPerception};
 
     #[test]
@@ -267,6 +304,32 @@ mod tests {
         assert!(err.contains("6 features") && err.contains("2 maps of 2x2"), "{err}");
         obs.features = None;
         assert!(enc.encode(catalog, &obs, &mut f, &mut m).unwrap_err().to_string().contains("no detector features"));
+    }
+
+    #[test]
+    fn a_requeried_scene_asks_about_its_objects_for_yes_and_others_for_no() {
+        let catalog = Catalog::embedded();
+        let generator = Generator::new(catalog, Default::default());
+        let enc = Encoding::detections(catalog);
+        let pool = ScenePool::generate(&generator, enc, Level::L4, 3, 6, Sensing::ray_cast(RayCastPerception::default())).unwrap();
+        let ids: Vec<u32> = generator.objects().iter().map(|o| o.index() as u32).collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for (i, s) in pool.scenes.iter().enumerate() {
+            let placed: Vec<u32> = generator.sample(3, Level::L4, i as u64).scene.objects.iter().map(|o| o.id.index() as u32).collect();
+            assert_eq!(s.objects, placed, "scene {i} records the objects on its table");
+            assert_eq!(s.truth, s.objects.contains(&s.query), "the generator's own question agrees with `objects`");
+            let (mut yes, mut queries) = (0, std::collections::BTreeSet::new());
+            for _ in 0..400 {
+                let q = s.requeried(&ids, &mut rng);
+                assert_eq!(q.truth, s.objects.contains(&q.query), "truth follows the table");
+                assert!(Arc::ptr_eq(&q.feats, &s.feats) && Arc::ptr_eq(&q.mask, &s.mask), "views are shared, not copied");
+                assert_eq!((q.scene_type, &q.objects), (s.scene_type, &s.objects));
+                yes += q.truth as usize;
+                queries.insert(q.query);
+            }
+            assert!((150..250).contains(&yes), "yes about half the time: {yes}/400");
+            assert!(queries.len() > 20, "questions spread over the object set: {}", queries.len());
+        }
     }
 
     #[test]

@@ -154,8 +154,9 @@ mod tests {
             query: 1,
             truth: true,
             scene_type: SceneType::One,
+            objects: vec![1],
             feats: (0..n * enc.per_view()).map(|i| (i % 7) as f32 / 7.0).collect(),
-            mask: vec![1.0; n * enc.slots()],
+            mask: vec![1.0; n * enc.slots()].into(),
         }
     }
 

@@ -124,6 +124,14 @@ pub struct TrainConfig {
     /// Episodes of each thesis-curriculum stage, overriding the 9:9:4:4 split of `episodes`.
     #[serde(default)]
     pub stage_episodes: Option<[usize; 4]>,
+    /// Every training episode asks its cached scene a fresh question (`CachedScene::requeried`);
+    /// validation and evaluation keep the generator's questions.
+    #[serde(default)]
+    pub requery: bool,
+    /// Cache one L4 pool of `pool` scenes and let each stage draw the scenes of its level's type
+    /// from it, instead of caching a pool per stage (one rendering pass instead of four).
+    #[serde(default)]
+    pub one_pool: bool,
 }
 
 impl Default for TrainConfig {
@@ -147,6 +155,8 @@ impl Default for TrainConfig {
             ppo: PpoConfig::default(),
             holdout: None,
             stage_episodes: None,
+            requery: false,
+            one_pool: false,
         }
     }
 }
@@ -373,6 +383,8 @@ pub struct Trainer<'g, 'c> {
 
 /// Scenes cached per progress report.
 const POOL_CHUNK: usize = 256;
+/// Seed stream of the shared pool of `one_pool` (stage pools use 0x7a1 + stage).
+const ONE_POOL_STREAM: u64 = 0x7a0;
 
 impl<'g, 'c> Trainer<'g, 'c> {
     /// `generator` draws the training scenes (with the held-out pairs excluded, if any); every
@@ -446,15 +458,33 @@ impl<'g, 'c> Trainer<'g, 'c> {
             Ok(())
         };
         let mut last_level = Level::L1;
+        let ids: Vec<u32> = self.generator.objects().iter().map(|o| o.index() as u32).collect();
+        let shared = if cfg.one_pool {
+            let t0 = Instant::now();
+            let p = self.pool(Level::L4, cfg.pool, ONE_POOL_STREAM, progress)?;
+            pool_seconds += t0.elapsed().as_secs_f64();
+            Some(p)
+        } else {
+            None
+        };
         for (si, stage) in cfg.stages().into_iter().enumerate() {
             if stage.episodes == 0 {
                 continue;
             }
             last_level = stage.level;
-            let t0 = Instant::now();
-            let n_pool = stage.episodes.min(cfg.pool);
-            let pool = self.pool(stage.level, n_pool, 0x7a1 + si as u64, progress)?;
-            pool_seconds += t0.elapsed().as_secs_f64();
+            let own;
+            let scenes: Vec<&CachedScene> = match &shared {
+                Some(all) => all.scenes.iter().filter(|s| stage.level.scene_type().is_none_or(|t| s.scene_type == t)).collect(),
+                None => {
+                    let t0 = Instant::now();
+                    own = self.pool(stage.level, stage.episodes.min(cfg.pool), 0x7a1 + si as u64, progress)?;
+                    pool_seconds += t0.elapsed().as_secs_f64();
+                    own.scenes.iter().collect()
+                }
+            };
+            if scenes.is_empty() {
+                return Err(RlError::Config(format!("no {} scenes in the shared pool of {}: raise --pool", stage.level, cfg.pool)));
+            }
             let mut stage_done = 0;
             while stage_done < stage.episodes {
                 if done >= next_eval {
@@ -463,7 +493,17 @@ impl<'g, 'c> Trainer<'g, 'c> {
                     next_eval += cfg.eval_every;
                 }
                 let b = cfg.batch.min(stage.episodes - stage_done);
-                let batch: Vec<&CachedScene> = (0..b).map(|_| &pool.scenes[rng.gen_range(0..pool.len())]).collect();
+                let drawn: Vec<CachedScene> = (0..b)
+                    .map(|_| {
+                        let s = scenes[rng.gen_range(0..scenes.len())];
+                        if cfg.requery {
+                            s.requeried(&ids, &mut rng)
+                        } else {
+                            s.clone()
+                        }
+                    })
+                    .collect();
+                let batch: Vec<&CachedScene> = drawn.iter().collect();
                 let t1 = Instant::now();
                 let (stats, losses) = match cfg.algo {
                     Algo::Reinforce => self.reinforce(&model, &mut opt, &batch, stage.alpha, &mut rng)?,
@@ -593,6 +633,32 @@ impl<'g, 'c> Trainer<'g, 'c> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::rl::model::ModelConfig;
+    use roep_sim::Catalog;
+    use roep_vision::RayCastPerception;
+
+    fn tiny_run(cfg: TrainConfig) -> std::result::Result<TrainOutcome, RlError> {
+        let catalog = Catalog::embedded();
+        let generator = Generator::new(catalog, Default::default());
+        let enc = Encoding::detections(catalog);
+        let mc = ModelConfig { encoding: enc, vocab: catalog.len(), det_hidden: 8, visual: 8, word: 2, memory: 8, action_hidden: 8 };
+        let model = RlModel::new(mc, 1).unwrap();
+        Trainer::new(cfg, &generator, Sensing::ray_cast(RayCastPerception::default()), enc).run(model, &mut |_| {})
+    }
+
+    #[test]
+    fn one_shared_pool_feeds_every_stage_and_must_hold_each_scene_type() {
+        let cfg = TrainConfig { stage_episodes: Some([32, 32, 32, 32]), batch: 16, pool: 30, val_episodes: 4, eval_every: 64, one_pool: true, requery: true, ..Default::default() };
+        let out = tiny_run(cfg.clone()).unwrap();
+        assert_eq!(out.rows.iter().map(|r| r.stage.as_str()).collect::<Vec<_>>(), vec!["L1-1-vis", "L3-2-occ", "L4-overall"]);
+        assert_eq!(out.rows.last().unwrap().episodes, 128);
+        let again = tiny_run(cfg.clone()).unwrap();
+        assert_eq!(out.rows.iter().map(|r| r.reward).collect::<Vec<_>>(), again.rows.iter().map(|r| r.reward).collect::<Vec<_>>(), "seeded");
+        // One cached scene has one type: at least two of the typed stages find none.
+        let e = tiny_run(TrainConfig { pool: 1, ..cfg }).err().expect("a one-scene pool cannot feed L1, L2 and L3").to_string();
+        assert!(e.contains("scenes in the shared pool of 1: raise --pool"), "{e}");
+    }
+
 
     #[test]
     fn thesis_curriculum_splits_episodes_9_9_4_4_and_lowers_alpha_last() {
