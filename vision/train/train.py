@@ -276,26 +276,6 @@ def counts(decoded, val, classes, grid):
     return tp, fp, gt
 
 
-def calibrate(decoded, val, classes, grid, min_precision=None):
-    """Per-class score thresholds on `grid` from the validation sets. Without `min_precision`:
-    each class's best F1 (ties to the lower threshold). With it: the best F1 among the thresholds
-    whose precision reaches `min_precision`, and the plain best F1 for a class that reaches it
-    nowhere. Recall counts objects at least half visible."""
-    tp, fp, gt = counts(decoded, val, classes, grid)
-    out = []
-    for c in range(classes):
-        p = tp[c] / np.maximum(tp[c] + fp[c], 1)
-        r = tp[c] / max(gt[c], 1)
-        f1 = 2 * p * r / np.maximum(p + r, 1e-9)
-        pick = int(np.argmax(f1))
-        if min_precision is not None:
-            meets = [g for g in range(len(grid)) if p[g] >= min_precision and tp[c, g] > 0]
-            if meets:
-                pick = max(meets, key=lambda g: (f1[g], -g))
-        out.append(float(grid[pick]))
-    return out
-
-
 def calibrate_categories(decoded, val, supercats, grid, floors):
     """Per-class thresholds on `grid` that hold each size category's precision, not each
     class's, at its floor (`floors`, e.g. {"Small": 0.955}): the targets are per category, and a
@@ -336,10 +316,7 @@ def finish(out, cfg, val, cats, supercats, metrics, threads):
     grid = [round(0.25 + 0.05 * k, 2) for k in range(cfg.get("threshold_steps", 11))]
     # Every threshold is at least the grid's lowest, so one pass at that floor serves both.
     decoded = [onnx_detections(onnx_path, px, threads, min(grid)) for px, _ in val]
-    if "category_precision" in cfg:
-        thresholds = calibrate_categories(decoded, val, supercats, grid, cfg["category_precision"])
-    else:
-        thresholds = calibrate(decoded, val, len(cats), grid, cfg.get("min_precision"))
+    thresholds = calibrate_categories(decoded, val, supercats, grid, cfg["category_precision"])
     print("per-class thresholds:", dict(zip(cats, thresholds)), flush=True)
     for name, dets, (_, ob) in zip(cfg["val"], decoded, val):
         metrics[f"val:{name}"] = evaluate(dets, ob, supercats, thresholds)
@@ -481,6 +458,10 @@ def main():
         ap.error("--config and --out are required (except with --check-loss)")
     with open(args.config) as f:
         cfg = json.load(f)
+    floors = cfg.get("category_precision")
+    if not isinstance(floors, dict) or not floors:
+        # Checked before training: calibration, which needs it, runs only at the end.
+        raise SystemExit(f"{args.config}: needs \"category_precision\", the validation precision floor per size category, e.g. {{\"Large\": 0.97, \"Medium\": 0.97, \"Small\": 0.948}}")
     root = args.data_root or os.path.dirname(os.path.abspath(args.config))
     torch.manual_seed(cfg["seed"])
     rng = np.random.default_rng(cfg["seed"])

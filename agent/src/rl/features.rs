@@ -258,6 +258,12 @@ mod tests {
     use rand::SeedableRng;
     use roep_vision::{BBox, RayCastPerception};
 
+    /// `n` scenes of `level` under `seed`, observed through ray-cast ground truth.
+    fn ray_cast_pool(generator: &Generator, level: Level, seed: u64, n: usize) -> ScenePool {
+        let enc = Encoding::detections(generator.catalog());
+        ScenePool::generate(generator, enc, level, seed, n, Sensing::ray_cast(RayCastPerception::default())).unwrap()
+    }
+
     #[test]
     fn encoding_puts_the_class_box_and_score_in_place() {
         let catalog = Catalog::embedded();
@@ -310,8 +316,7 @@ mod tests {
     fn a_requeried_scene_asks_about_its_objects_for_yes_and_others_for_no() {
         let catalog = Catalog::embedded();
         let generator = Generator::new(catalog, Default::default());
-        let enc = Encoding::detections(catalog);
-        let pool = ScenePool::generate(&generator, enc, Level::L4, 3, 6, Sensing::ray_cast(RayCastPerception::default())).unwrap();
+        let pool = ray_cast_pool(&generator, Level::L4, 3, 6);
         let ids: Vec<u32> = generator.objects().iter().map(|o| o.index() as u32).collect();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         for (i, s) in pool.scenes.iter().enumerate() {
@@ -337,7 +342,7 @@ mod tests {
         let catalog = Catalog::embedded();
         let generator = Generator::new(catalog, Default::default());
         let enc = Encoding::detections(catalog);
-        let pool = ScenePool::generate(&generator, enc, Level::L3, 7, 4, Sensing::ray_cast(RayCastPerception::default())).unwrap();
+        let pool = ray_cast_pool(&generator, Level::L3, 7, 4);
         assert_eq!(pool.len(), 4);
         let s = generator.sample(7, Level::L3, 2);
         let mut robot = SimRobot::new(catalog, s.scene, RayCastPerception::default());
