@@ -52,7 +52,13 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         // RustDDS logs routine discovery events as warnings; keep them out unless asked for.
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(if cli.log.contains("rustdds") { cli.log.clone() } else { format!("{},rustdds=error", cli.log) }));
+        .unwrap_or_else(|_| {
+            tracing_subscriber::EnvFilter::new(if cli.log.contains("rustdds") {
+                cli.log.clone()
+            } else {
+                format!("{},rustdds=error", cli.log)
+            })
+        });
     tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
     let result: anyhow::Result<()> = match cli.command {
         Command::Eval(a) => cli::eval::run(a),

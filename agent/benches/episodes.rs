@@ -2,16 +2,16 @@
 //! on all cores. Prints medians over repeats and the ratio to the passive baseline measured
 //! in the same run. `cargo bench -p roep-agent --bench episodes`
 
-use roep_agent::eval::{run_level, teleport_robot};
-use roep_agent::policy::baseline;
+use roep_agent::eval::{factory, run_level, sim_robot};
+use roep_agent::perception::Perception;
+use roep_agent::policy::{BuildContext, PolicySpec};
 use roep_sim::{Catalog, Generator, GeneratorConfig, Level};
-use roep_vision::RayCastPerception;
 use std::time::Instant;
 
 fn main() {
     let c = Catalog::embedded();
     let g = Generator::new(c, GeneratorConfig::default());
-    let robot = teleport_robot(c, RayCastPerception::default());
+    let robot = sim_robot(c, Perception::ray_cast_default(c, Default::default()));
     let n = 4000u64;
     let repeats = 5;
     println!("episodes per second, L4-overall, {n} episodes x {repeats} repeats, {} threads", rayon::current_num_threads());
@@ -19,7 +19,8 @@ fn main() {
     println!("|------------|--------------|-----------|-----------|------------|");
     let mut passive_median = None;
     for name in ["passive", "ideal", "exhaustive"] {
-        let factory = || baseline(name, c, Some(2)).expect("known baseline");
+        let maker = PolicySpec::rule(name).with_max_objects(Some(2)).prepare(&BuildContext::new(c)).expect("known baseline");
+        let factory = factory(&maker);
         let mut rates: Vec<f64> = (0..repeats)
             .map(|r| {
                 let t = Instant::now();

@@ -42,9 +42,7 @@ fn main() {
                     return Vec::new();
                 }
             };
-            (0..per)
-                .map(|_| sim.run_move(if rng.gen_bool(0.5) { Direction::Left } else { Direction::Right }))
-                .collect::<Vec<_>>()
+            (0..per).map(|_| sim.run_move(if rng.gen_bool(0.5) { Direction::Left } else { Direction::Right })).collect::<Vec<_>>()
         })
         .collect();
     let wall = t0.elapsed().as_secs_f64();
@@ -55,12 +53,25 @@ fn main() {
         (percentile(&v, 50.0), percentile(&v, 99.0), v.last().copied().unwrap_or(f64::NAN))
     };
     let sim_s: f64 = records.iter().map(|r| r.seconds).sum();
-    println!("locomotion benchmark: {} moves ({robots} robots x {per}), {} failed, {} threads", records.len(), failed.len(), rayon::current_num_threads());
-    println!("noise: range sigma {} m, dropout {}, slip {}, start jitter {} m / {:.1} deg", cfg.lidar.range_sigma, cfg.lidar.dropout, cfg.base.noise.slip, cfg.start_jitter_m, cfg.start_jitter_rad.to_degrees());
+    println!(
+        "locomotion benchmark: {} moves ({robots} robots x {per}), {} failed, {} threads",
+        records.len(),
+        failed.len(),
+        rayon::current_num_threads()
+    );
+    println!(
+        "noise: range sigma {} m, dropout {}, slip {}, start jitter {} m / {:.1} deg",
+        cfg.lidar.range_sigma,
+        cfg.lidar.dropout,
+        cfg.base.noise.slip,
+        cfg.start_jitter_m,
+        cfg.start_jitter_rad.to_degrees()
+    );
     println!();
     println!("| metric | median | p99 | max | target (p99) |");
     println!("|---|---|---|---|---|");
-    let rows: [(&str, &dyn Fn(&MoveRecord) -> f64, &str); 4] = [
+    type Row<'a> = (&'a str, &'a dyn Fn(&MoveRecord) -> f64, &'a str);
+    let rows: [Row; 4] = [
         ("arc-angle error (deg)", &|r| r.arc_error.to_degrees(), "<= 1.5"),
         ("radius error (cm)", &|r| r.radius_error * 100.0, "<= 3"),
         ("heading error (deg)", &|r| r.heading_error.to_degrees(), "<= 2"),

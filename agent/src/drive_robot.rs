@@ -6,10 +6,9 @@ use roep_sim::physics::SceneWorld;
 use roep_sim::world::{Camera, CameraModel, Direction, PoseIndex};
 use roep_sim::{Catalog, Scene};
 
-use crate::perception::{Eyes, Sensing};
-
 use crate::locomotion::{DriveConfig, DriveError, DriveSim, MoveRecord};
-use crate::robot::{Broken, MoveReport, Observation, Robot, RobotError};
+use crate::perception::{Perception, ScenePerception};
+use crate::robot::{MoveReport, Observation, Robot, RobotError};
 
 /// A simulated robot that drives. Same seed, same scene, same config: same episode.
 pub struct DriveRobot<'c> {
@@ -18,22 +17,21 @@ pub struct DriveRobot<'c> {
     /// The pose the robot believes it is at: START plus the moves that succeeded.
     pose: PoseIndex,
     camera: CameraModel,
-    eyes: Eyes<'c>,
+    perception: ScenePerception<'c>,
     moves: Vec<MoveRecord>,
 }
 
 impl<'c> DriveRobot<'c> {
-    pub fn new(
-        catalog: &'c Catalog,
-        scene: Scene,
-        sensing: Sensing<'c>,
-        cfg: DriveConfig,
-        seed: u64,
-    ) -> Result<Self, DriveError> {
+    pub fn new(catalog: &'c Catalog, scene: Scene, perception: &Perception<'c>, cfg: DriveConfig, seed: u64) -> Result<Self, DriveError> {
         let world = SceneWorld::new(catalog, &scene);
         let sim = DriveSim::new(cfg, world, PoseIndex::START.base_pose(), seed)?;
-        let eyes = Eyes::new(catalog, &scene, sensing).map_err(|e| DriveError::Perception(e.to_string()))?;
-        Ok(DriveRobot { scene, sim, pose: PoseIndex::START, camera: CameraModel::default(), eyes, moves: Vec::new() })
+        let perception = perception.for_scene(&scene).map_err(|e| DriveError::Perception(e.to_string()))?;
+        Ok(DriveRobot { scene, sim, pose: PoseIndex::START, camera: CameraModel::default(), perception, moves: Vec::new() })
+    }
+
+    /// Saves every view as `DIR/PREFIXNN.png` (needs a renderer).
+    pub fn keep_views(&mut self, dir: std::path::PathBuf, prefix: String) -> Result<(), RobotError> {
+        self.perception.keep_views(&self.scene, dir, prefix)
     }
 
     pub fn pose(&self) -> PoseIndex {
@@ -54,14 +52,14 @@ impl Robot for DriveRobot<'_> {
     fn observe(&mut self) -> Result<Observation, RobotError> {
         let truth = self.sim.true_pose();
         let camera = Camera::at(truth, self.camera);
-        let sight = self.eyes.look(&self.scene, self.sim.scene(), &camera)?;
+        let look = self.perception.look(&self.scene, self.sim.scene(), &camera)?;
         Ok(Observation {
             pose: self.pose,
-            detections: sight.detections,
+            detections: look.detections,
             base: Some(truth),
             scan: self.sim.last_scan().cloned(),
-            image_path: sight.image_path,
-            features: sight.features,
+            image_path: look.image_path,
+            features: look.features,
         })
     }
 
@@ -81,25 +79,21 @@ impl Robot for DriveRobot<'_> {
 }
 
 /// A robot factory for [`crate::eval::run_level`]: each scene gets a `DriveRobot` seeded from
-/// `seed` and the scene itself, so an episode replays exactly. The config is checked here,
-/// once, so building a robot cannot fail later.
+/// `seed` and the scene itself, so an episode replays exactly. The config is checked here, once.
 pub fn drive_robot<'c>(
     catalog: &'c Catalog,
-    sensing: Sensing<'c>,
+    perception: Perception<'c>,
     cfg: DriveConfig,
     seed: u64,
-) -> Result<impl Fn(Scene) -> Box<dyn Robot + 'c> + Sync + 'c, DriveError> {
+) -> Result<impl Fn(Scene) -> Result<Box<dyn Robot + 'c>, RobotError> + Sync + Send + 'c, DriveError> {
     cfg.validate()?;
-    Ok(move |scene: Scene| -> Box<dyn Robot + 'c> {
+    Ok(move |scene: Scene| -> Result<Box<dyn Robot + 'c>, RobotError> {
         let s = seed ^ scene.fingerprint();
-        match DriveRobot::new(catalog, scene, sensing, cfg.clone(), s) {
-            Ok(r) => Box::new(r),
-            // A renderer that could not be had; reported through the robot rather than a panic.
-            Err(e) => Box::new(Broken(e.to_string())),
-        }
+        DriveRobot::new(catalog, scene, &perception, cfg.clone(), s)
+            .map(|r| Box::new(r) as Box<dyn Robot + 'c>)
+            .map_err(|e| RobotError::Perception(e.to_string()))
     })
 }
-
 
 #[cfg(test)]
 mod tests {
@@ -115,7 +109,9 @@ mod tests {
     fn drives_and_looks_from_where_it_really_is_and_replays_from_the_seed() {
         let c = Catalog::embedded();
         let run = |seed| {
-            let mut r = DriveRobot::new(c, scene(c), Sensing::ray_cast(roep_vision::RayCastPerception::new(Thresholds::default())), DriveConfig::jittered(), seed).unwrap();
+            let mut r =
+                DriveRobot::new(c, scene(c), &Perception::ray_cast_default(c, Thresholds::default()), DriveConfig::jittered(), seed)
+                    .unwrap();
             let o0 = r.observe().unwrap();
             r.execute(Direction::Left).unwrap();
             r.execute(Direction::Left).unwrap();

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::policy::{Decision, EpisodeView, Policy, PolicyError, PolicyOutput, Question};
+use crate::policy::{Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec, Question};
 use crate::robot::{Observation, Robot, RobotError};
 use roep_sim::world::{PoseIndex, MAX_MOVES};
 use roep_sim::Catalog;
@@ -25,10 +25,10 @@ pub enum Intervention {
 /// A finished episode as the robot lived it. Ground truth is added by whoever knows it.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Trace {
+    /// The policy's name in reports.
     pub policy: String,
-    /// The policy's settings ([`Policy::config`]).
-    #[serde(default)]
-    pub config: serde_json::Value,
+    /// How to build the policy again ([`Policy::spec`]): what `roep replay` runs.
+    pub spec: PolicySpec,
     /// The episode's seed (stochastic policies draw from it).
     #[serde(default)]
     pub seed: u64,
@@ -57,6 +57,9 @@ pub fn run_episode(
     seed: u64,
 ) -> Result<Trace, EpisodeError> {
     policy.reset(seed);
+    let spec = policy.spec();
+    // Detector features are large; only the RL agent reads them, so only its traces keep them.
+    let keep_features = matches!(spec, PolicySpec::Rl { .. });
     let mut observations = vec![robot.observe()?];
     let mut steps = Vec::new();
     let mut interventions = Vec::new();
@@ -75,14 +78,17 @@ pub fn run_episode(
             };
         }
         let decision = output.decision;
-        let observation = observations.last().cloned().expect("at least one observation");
+        let mut observation = observations.last().cloned().expect("at least one observation");
+        if !keep_features {
+            observation.features = None;
+        }
         steps.push(Step { observation, output });
         match decision {
             Decision::Answer(answer) => {
                 let final_pose = observations.last().map(|o| o.pose).unwrap_or(PoseIndex::START);
                 return Ok(Trace {
                     policy: policy.name().to_string(),
-                    config: policy.config(),
+                    spec,
                     seed,
                     question: question.clone(),
                     steps,

@@ -1,5 +1,5 @@
 //! Evaluation: many seeded episodes per level on all cores, scored against the ground truth,
-//! and hand-written scenarios.
+//! and hand-written scenarios; [`evaluate`] runs a whole plan of policies and sets.
 
 use rayon::prelude::*;
 use serde::Serialize;
@@ -7,19 +7,20 @@ use serde::Serialize;
 use roep_sim::generator::{mix, Generator, Level, SceneType};
 use roep_sim::scene::Scenario;
 use roep_sim::world::MAX_MOVES;
-use roep_sim::Catalog;
-use roep_vision::RayCastPerception;
+use roep_sim::{Catalog, Scene};
 
 use crate::episode::{run_episode, EpisodeError, Trace};
-use crate::policy::{Policy, Question};
-use crate::perception::Sensing;
-use crate::robot::{Broken, Robot};
+use crate::perception::Perception;
+use crate::policy::llm::LlmStatsSnapshot;
+use crate::policy::{BuildContext, Policy, PolicyMaker, PolicySpec, Question, SpecError};
+use crate::robot::{Robot, RobotError};
 use crate::sim_robot::SimRobot;
 
-/// Builds a fresh policy for a worker thread.
-pub type PolicyFactory<'a> = dyn Fn() -> Box<dyn Policy + Send + 'a> + Sync + 'a;
+/// Builds a fresh policy for a worker thread (the factory may borrow for `'f`, its policies
+/// for `'a`).
+pub type PolicyFactory<'f, 'a> = dyn Fn() -> Result<Box<dyn Policy + Send + 'a>, SpecError> + Sync + 'f;
 /// Builds the robot for one scene.
-pub type RobotFactory<'a> = dyn Fn(roep_sim::Scene) -> Box<dyn Robot + 'a> + Sync + 'a;
+pub type RobotFactory<'a> = dyn Fn(Scene) -> Result<Box<dyn Robot + 'a>, RobotError> + Sync + 'a;
 
 /// One scored episode.
 #[derive(Debug, Clone, Serialize)]
@@ -77,23 +78,47 @@ pub fn wilson(k: usize, n: usize) -> [f64; 2] {
     [(c - h).max(0.0), (c + h).min(1.0)]
 }
 
-/// Runs episodes `0..n` of a level in parallel. `tick` is called once per finished episode.
+/// Why an evaluation stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error(transparent)]
+    Spec(#[from] SpecError),
+    #[error(transparent)]
+    Episode(#[from] EpisodeError),
+    #[error("policy {policy} on {set}")]
+    In {
+        policy: String,
+        set: String,
+        #[source]
+        source: Box<EvalError>,
+    },
+    #[error("writing the records")]
+    Records(#[source] std::io::Error),
+    #[error("building the policy on a worker thread: {0}")]
+    Worker(String),
+}
+
+/// Runs episodes `0..n` of a level in parallel, one policy per worker thread. `tick` is called
+/// once per finished episode.
 pub fn run_level<'a>(
     generator: &Generator,
     level: Level,
     n: u64,
     seed: u64,
-    policy: &PolicyFactory<'a>,
+    policy: &PolicyFactory<'_, 'a>,
     robot: &RobotFactory<'a>,
     tick: &(dyn Fn() + Sync),
-) -> Result<Vec<EpisodeRecord>, EpisodeError> {
+) -> Result<Vec<EpisodeRecord>, EvalError> {
     let catalog = generator.catalog();
+    // Built once here first, so that a policy that cannot be built is reported as such.
+    drop(policy()?);
     (0..n)
         .into_par_iter()
         .map_init(policy, |pol, index| {
+            let pol = pol.as_mut().map_err(|e| EvalError::Worker(e.to_string()))?;
             let sample = generator.sample(seed, level, index);
             let question = Question::about(catalog.get(sample.query));
-            let mut bot = robot(sample.scene);
+            let mut bot = robot(sample.scene).map_err(EpisodeError::from)?;
             let trace = run_episode(bot.as_mut(), pol.as_mut(), &question, catalog, mix(seed ^ 0x5eed, index))?;
             tick();
             Ok(EpisodeRecord {
@@ -109,17 +134,17 @@ pub fn run_level<'a>(
         .collect()
 }
 
-/// The default robot for evaluation: teleporting simulator with ray-cast perception.
-pub fn teleport_robot<'c>(catalog: &'c Catalog, perception: RayCastPerception) -> impl Fn(roep_sim::Scene) -> Box<dyn Robot + 'c> + Sync {
-    move |scene| Box::new(SimRobot::new(catalog, scene, perception)) as Box<dyn Robot + 'c>
+/// A policy factory from a prepared spec.
+pub fn factory<'a, 'm>(maker: &'m PolicyMaker<'a>) -> impl Fn() -> Result<Box<dyn Policy + Send + 'a>, SpecError> + Sync + 'm {
+    move || maker.build()
 }
 
-/// A teleporting simulator with any perception (ray casts or rendered masks).
-pub fn sensing_robot<'c>(catalog: &'c Catalog, sensing: Sensing<'c>) -> impl Fn(roep_sim::Scene) -> Box<dyn Robot + 'c> + Sync + 'c {
-    move |scene| match SimRobot::with_sensing(catalog, scene, sensing) {
-        Ok(r) => Box::new(r) as Box<dyn Robot + 'c>,
-        Err(e) => Box::new(Broken(e.to_string())),
-    }
+/// The teleporting simulator with `perception`.
+pub fn sim_robot<'c>(
+    catalog: &'c Catalog,
+    perception: Perception<'c>,
+) -> impl Fn(Scene) -> Result<Box<dyn Robot + 'c>, RobotError> + Sync + Send + 'c {
+    move |scene| SimRobot::new(catalog, scene, &perception).map(|r| Box::new(r) as Box<dyn Robot + 'c>)
 }
 
 /// The result of one hand-written scenario.
@@ -142,7 +167,7 @@ pub fn run_scenario<'a>(
     robot: &RobotFactory<'a>,
     seed: u64,
 ) -> Result<ScenarioResult, EpisodeError> {
-    let mut bot = robot(scenario.scene.clone());
+    let mut bot = robot(scenario.scene.clone())?;
     let question = Question::new(scenario.question.clone());
     let trace = run_episode(bot.as_mut(), policy, &question, catalog, seed)?;
     debug_assert!(trace.moves <= MAX_MOVES);
@@ -156,6 +181,113 @@ pub fn run_scenario<'a>(
         moves: trace.moves,
         trace,
     })
+}
+
+/// What to evaluate: every policy on every level (episodes `0..episodes` from `seed`) and every
+/// scenario.
+pub struct Plan {
+    pub policies: Vec<PolicySpec>,
+    pub levels: Vec<Level>,
+    pub episodes: u64,
+    pub seed: u64,
+    pub scenarios: Vec<Scenario>,
+}
+
+impl Plan {
+    /// Episodes in the whole plan, for a progress bar.
+    pub fn total(&self) -> u64 {
+        (self.episodes * self.levels.len() as u64 + self.scenarios.len() as u64) * self.policies.len() as u64
+    }
+}
+
+/// One policy's results.
+#[derive(Debug, Clone)]
+pub struct PolicyReport {
+    pub name: String,
+    pub spec: PolicySpec,
+    pub levels: Vec<LevelResult>,
+    pub scenarios: Vec<ScenarioResult>,
+    /// LLM counters per level (and `scenarios`), for LLM policies.
+    pub llm: Vec<(String, LlmStatsSnapshot)>,
+}
+
+/// What an evaluation tells its caller as it goes.
+pub trait Observer: Sync {
+    /// A new set of episodes starts (`set`: a level's name or `scenarios`).
+    fn set(&self, _policy: &str, _set: &str) {}
+    /// One episode finished.
+    fn episode(&self) {}
+    /// A level finished: its records, in episode order.
+    fn level(&mut self, _records: &[EpisodeRecord]) -> std::io::Result<()> {
+        Ok(())
+    }
+    /// A scenario finished.
+    fn scenario(&mut self, _result: &ScenarioResult) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Runs `plan` in order. The generated levels hold at most two objects (the task says so, and
+/// the rule and LLM policies use it); scenarios hold any number. A failure ends the run, but
+/// what finished before it is returned with the error, so a long evaluation loses at most the
+/// set it was in.
+pub fn evaluate<'c>(
+    plan: &Plan,
+    ctx: &BuildContext<'c>,
+    generator: &Generator,
+    robot: &RobotFactory<'c>,
+    observer: &mut dyn Observer,
+) -> (Vec<PolicyReport>, Result<(), EvalError>) {
+    let mut reports = Vec::new();
+    let outcome = (|| -> Result<(), EvalError> {
+        for spec in &plan.policies {
+            let name = spec.name();
+            let within =
+                |set: &str, e: EvalError| EvalError::In { policy: spec.kind_name().to_string(), set: set.into(), source: Box::new(e) };
+            reports.push(PolicyReport {
+                name: name.clone(),
+                spec: spec.clone(),
+                levels: Vec::new(),
+                scenarios: Vec::new(),
+                llm: Vec::new(),
+            });
+            let report = reports.last_mut().expect("just pushed");
+            let is_llm = matches!(spec, PolicySpec::Llm { .. });
+            if !plan.levels.is_empty() {
+                let maker = spec.clone().with_max_objects(Some(2)).prepare(ctx)?;
+                for &level in &plan.levels {
+                    observer.set(&name, level.name());
+                    let before = ctx.stats.snapshot();
+                    let tick = || observer.episode();
+                    let records = run_level(generator, level, plan.episodes, plan.seed, &factory(&maker), robot, &tick)
+                        .map_err(|e| within(level.name(), e))?;
+                    observer.level(&records).map_err(EvalError::Records)?;
+                    report.levels.push(LevelResult::from_records(level, &records));
+                    if is_llm {
+                        report.llm.push((level.name().to_string(), ctx.stats.snapshot() - before));
+                    }
+                }
+            }
+            if !plan.scenarios.is_empty() {
+                let maker = spec.clone().with_max_objects(None).prepare(ctx)?;
+                let before = ctx.stats.snapshot();
+                for s in &plan.scenarios {
+                    observer.set(&name, "scenarios");
+                    let mut pol = maker.build()?;
+                    let r = run_scenario(generator.catalog(), s, pol.as_mut(), robot, plan.seed)
+                        .map_err(|e| within(&format!("scenario {}", s.file), e.into()))?;
+                    observer.episode();
+                    observer.scenario(&r).map_err(EvalError::Records)?;
+                    report.scenarios.push(r);
+                }
+                if is_llm {
+                    report.llm.push(("scenarios".to_string(), ctx.stats.snapshot() - before));
+                }
+            }
+        }
+        Ok(())
+    })();
+    (reports, outcome)
 }
 
 #[cfg(test)]

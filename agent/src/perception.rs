@@ -1,119 +1,137 @@
-//! How a simulated robot perceives. Ground truth: each object's visibility from ray casts or
-//! from the renderer's instance masks, turned into detections by the ground-truth detector
-//! (optionally corrupted on purpose). Trained: roep's own detector on the rendered view, the
-//! default pipeline. Either way the rendered view can be kept as a PNG.
+//! How a simulated robot perceives. Its detector (vision's one seam, [`roep_vision::Detector`])
+//! reads each view the camera takes: the rendered image (roep's trained detector, OWL-ViT) or the
+//! simulator's visibility (ground truth, from ray casts or rendered masks). A view is rendered
+//! only when the detector reads it or the robot keeps its views as PNGs.
 
 use std::collections::HashMap;
 use std::path::PathBuf;
+use std::sync::Arc;
 
 use roep_render::{Lease, PreparedScene, RendererPool};
 use roep_sim::physics::SceneWorld;
+use roep_sim::visibility::Thresholds;
 use roep_sim::world::Camera;
 use roep_sim::{Catalog, Scene};
-use roep_vision::trained::DetectorLease;
-use roep_vision::{Detection, DetectorPool, GroundTruthDetector, RayCastPerception, RgbImage};
+use roep_vision::{Detected, Detector, DetectorSource, GroundTruth, GroundTruthDetector, Needs, RgbImage, Truth, View, Visibility};
 
 use crate::robot::RobotError;
 
-/// Where ground truth's per-object visibility comes from.
-#[derive(Clone, Copy)]
-pub enum ViewSource<'c> {
-    /// Surface samples and ray casts (no rendering): fast, the thesis's simulator.
-    RayCast,
-    /// Rendered instance masks: visible pixels against the pixels the object covers alone.
-    Rendered(&'c RendererPool<'c>),
+/// What simulated robots perceive with: a source of detectors and, when views are rendered,
+/// a renderer pool. Shared by every robot an evaluation builds; cheap to clone.
+#[derive(Clone)]
+pub struct Perception<'c> {
+    catalog: &'c Catalog,
+    detectors: Arc<dyn DetectorSource<'c> + 'c>,
+    renderers: Option<&'c RendererPool<'c>>,
+    /// Seeds detector errors, mixed with the scene's fingerprint and the view's number.
+    seed: u64,
 }
 
-/// What turns a view into detections.
-#[derive(Clone, Copy)]
-pub enum Perceiver<'c> {
-    /// The simulator's ground truth, read from `source`.
-    GroundTruth { detector: GroundTruthDetector, source: ViewSource<'c> },
-    /// roep's trained detector on rendered RGB views.
-    Trained { renderers: &'c RendererPool<'c>, detectors: &'c DetectorPool<'c> },
-}
+impl<'c> Perception<'c> {
+    /// Detectors from `detectors`; `renderers` is needed when they read rendered views, and lets
+    /// robots keep their views as PNGs.
+    pub fn new(
+        catalog: &'c Catalog,
+        detectors: Arc<dyn DetectorSource<'c> + 'c>,
+        renderers: Option<&'c RendererPool<'c>>,
+    ) -> Result<Self, RobotError> {
+        if detectors.needs().rendering() && renderers.is_none() {
+            return Err(RobotError::Perception("this detector reads rendered views, and no renderer was given".into()));
+        }
+        Ok(Perception { catalog, detectors, renderers, seed: 0 })
+    }
 
-/// A simulated robot's perception, shared by every robot an evaluation builds.
-#[derive(Clone, Copy)]
-pub struct Sensing<'c> {
-    pub perceiver: Perceiver<'c>,
-    /// Seeds ground truth's corruption, mixed with the scene's fingerprint and the view's number.
-    pub seed: u64,
-}
+    /// Ground truth from ray casts: no renderer, no model.
+    pub fn ray_cast(catalog: &'c Catalog, detector: GroundTruthDetector) -> Self {
+        Perception { catalog, detectors: Arc::new(GroundTruth { detector, visibility: Visibility::RayCast }), renderers: None, seed: 0 }
+    }
 
-impl<'c> Sensing<'c> {
-    pub fn ray_cast(p: RayCastPerception) -> Self {
-        Sensing { perceiver: Perceiver::GroundTruth { detector: p.detector, source: ViewSource::RayCast }, seed: 0 }
+    /// Perfect ground truth from ray casts at `thresholds`.
+    pub fn ray_cast_default(catalog: &'c Catalog, thresholds: Thresholds) -> Self {
+        Self::ray_cast(catalog, GroundTruthDetector::new(thresholds))
     }
-    /// Ground truth from `source`.
-    pub fn ground_truth(detector: GroundTruthDetector, source: ViewSource<'c>) -> Self {
-        Sensing { perceiver: Perceiver::GroundTruth { detector, source }, seed: 0 }
+
+    /// Ground truth from the rendered instance masks.
+    pub fn rendered_truth(catalog: &'c Catalog, detector: GroundTruthDetector, renderers: &'c RendererPool<'c>) -> Self {
+        Perception {
+            catalog,
+            detectors: Arc::new(GroundTruth { detector, visibility: Visibility::Masks }),
+            renderers: Some(renderers),
+            seed: 0,
+        }
     }
-    /// Ground truth from rendered masks.
-    pub fn rendered(detector: GroundTruthDetector, pool: &'c RendererPool<'c>) -> Self {
-        Self::ground_truth(detector, ViewSource::Rendered(pool))
-    }
-    /// The trained detector on rendered views.
-    pub fn trained(renderers: &'c RendererPool<'c>, detectors: &'c DetectorPool<'c>) -> Self {
-        Sensing { perceiver: Perceiver::Trained { renderers, detectors }, seed: 0 }
-    }
+
     pub fn seed(mut self, seed: u64) -> Self {
         self.seed = seed;
         self
     }
+
+    pub fn catalog(&self) -> &'c Catalog {
+        self.catalog
+    }
+
+    pub fn needs(&self) -> Needs {
+        self.detectors.needs()
+    }
+
+    /// One robot's perception of `scene`: its own detector and, when needed, renderer.
+    pub fn for_scene(&self, scene: &Scene) -> Result<ScenePerception<'c>, RobotError> {
+        let detector = self.detectors.take().map_err(|e| RobotError::Perception(format!("loading the detector: {e}")))?;
+        let renderer = match self.renderers {
+            Some(pool) if detector.needs().rendering() => Some(prepare(pool, scene)?),
+            _ => None,
+        };
+        Ok(ScenePerception {
+            catalog: self.catalog,
+            detector,
+            renderers: self.renderers,
+            renderer,
+            seed: self.seed,
+            scene_seed: scene.fingerprint(),
+            looks: 0,
+            keep: None,
+            seen: HashMap::new(),
+        })
+    }
+}
+
+fn prepare<'c>(pool: &'c RendererPool<'c>, scene: &Scene) -> Result<(Lease<'c, 'c>, PreparedScene), RobotError> {
+    let lease = pool.take().map_err(|e| RobotError::Perception(format!("no renderer: {e}")))?;
+    let prepared = lease.prepare(scene).map_err(|e| RobotError::Perception(format!("uploading the scene: {e}")))?;
+    Ok((lease, prepared))
 }
 
 /// What one look returned.
-pub struct Sight {
-    pub detections: Vec<Detection>,
+pub struct Look {
+    pub detections: Vec<roep_vision::Detection>,
     pub image_path: Option<String>,
-    /// The trained detector's pooled features (trained perception only).
+    /// The detector's features of the view (roep's trained detector only).
     pub features: Option<Vec<f32>>,
 }
 
-/// A robot's own devices: nothing (ray casts), a renderer, or a renderer and a detector.
-enum Devices<'c> {
-    RayCast(GroundTruthDetector),
-    Renderer(GroundTruthDetector, Lease<'c, 'c>, PreparedScene),
-    Detector { renderer: Lease<'c, 'c>, prepared: PreparedScene, detector: DetectorLease<'c, 'c>, seen: HashMap<[u32; 12], (Vec<Detection>, Vec<f32>)> },
-}
-
-/// One robot's perception state: its renderer (when rendering) and the views taken so far.
-pub struct Eyes<'c> {
+/// One robot's perception of its scene: its detector, its renderer when views are rendered,
+/// and the views seen so far.
+pub struct ScenePerception<'c> {
     catalog: &'c Catalog,
+    detector: Box<dyn Detector + 'c>,
+    renderers: Option<&'c RendererPool<'c>>,
+    renderer: Option<(Lease<'c, 'c>, PreparedScene)>,
     seed: u64,
-    devices: Devices<'c>,
     scene_seed: u64,
     looks: u64,
     keep: Option<(PathBuf, String)>,
+    /// Detections of views seen before, by camera pose (image detectors are deterministic).
+    seen: HashMap<[u32; 12], Detected>,
 }
 
-impl<'c> Eyes<'c> {
-    pub fn new(catalog: &'c Catalog, scene: &Scene, sensing: Sensing<'c>) -> Result<Self, RobotError> {
-        let renderer = |pool: &'c RendererPool<'c>| -> Result<(Lease<'c, 'c>, PreparedScene), RobotError> {
-            let lease = pool.take().map_err(|e| RobotError::Perception(format!("no renderer: {e}")))?;
-            let prepared = lease.prepare(scene).map_err(|e| RobotError::Perception(format!("uploading the scene: {e}")))?;
-            Ok((lease, prepared))
-        };
-        let devices = match sensing.perceiver {
-            Perceiver::GroundTruth { detector, source: ViewSource::RayCast } => Devices::RayCast(detector),
-            Perceiver::GroundTruth { detector, source: ViewSource::Rendered(pool) } => {
-                let (lease, prepared) = renderer(pool)?;
-                Devices::Renderer(detector, lease, prepared)
-            }
-            Perceiver::Trained { renderers, detectors } => {
-                let (lease, prepared) = renderer(renderers)?;
-                let detector = detectors.take().map_err(|e| RobotError::Perception(format!("loading the detector: {e}")))?;
-                Devices::Detector { renderer: lease, prepared, detector, seen: HashMap::new() }
-            }
-        };
-        Ok(Eyes { catalog, seed: sensing.seed, devices, scene_seed: scene.fingerprint(), looks: 0, keep: None })
-    }
-
-    /// Saves every rendered view as `DIR/PREFIXNN.png` (NN counts the views from 00).
-    pub fn keep_views(&mut self, dir: PathBuf, prefix: String) -> Result<(), RobotError> {
-        if matches!(self.devices, Devices::RayCast(_)) {
+impl<'c> ScenePerception<'c> {
+    /// Saves every view as `DIR/PREFIXNN.png` (NN counts the views from 00).
+    pub fn keep_views(&mut self, scene: &Scene, dir: PathBuf, prefix: String) -> Result<(), RobotError> {
+        let Some(pool) = self.renderers else {
             return Err(RobotError::Perception("views can only be kept when rendering (ray-cast perception makes no image)".into()));
+        };
+        if self.renderer.is_none() {
+            self.renderer = Some(prepare(pool, scene)?);
         }
         std::fs::create_dir_all(&dir).map_err(|e| RobotError::Perception(format!("creating {}: {e}", dir.display())))?;
         self.keep = Some((dir, prefix));
@@ -121,54 +139,63 @@ impl<'c> Eyes<'c> {
     }
 
     /// Detections of `scene` from `camera`.
-    pub fn look(&mut self, scene: &Scene, world: &SceneWorld, camera: &Camera) -> Result<Sight, RobotError> {
+    pub fn look(&mut self, scene: &Scene, world: &SceneWorld, camera: &Camera) -> Result<Look, RobotError> {
         let seed = self.seed ^ self.scene_seed ^ self.looks.wrapping_mul(0x9e37_79b9_7f4a_7c15);
         let k = self.looks;
         self.looks += 1;
         let keep = self.keep.as_ref().map(|(dir, prefix)| dir.join(format!("{prefix}{k:02}.png")));
-        let catalog = self.catalog;
-        let save = |path: &PathBuf, frame: &roep_render::Frame| -> Result<Option<String>, RobotError> {
-            let record = roep_render::provenance::ViewRecord::new(catalog, scene, camera);
-            roep_render::image::write_rgb_view(path, frame.width, frame.height, &frame.rgb, &record)
-                .map_err(|e| RobotError::Perception(format!("saving the view: {e}")))?;
-            Ok(Some(path.display().to_string()))
-        };
-        match &mut self.devices {
-            Devices::RayCast(detector) => {
-                let views = world.views(camera);
-                Ok(Sight { detections: detector.detect(catalog, scene, &views, &camera.model, seed), image_path: None, features: None })
-            }
-            Devices::Renderer(detector, renderer, prepared) => {
-                let (frame, alone) = renderer
-                    .render_with_alone(prepared, camera, keep.is_some())
-                    .map_err(|e| RobotError::Perception(format!("rendering: {e}")))?;
-                let image_path = match &keep {
-                    Some(path) => save(path, &frame)?,
-                    None => None,
-                };
-                let views = roep_render::views_from(&frame.mask, &alone, camera.model.width);
-                Ok(Sight { detections: detector.detect(catalog, scene, &views, &camera.model, seed), image_path, features: None })
-            }
-            Devices::Detector { renderer, prepared, detector, seen } => {
-                // A view seen before (the robot came back to a pose) gives the same detections;
-                // it is only rendered again when views are kept.
-                let key = camera_key(camera);
-                if keep.is_none() {
-                    if let Some((d, f)) = seen.get(&key) {
-                        return Ok(Sight { detections: d.clone(), image_path: None, features: Some(f.clone()) });
-                    }
-                }
-                let frame = renderer.render(prepared, camera).map_err(|e| RobotError::Perception(format!("rendering: {e}")))?;
-                let image_path = match &keep {
-                    Some(path) => save(path, &frame)?,
-                    None => None,
-                };
-                let image = RgbImage::new(frame.width, frame.height, frame.rgb).map_err(|e| RobotError::Perception(e.to_string()))?;
-                let (detections, features) = detector.detect_with_features(&image).map_err(|e| RobotError::Perception(format!("detecting: {e}")))?;
-                seen.insert(key, (detections.clone(), features.clone()));
-                Ok(Sight { detections, image_path, features: Some(features) })
+        let needs = self.detector.needs();
+        let key = camera_key(camera);
+        // A view seen before (the robot came back to a pose) gives the same detections from an
+        // image model; it is only rendered again when views are kept.
+        if needs.image && keep.is_none() {
+            if let Some(d) = self.seen.get(&key) {
+                return Ok(Look { detections: d.detections.clone(), image_path: None, features: d.features.clone() });
             }
         }
+        let masks = needs.visibility == Some(Visibility::Masks);
+        let (frame, alone) = match &mut self.renderer {
+            Some((renderer, prepared)) if needs.rendering() || keep.is_some() => {
+                let rendered = if masks {
+                    renderer.render_with_alone(prepared, camera, needs.image || keep.is_some()).map(|(f, a)| (f, Some(a)))
+                } else {
+                    renderer.render(prepared, camera).map(|f| (f, None))
+                };
+                let (f, a) = rendered.map_err(|e| RobotError::Perception(format!("rendering: {e}")))?;
+                (Some(f), a)
+            }
+            _ => (None, None),
+        };
+        let image_path = match (&keep, &frame) {
+            (Some(path), Some(frame)) => {
+                let record = roep_render::provenance::ViewRecord::new(self.catalog, scene, camera);
+                roep_render::image::write_rgb_view(path, frame.width, frame.height, &frame.rgb, &record)
+                    .map_err(|e| RobotError::Perception(format!("saving the view: {e}")))?;
+                Some(path.display().to_string())
+            }
+            _ => None,
+        };
+        let views = match (needs.visibility, &frame, &alone) {
+            (Some(Visibility::RayCast), _, _) => Some(world.views(camera)),
+            (Some(Visibility::Masks), Some(f), Some(a)) => Some(roep_render::views_from(&f.mask, a, camera.model.width)),
+            _ => None,
+        };
+        let image = match frame {
+            Some(f) if needs.image => Some(RgbImage::new(f.width, f.height, f.rgb).map_err(|e| RobotError::Perception(e.to_string()))?),
+            _ => None,
+        };
+        let view = View {
+            catalog: self.catalog,
+            camera: &camera.model,
+            image: image.as_ref(),
+            truth: views.as_deref().map(|v| Truth { scene, views: v }),
+            seed,
+        };
+        let detected = self.detector.detect(&view).map_err(|e| RobotError::Perception(format!("detecting: {e}")))?;
+        if needs.image {
+            self.seen.insert(key, detected.clone());
+        }
+        Ok(Look { detections: detected.detections, image_path, features: detected.features })
     }
 }
 

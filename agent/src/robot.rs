@@ -23,7 +23,8 @@ pub struct Observation {
     pub image_path: Option<String>,
     /// The trained detector's `features` output for this view (its class score maps,
     /// max-pooled), when perception ran it: what the RL agent's `pixels` observation reads.
-    #[serde(skip)]
+    /// Traces keep it only for policies that read it (the RL agent), so that they replay.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub features: Option<Vec<f32>>,
 }
 
@@ -52,17 +53,4 @@ pub trait Robot {
     fn observe(&mut self) -> Result<Observation, RobotError>;
     /// Circle the table by one step (30 degrees).
     fn execute(&mut self, direction: Direction) -> Result<MoveReport, RobotError>;
-}
-
-/// A robot that could not be built (no renderer, bad config): every call reports why, so a
-/// factory that cannot return an error still never panics.
-pub(crate) struct Broken(pub String);
-
-impl Robot for Broken {
-    fn observe(&mut self) -> Result<Observation, RobotError> {
-        Err(RobotError::Perception(self.0.clone()))
-    }
-    fn execute(&mut self, _: Direction) -> Result<MoveReport, RobotError> {
-        Err(RobotError::Perception(self.0.clone()))
-    }
 }

@@ -1,14 +1,15 @@
 //! The simulator behind the `Robot` interface: teleports between the 12 poses and perceives
-//! through ground truth, from ray casts or rendered masks.
+//! through any [`Perception`].
 
 use std::path::PathBuf;
 
 use roep_sim::physics::SceneWorld;
+use roep_sim::visibility::Thresholds;
 use roep_sim::world::{Camera, CameraModel, Direction, PoseIndex};
 use roep_sim::{Catalog, Scene};
-use roep_vision::RayCastPerception;
+use roep_vision::GroundTruthDetector;
 
-use crate::perception::{Eyes, Sensing};
+use crate::perception::{Perception, ScenePerception};
 use crate::robot::{MoveReport, Observation, Robot, RobotError};
 
 /// A simulated robot in a scene. It owns the scene; a policy only ever sees its observations.
@@ -17,25 +18,30 @@ pub struct SimRobot<'c> {
     world: SceneWorld,
     pose: PoseIndex,
     camera: CameraModel,
-    eyes: Eyes<'c>,
+    perception: ScenePerception<'c>,
 }
 
 impl<'c> SimRobot<'c> {
-    /// Ray-cast perception: cannot fail.
-    pub fn new(catalog: &'c Catalog, scene: Scene, perception: RayCastPerception) -> Self {
-        Self::with_sensing(catalog, scene, Sensing::ray_cast(perception)).expect("ray-cast perception needs no device")
-    }
-
-    /// Any perception; rendering needs a renderer from the pool, which can fail.
-    pub fn with_sensing(catalog: &'c Catalog, scene: Scene, sensing: Sensing<'c>) -> Result<Self, RobotError> {
+    /// Any perception; a detector or renderer that cannot be had is an error.
+    pub fn new(catalog: &'c Catalog, scene: Scene, perception: &Perception<'c>) -> Result<Self, RobotError> {
         let world = SceneWorld::new(catalog, &scene);
-        let eyes = Eyes::new(catalog, &scene, sensing)?;
-        Ok(SimRobot { scene, world, pose: PoseIndex::START, camera: CameraModel::default(), eyes })
+        let perception = perception.for_scene(&scene)?;
+        Ok(SimRobot { scene, world, pose: PoseIndex::START, camera: CameraModel::default(), perception })
     }
 
-    /// Saves every view as `DIR/PREFIXNN.png` (rendered perception only).
+    /// Ground truth from ray casts (`detector`'s thresholds and errors).
+    pub fn ray_cast(catalog: &'c Catalog, scene: Scene, detector: GroundTruthDetector) -> Self {
+        Self::new(catalog, scene, &Perception::ray_cast(catalog, detector)).expect("ray-cast ground truth needs no device")
+    }
+
+    /// Perfect ground truth from ray casts at the default thresholds.
+    pub fn ray_cast_default(catalog: &'c Catalog, scene: Scene) -> Self {
+        Self::ray_cast(catalog, scene, GroundTruthDetector::new(Thresholds::default()))
+    }
+
+    /// Saves every view as `DIR/PREFIXNN.png` (needs a renderer).
     pub fn keep_views(&mut self, dir: PathBuf, prefix: String) -> Result<(), RobotError> {
-        self.eyes.keep_views(dir, prefix)
+        self.perception.keep_views(&self.scene, dir, prefix)
     }
 
     pub fn pose(&self) -> PoseIndex {
@@ -50,14 +56,14 @@ impl<'c> SimRobot<'c> {
 impl Robot for SimRobot<'_> {
     fn observe(&mut self) -> Result<Observation, RobotError> {
         let camera = Camera::of_pose(self.pose, self.camera);
-        let sight = self.eyes.look(&self.scene, &self.world, &camera)?;
+        let look = self.perception.look(&self.scene, &self.world, &camera)?;
         Ok(Observation {
             pose: self.pose,
-            detections: sight.detections,
+            detections: look.detections,
             base: Some(self.pose.base_pose()),
             scan: None,
-            image_path: sight.image_path,
-            features: sight.features,
+            image_path: look.image_path,
+            features: look.features,
         })
     }
 

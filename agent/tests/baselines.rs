@@ -1,16 +1,17 @@
 //! The baselines against the thesis's pattern (table 5.4) on moderately sized runs.
 
-use roep_agent::eval::{run_level, teleport_robot, LevelResult};
-use roep_agent::policy::baseline;
+use roep_agent::eval::{factory, run_level, sim_robot, LevelResult};
+use roep_agent::perception::Perception;
+use roep_agent::policy::{BuildContext, PolicySpec};
 use roep_sim::{Catalog, Generator, GeneratorConfig, Level};
-use roep_vision::RayCastPerception;
 
 fn result(policy: &str, level: Level, n: u64) -> LevelResult {
     let c = Catalog::embedded();
     let g = Generator::new(c, GeneratorConfig::default());
-    let robot = teleport_robot(c, RayCastPerception::default());
-    let factory = || baseline(policy, c, Some(2)).unwrap();
-    LevelResult::from_records(level, &run_level(&g, level, n, 77, &factory, &robot, &|| {}).unwrap())
+    let robot = sim_robot(c, Perception::ray_cast_default(c, Default::default()));
+    let maker = PolicySpec::rule(policy).with_max_objects(Some(2)).prepare(&BuildContext::new(c)).unwrap();
+    let records = run_level(&g, level, n, 77, &factory(&maker), &robot, &|| {}).unwrap();
+    LevelResult::from_records(level, &records)
 }
 
 #[test]

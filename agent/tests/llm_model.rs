@@ -2,12 +2,11 @@
 
 use std::path::Path;
 
-use roep_agent::eval::teleport_robot;
-use roep_agent::llm::{Chain, LlmConfig, LlmPolicy, Sizes};
+use roep_agent::policy::llm::{Chain, LlmConfig, LlmPolicy, Sizes};
 use roep_agent::{EpisodeView, Policy, Question};
+use roep_agent::{Robot, SimRobot};
 use roep_llm::{Cached, EmbeddedBackend, EmbeddedConfig, LlmBackend};
 use roep_sim::{Catalog, Scenario};
-use roep_vision::RayCastPerception;
 
 fn backend(dir: &Path) -> Box<dyn LlmBackend> {
     let cfg = EmbeddedConfig { threads: Some(1), ..EmbeddedConfig::default() };
@@ -24,7 +23,7 @@ fn the_paper_chain_decides_table_a1_scenario_1_with_the_model() {
     config.max_tokens = 48;
     config.max_retries = 1;
     let mut policy = LlmPolicy::new(c, Some(backend(tmp.path())), config);
-    let mut robot = teleport_robot(c, RayCastPerception::default())(s.scene.clone());
+    let mut robot = SimRobot::ray_cast_default(c, s.scene.clone());
     let obs = vec![robot.observe().unwrap()];
     let q = Question::new(s.question.clone());
     let view = EpisodeView { question: &q, observations: &obs, moves: 0, moves_left: 6 };

@@ -4,12 +4,12 @@
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use roep_agent::eval::teleport_robot;
-use roep_agent::llm::{Chain, LlmConfig, LlmPolicy, PromptSet};
+use roep_agent::policy::llm::{Chain, LlmConfig, LlmPolicy, PromptSet};
 use roep_agent::{run_episode, Decision, Question};
+use roep_agent::{Robot, SimRobot};
 use roep_llm::{BackendId, Completion, CompletionRequest, FinishReason, LlmBackend, LlmError, Message, Prompt};
 use roep_sim::{Catalog, Scenario};
-use roep_vision::{describe, RayCastPerception};
+use roep_vision::describe;
 
 fn scenario(n: u32) -> Scenario {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("../scenarios/table_a1_{n}.toml"));
@@ -24,7 +24,7 @@ fn render(messages: &[Message]) -> String {
 fn initial_prompt_of_table_a1_scenario_2_matches_the_golden_file() {
     let c = Catalog::embedded();
     let s = scenario(2);
-    let mut robot = teleport_robot(c, RayCastPerception::default())(s.scene.clone());
+    let mut robot = SimRobot::ray_cast_default(c, s.scene.clone());
     let first = robot.observe().unwrap();
     let description = describe(&first.detections, c);
     assert!(!description.contains("eraser"), "the eraser starts hidden: {description}");
@@ -48,25 +48,35 @@ impl LlmBackend for Scripted {
     fn id(&self) -> BackendId {
         BackendId { kind: "scripted".into(), model: "test".into() }
     }
+    fn spec(&self) -> roep_llm::BackendSpec {
+        roep_llm::BackendSpec::Http { base_url: "scripted".into(), model: "test".into(), api_key_env: None }
+    }
     fn complete(&mut self, req: &CompletionRequest, _: &mut dyn FnMut(&str)) -> Result<Completion, LlmError> {
         let mut seen = self.seen.lock().unwrap();
         let text = self.replies.get(seen.len()).copied().unwrap_or("I am not sure.").to_string();
         seen.push(req.clone());
-        Ok(Completion { text, prompt_tokens: 0, completion_tokens: 0, finish: FinishReason::Stop, elapsed: Default::default(), cached: false })
+        Ok(Completion {
+            text,
+            prompt_tokens: 0,
+            completion_tokens: 0,
+            finish: FinishReason::Stop,
+            elapsed: Default::default(),
+            cached: false,
+        })
     }
     fn score_choices(&mut self, _: &Prompt, _: &[String]) -> Result<Vec<f64>, LlmError> {
         Err(LlmError::Unsupported("scripted".into()))
     }
 }
 
-fn run(n: u32, replies: Vec<&'static str>) -> (roep_agent::Trace, Vec<CompletionRequest>, roep_agent::llm::LlmStatsSnapshot) {
+fn run(n: u32, replies: Vec<&'static str>) -> (roep_agent::Trace, Vec<CompletionRequest>, roep_agent::policy::llm::LlmStatsSnapshot) {
     let c = Catalog::embedded();
     let s = scenario(n);
     let seen = Arc::new(Mutex::new(Vec::new()));
     let backend = Scripted { replies, seen: seen.clone() };
     let mut policy = LlmPolicy::new(c, Some(Box::new(backend)), LlmConfig::new(Chain::Paper));
-    let mut robot = teleport_robot(c, RayCastPerception::default())(s.scene.clone());
-    let trace = run_episode(robot.as_mut(), &mut policy, &Question::new(s.question.clone()), c, 1).unwrap();
+    let mut robot = SimRobot::ray_cast_default(c, s.scene.clone());
+    let trace = run_episode(&mut robot, &mut policy, &Question::new(s.question.clone()), c, 1).unwrap();
     let stats = policy.stats().snapshot();
     let seen = seen.lock().unwrap().clone();
     (trace, seen, stats)
@@ -81,10 +91,8 @@ fn chat(req: &CompletionRequest) -> &[Message] {
 
 #[test]
 fn each_move_appends_the_new_observation_and_the_reply_acted_on() {
-    let (trace, reqs, stats) = run(2, vec![
-        "The eraser is smaller than the laptop. Action: rotate_right",
-        "Action: stop_and_predict => Answer: yes",
-    ]);
+    let (trace, reqs, stats) =
+        run(2, vec!["The eraser is smaller than the laptop. Action: rotate_right", "Action: stop_and_predict => Answer: yes"]);
     assert_eq!(trace.moves, 1);
     assert_eq!(trace.steps[0].output.decision, Decision::Rotate(roep_sim::world::Direction::Right));
     assert!(trace.answer);

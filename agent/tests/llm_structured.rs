@@ -1,23 +1,23 @@
 //! The structured chain with catalog sizes is table 5.2's rule: it must decide as the ideal
 //! policy does, and it must not need a model to do so.
 
-use roep_agent::eval::{run_level, teleport_robot, LevelResult};
-use roep_agent::llm::{Chain, LlmConfig, LlmPolicy, Sizes};
-use roep_agent::policy::{baseline, Policy};
+use roep_agent::eval::{factory, run_level, sim_robot, LevelResult};
+use roep_agent::perception::Perception;
+use roep_agent::policy::llm::{Chain, LlmConfig, LlmPolicy, Sizes};
+use roep_agent::policy::{BuildContext, Policy, PolicySpec, SpecError};
 use roep_agent::Decision;
 use roep_sim::{Catalog, Generator, GeneratorConfig, Level};
-use roep_vision::RayCastPerception;
 
 #[test]
 fn structured_with_catalog_sizes_decides_as_the_ideal_policy_on_200_l4_episodes() {
     let c = Catalog::embedded();
     let g = Generator::new(c, GeneratorConfig::default());
-    let robot = teleport_robot(c, RayCastPerception::default());
-    let ideal = || baseline("ideal", c, Some(2)).unwrap();
+    let robot = sim_robot(c, Perception::ray_cast_default(c, Default::default()));
+    let maker = PolicySpec::rule("ideal").with_max_objects(Some(2)).prepare(&BuildContext::new(c)).unwrap();
+    let ideal = factory(&maker);
     // No backend: any step that asked the model would fail the episode.
-    let structured = || {
-        Box::new(LlmPolicy::new(c, None, LlmConfig::new(Chain::Structured).sizes(Sizes::Catalog).max_objects(Some(2))))
-            as Box<dyn Policy + Send>
+    let structured = || -> Result<Box<dyn Policy + Send>, SpecError> {
+        Ok(Box::new(LlmPolicy::new(c, None, LlmConfig::new(Chain::Structured).sizes(Sizes::Catalog).max_objects(Some(2)))))
     };
     let a = run_level(&g, Level::L4, 200, 5, &ideal, &robot, &|| {}).unwrap();
     let b = run_level(&g, Level::L4, 200, 5, &structured, &robot, &|| {}).unwrap();
@@ -37,8 +37,10 @@ fn structured_with_catalog_sizes_decides_as_the_ideal_policy_on_200_l4_episodes(
 fn without_a_backend_the_model_steps_fail_cleanly() {
     let c = Catalog::embedded();
     let g = Generator::new(c, GeneratorConfig::default());
-    let robot = teleport_robot(c, RayCastPerception::default());
-    let asking = || Box::new(LlmPolicy::new(c, None, LlmConfig::new(Chain::Structured).sizes(Sizes::Ask))) as Box<dyn Policy + Send>;
+    let robot = sim_robot(c, Perception::ray_cast_default(c, Default::default()));
+    let asking = || -> Result<Box<dyn Policy + Send>, SpecError> {
+        Ok(Box::new(LlmPolicy::new(c, None, LlmConfig::new(Chain::Structured).sizes(Sizes::Ask))))
+    };
     // L2 always shows two objects, none of them the target half the time: sizes must be asked.
     let r = run_level(&g, Level::L2, 20, 5, &asking, &robot, &|| {});
     assert!(r.is_err());

@@ -13,7 +13,11 @@ const RUNS: usize = 5;
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(|a, b| a.total_cmp(b));
     let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
 }
 
 fn time_calls(b: &mut dyn LlmBackend, req: &CompletionRequest, runs: usize) -> (f64, String) {
@@ -106,5 +110,9 @@ fn main() {
     println!("{:<52} {:>9.1} ms {:>10.3}", "  HTTP overhead: wall minus server compute", overhead_ms, overhead_ms / emb_ms);
     println!("{:<52} {:>9.1} us {:>10.5}", "cache hit (read, verify, replay)", hit_us, hit_us / 1e3 / emb_ms);
     let same = http_text.chars().zip(miss.text.chars()).take_while(|(a, b)| a == b).count();
-    println!("HTTP and embedded texts agree on their first {same} characters (of {} and {})", http_text.chars().count(), miss.text.chars().count());
+    println!(
+        "HTTP and embedded texts agree on their first {same} characters (of {} and {})",
+        http_text.chars().count(),
+        miss.text.chars().count()
+    );
 }

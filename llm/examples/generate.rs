@@ -14,7 +14,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let t = backend.last_timing();
         println!(
             "\n[{} prompt tok at {:.1} tok/s, {} tok at {:.1} tok/s, {:?}]",
-            t.prompt_tokens, t.prompt_tps(), out.completion_tokens, t.generation_tps(), out.finish
+            t.prompt_tokens,
+            t.prompt_tps(),
+            out.completion_tokens,
+            t.generation_tps(),
+            out.finish
         );
     }
     Ok(())

@@ -122,8 +122,7 @@ impl<B: LlmBackend> Cached<B> {
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(io)?;
         }
-        let json = serde_json::to_vec_pretty(entry)
-            .map_err(|e| LlmError::InvalidRequest(format!("cache entry: {e}")))?;
+        let json = serde_json::to_vec_pretty(entry).map_err(|e| LlmError::InvalidRequest(format!("cache entry: {e}")))?;
         let tmp = path.with_extension(format!("tmp{}", std::process::id()));
         std::fs::write(&tmp, json).map_err(io)?;
         std::fs::rename(&tmp, path).map_err(io)
@@ -131,15 +130,15 @@ impl<B: LlmBackend> Cached<B> {
 }
 
 impl<B: LlmBackend> LlmBackend for Cached<B> {
+    fn spec(&self) -> crate::BackendSpec {
+        self.inner.spec()
+    }
+
     fn id(&self) -> BackendId {
         self.inner.id()
     }
 
-    fn complete(
-        &mut self,
-        req: &CompletionRequest,
-        on_token: &mut dyn FnMut(&str),
-    ) -> Result<Completion, LlmError> {
+    fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, LlmError> {
         let start = Instant::now();
         let key = Key::Complete { version: FORMAT_VERSION, backend: self.inner.id(), request: req.clone() };
         let path = self.path_for(&key)?;
@@ -168,12 +167,7 @@ impl<B: LlmBackend> LlmBackend for Cached<B> {
     }
 
     fn score_choices(&mut self, prompt: &Prompt, choices: &[String]) -> Result<Vec<f64>, LlmError> {
-        let key = Key::Score {
-            version: FORMAT_VERSION,
-            backend: self.inner.id(),
-            prompt: prompt.clone(),
-            choices: choices.to_vec(),
-        };
+        let key = Key::Score { version: FORMAT_VERSION, backend: self.inner.id(), prompt: prompt.clone(), choices: choices.to_vec() };
         let path = self.path_for(&key)?;
         if let Some(Value::Score { scores }) = self.lookup(&key, &path) {
             if scores.len() == choices.len() {

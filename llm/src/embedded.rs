@@ -2,10 +2,7 @@
 
 use crate::stop::StopMatcher;
 use crate::tokenizer::{GgufTokenizer, Utf8Stream};
-use crate::{
-    locate_model, BackendId, ChatTemplate, Completion, CompletionRequest, FinishReason, LlmBackend,
-    LlmError, Prompt,
-};
+use crate::{locate_model, BackendId, ChatTemplate, Completion, CompletionRequest, FinishReason, LlmBackend, LlmError, Prompt};
 use candle_core::quantized::gguf_file;
 use candle_core::{Device, Tensor};
 use candle_transformers::generation::{LogitsProcessor, Sampling};
@@ -58,6 +55,9 @@ pub struct EmbeddedBackend {
     template: ChatTemplate,
     name: String,
     path: PathBuf,
+    /// The model file the config named (`None`: the default was found).
+    explicit_path: Option<PathBuf>,
+    threads: usize,
     context: usize,
     device: Device,
     last_timing: EmbeddedTiming,
@@ -119,12 +119,7 @@ impl EmbeddedBackend {
         let format = |reason: String| LlmError::ModelFormat { path: path.clone(), reason };
         let mut file = std::fs::File::open(&path).map_err(io)?;
         let content = gguf_file::Content::read(&mut file).map_err(|e| format(e.to_string()))?;
-        let arch = content
-            .metadata
-            .get("general.architecture")
-            .and_then(|v| v.to_string().ok())
-            .cloned()
-            .unwrap_or_default();
+        let arch = content.metadata.get("general.architecture").and_then(|v| v.to_string().ok()).cloned().unwrap_or_default();
         if arch != "llama" {
             return Err(format(format!("architecture `{arch}`, only `llama` is supported")));
         }
@@ -140,10 +135,7 @@ impl EmbeddedBackend {
         };
         let device = Device::Cpu;
         let model = ModelWeights::from_gguf(content, &mut file, &device).map_err(|e| format(e.to_string()))?;
-        let name = Path::new(&path)
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "model".into());
+        let name = Path::new(&path).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "model".into());
         let context = config.context.unwrap_or(2048).clamp(16, MAX_SEQ_LEN);
         Ok(Self {
             model,
@@ -151,6 +143,8 @@ impl EmbeddedBackend {
             template,
             name,
             path,
+            explicit_path: config.model_path.clone(),
+            threads: config.threads.unwrap_or(1),
             context,
             device,
             last_timing: EmbeddedTiming::default(),
@@ -207,9 +201,7 @@ impl EmbeddedBackend {
     /// the model computes the same numbers in one chunk or two (a test checks the logits bit
     /// for bit), so reuse never changes an answer.
     fn prefill(&mut self, ids: &[u32]) -> Result<(ModelWeights, Vec<f32>), LlmError> {
-        let best = (0..self.prefixes.len())
-            .filter(|&k| ids.starts_with(&self.prefixes[k].ids))
-            .max_by_key(|&k| self.prefixes[k].ids.len());
+        let best = (0..self.prefixes.len()).filter(|&k| ids.starts_with(&self.prefixes[k].ids)).max_by_key(|&k| self.prefixes[k].ids.len());
         if let Some(k) = best {
             let p = self.prefixes.remove(k).expect("index in range");
             let found = (p.ids.len() == ids.len()).then(|| (p.model.clone(), p.logits.clone()));
@@ -255,23 +247,18 @@ impl LlmBackend for EmbeddedBackend {
     fn id(&self) -> BackendId {
         BackendId { kind: "embedded".into(), model: self.name.clone() }
     }
+    fn spec(&self) -> crate::BackendSpec {
+        crate::BackendSpec::Embedded { model: self.explicit_path.clone(), threads: self.threads }
+    }
 
-    fn complete(
-        &mut self,
-        req: &CompletionRequest,
-        on_token: &mut dyn FnMut(&str),
-    ) -> Result<Completion, LlmError> {
+    fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, LlmError> {
         if !(req.temperature >= 0.0 && req.temperature.is_finite()) {
             return Err(LlmError::InvalidRequest(format!("temperature {} must be >= 0", req.temperature)));
         }
         let start = Instant::now();
         let ids = self.prompt_ids(&req.prompt)?;
         let budget = req.max_tokens.min(self.context - ids.len());
-        let sampling = if req.temperature == 0.0 {
-            Sampling::ArgMax
-        } else {
-            Sampling::All { temperature: req.temperature as f64 }
-        };
+        let sampling = if req.temperature == 0.0 { Sampling::ArgMax } else { Sampling::All { temperature: req.temperature as f64 } };
         let mut sampler = LogitsProcessor::from_sampling(req.seed, sampling);
         let mut stops = StopMatcher::new(&req.stop);
         let mut utf8 = Utf8Stream::default();
@@ -323,12 +310,8 @@ impl LlmBackend for EmbeddedBackend {
             }
             emit(tail, &mut text);
         }
-        self.last_timing = EmbeddedTiming {
-            prompt_tokens: ids.len(),
-            prompt_time,
-            generated_tokens: generated,
-            generation_time: gen_start.elapsed(),
-        };
+        self.last_timing =
+            EmbeddedTiming { prompt_tokens: ids.len(), prompt_time, generated_tokens: generated, generation_time: gen_start.elapsed() };
         tracing::debug!(
             prompt_tokens = ids.len(),
             generated,
@@ -336,14 +319,7 @@ impl LlmBackend for EmbeddedBackend {
             gen_tps = self.last_timing.generation_tps(),
             "embedded completion"
         );
-        Ok(Completion {
-            text,
-            prompt_tokens: ids.len(),
-            completion_tokens: generated,
-            finish,
-            elapsed: start.elapsed(),
-            cached: false,
-        })
+        Ok(Completion { text, prompt_tokens: ids.len(), completion_tokens: generated, finish, elapsed: start.elapsed(), cached: false })
     }
 
     /// Each choice is tokenized on its own and appended to the prompt's tokens; the score is

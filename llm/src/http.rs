@@ -76,6 +76,8 @@ pub struct HttpConfig {
     /// Model name sent with each request (llama.cpp ignores it, the others need it).
     pub model: String,
     pub api_key: Option<ApiKey>,
+    /// The environment variable the key was read from (recorded in specs; never the key).
+    pub api_key_env: Option<String>,
     pub connect_timeout: Duration,
     /// Whole request, including the streamed body.
     pub request_timeout: Duration,
@@ -88,6 +90,7 @@ impl HttpConfig {
             base_url: base_url.into(),
             model: model.into(),
             api_key: None,
+            api_key_env: None,
             connect_timeout: Duration::from_secs(5),
             request_timeout: Duration::from_secs(120),
             retry: RetryPolicy::default(),
@@ -103,6 +106,7 @@ impl HttpConfig {
             var("ROEP_LLM_MODEL_NAME").unwrap_or_else(|| "default".into()),
         );
         c.api_key = var("OPENAI_API_KEY").map(ApiKey::new);
+        c.api_key_env = c.api_key.as_ref().map(|_| "OPENAI_API_KEY".to_string());
         c
     }
 
@@ -166,11 +170,7 @@ pub(crate) fn parse_chunk(data: &str, url: &str) -> Result<ChunkDelta, LlmError>
     }
     let mut d = ChunkDelta::default();
     if let Some(choice) = v.get("choices").and_then(|c| c.get(0)) {
-        let text = choice
-            .get("delta")
-            .and_then(|d| d.get("content"))
-            .or_else(|| choice.get("text"))
-            .and_then(Value::as_str);
+        let text = choice.get("delta").and_then(|d| d.get("content")).or_else(|| choice.get("text")).and_then(Value::as_str);
         d.text = text.unwrap_or_default().to_string();
         d.finish = choice.get("finish_reason").and_then(Value::as_str).map(str::to_string);
     }
@@ -382,10 +382,9 @@ impl HttpBackend {
             ))
         };
         let lp = v.get("choices").and_then(|c| c.get(0)).and_then(|c| c.get("logprobs")).ok_or_else(unsupported)?;
-        let (Some(tok_lp), Some(offsets)) = (
-            lp.get("token_logprobs").and_then(Value::as_array),
-            lp.get("text_offset").and_then(Value::as_array),
-        ) else {
+        let (Some(tok_lp), Some(offsets)) =
+            (lp.get("token_logprobs").and_then(Value::as_array), lp.get("text_offset").and_then(Value::as_array))
+        else {
             return Err(unsupported());
         };
         // Tokens that start inside the choice; the one generated token starts at or after its end.
@@ -410,12 +409,15 @@ impl LlmBackend for HttpBackend {
     fn id(&self) -> BackendId {
         BackendId { kind: "http".into(), model: self.config.model.clone() }
     }
+    fn spec(&self) -> crate::BackendSpec {
+        crate::BackendSpec::Http {
+            base_url: self.config.base_url.clone(),
+            model: self.config.model.clone(),
+            api_key_env: self.config.api_key_env.clone(),
+        }
+    }
 
-    fn complete(
-        &mut self,
-        req: &CompletionRequest,
-        on_token: &mut dyn FnMut(&str),
-    ) -> Result<Completion, LlmError> {
+    fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, LlmError> {
         let this = &*self;
         let (completion, server_time) = this.runtime.block_on(this.stream_completion(req, on_token))?;
         self.last_server_time = server_time;

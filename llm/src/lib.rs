@@ -30,6 +30,8 @@ mod embedded;
 mod error;
 mod http;
 mod locate;
+mod record;
+mod spec;
 pub mod sse;
 mod stop;
 mod template;
@@ -40,6 +42,8 @@ pub use embedded::{EmbeddedBackend, EmbeddedConfig, EmbeddedTiming};
 pub use error::LlmError;
 pub use http::{ApiKey, HttpBackend, HttpConfig, RetryPolicy};
 pub use locate::{locate_model, MODEL_ENV, MODEL_FILE_NAME};
+pub use record::{first_difference, ModelCall, ReplayBackend};
+pub use spec::BackendSpec;
 pub use stop::StopMatcher;
 pub use template::ChatTemplate;
 pub use tokenizer::GgufTokenizer;
@@ -184,13 +188,12 @@ pub trait LlmBackend: Send {
     /// Backend kind and model name, used in cache keys and reports.
     fn id(&self) -> BackendId;
 
+    /// How to build this backend again (for traces and `roep replay`).
+    fn spec(&self) -> BackendSpec;
+
     /// Generates a continuation of `req.prompt`, passing each piece of text to `on_token` as it
     /// is produced. The pieces concatenate to exactly [`Completion::text`].
-    fn complete(
-        &mut self,
-        req: &CompletionRequest,
-        on_token: &mut dyn FnMut(&str),
-    ) -> Result<Completion, LlmError>;
+    fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, LlmError>;
 
     /// Log-probability (natural log, summed over the continuation's tokens) of each candidate
     /// continuation of the prompt, in the order given. For a chat prompt the candidates
@@ -203,11 +206,10 @@ impl<B: LlmBackend + ?Sized> LlmBackend for Box<B> {
     fn id(&self) -> BackendId {
         (**self).id()
     }
-    fn complete(
-        &mut self,
-        req: &CompletionRequest,
-        on_token: &mut dyn FnMut(&str),
-    ) -> Result<Completion, LlmError> {
+    fn spec(&self) -> BackendSpec {
+        (**self).spec()
+    }
+    fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, LlmError> {
         (**self).complete(req, on_token)
     }
     fn score_choices(&mut self, prompt: &Prompt, choices: &[String]) -> Result<Vec<f64>, LlmError> {

@@ -13,11 +13,7 @@ pub struct StopMatcher {
 impl StopMatcher {
     /// Empty stop strings are ignored (they would stop before the first token).
     pub fn new(stops: &[String]) -> Self {
-        Self {
-            stops: stops.iter().filter(|s| !s.is_empty()).cloned().collect(),
-            pending: String::new(),
-            stopped: false,
-        }
+        Self { stops: stops.iter().filter(|s| !s.is_empty()).cloned().collect(), pending: String::new(), stopped: false }
     }
 
     /// True once a stop string has been seen; later pushes are ignored.

@@ -20,23 +20,16 @@ fn environment() -> Environment<'static> {
     // transformers renders with trim_blocks and lstrip_blocks on.
     env.set_trim_blocks(true);
     env.set_lstrip_blocks(true);
-    env.add_function("raise_exception", |msg: String| -> Result<String, Error> {
-        Err(Error::new(ErrorKind::InvalidOperation, msg))
-    });
+    env.add_function("raise_exception", |msg: String| -> Result<String, Error> { Err(Error::new(ErrorKind::InvalidOperation, msg)) });
     env
 }
 
 impl ChatTemplate {
     /// Checks that the template compiles.
-    pub fn new(
-        source: impl Into<String>,
-        bos_token: impl Into<String>,
-        eos_token: impl Into<String>,
-    ) -> Result<Self, LlmError> {
+    pub fn new(source: impl Into<String>, bos_token: impl Into<String>, eos_token: impl Into<String>) -> Result<Self, LlmError> {
         let t = Self { source: source.into(), bos_token: bos_token.into(), eos_token: eos_token.into() };
         let env = environment();
-        env.template_from_str(&t.source)
-            .map_err(|e| LlmError::Template(format!("does not compile: {e}")))?;
+        env.template_from_str(&t.source).map_err(|e| LlmError::Template(format!("does not compile: {e}")))?;
         Ok(t)
     }
 
@@ -52,9 +45,7 @@ impl ChatTemplate {
     /// Renders the conversation; with `add_generation_prompt` an assistant turn is opened.
     pub fn render(&self, messages: &[Message], add_generation_prompt: bool) -> Result<String, LlmError> {
         let env = environment();
-        let tmpl = env
-            .template_from_str(&self.source)
-            .map_err(|e| LlmError::Template(format!("does not compile: {e}")))?;
+        let tmpl = env.template_from_str(&self.source).map_err(|e| LlmError::Template(format!("does not compile: {e}")))?;
         tmpl.render(context! {
             messages => messages,
             add_generation_prompt => add_generation_prompt,
@@ -71,13 +62,8 @@ mod tests {
 
     #[test]
     fn chatml_renders_two_messages_and_opens_the_assistant_turn() {
-        let out = ChatTemplate::chatml()
-            .render(&[Message::system("Be brief."), Message::user("Hi")], true)
-            .unwrap();
-        assert_eq!(
-            out,
-            "<|im_start|>system\nBe brief.<|im_end|>\n<|im_start|>user\nHi<|im_end|>\n<|im_start|>assistant\n"
-        );
+        let out = ChatTemplate::chatml().render(&[Message::system("Be brief."), Message::user("Hi")], true).unwrap();
+        assert_eq!(out, "<|im_start|>system\nBe brief.<|im_end|>\n<|im_start|>user\nHi<|im_end|>\n<|im_start|>assistant\n");
     }
 
     #[test]

@@ -29,18 +29,12 @@ pub struct GgufTokenizer {
 }
 
 fn md<'a>(metadata: &'a HashMap<String, Value>, key: &str) -> Result<&'a Value, LlmError> {
-    metadata
-        .get(key)
-        .ok_or_else(|| LlmError::Tokenizer(format!("GGUF metadata has no `{key}`")))
+    metadata.get(key).ok_or_else(|| LlmError::Tokenizer(format!("GGUF metadata has no `{key}`")))
 }
 
 fn strings(v: &Value, key: &str) -> Result<Vec<String>, LlmError> {
     let bad = |e: candle_core::Error| LlmError::Tokenizer(format!("`{key}`: {e}"));
-    v.to_vec()
-        .map_err(bad)?
-        .iter()
-        .map(|s| s.to_string().cloned().map_err(bad))
-        .collect()
+    v.to_vec().map_err(bad)?.iter().map(|s| s.to_string().cloned().map_err(bad)).collect()
 }
 
 fn opt_u32(metadata: &HashMap<String, Value>, key: &str) -> Option<u32> {
@@ -66,33 +60,19 @@ fn byte_to_char() -> [char; 256] {
 impl GgufTokenizer {
     /// Builds the tokenizer from a GGUF file's metadata.
     pub fn from_gguf_metadata(metadata: &HashMap<String, Value>) -> Result<Self, LlmError> {
-        let model = md(metadata, "tokenizer.ggml.model")?
-            .to_string()
-            .map_err(|e| LlmError::Tokenizer(e.to_string()))?;
+        let model = md(metadata, "tokenizer.ggml.model")?.to_string().map_err(|e| LlmError::Tokenizer(e.to_string()))?;
         if model != "gpt2" {
-            return Err(LlmError::Tokenizer(format!(
-                "tokenizer model `{model}` is not supported (only byte-level BPE, `gpt2`)"
-            )));
+            return Err(LlmError::Tokenizer(format!("tokenizer model `{model}` is not supported (only byte-level BPE, `gpt2`)")));
         }
         let tokens = strings(md(metadata, "tokenizer.ggml.tokens")?, "tokenizer.ggml.tokens")?;
         let merges = strings(md(metadata, "tokenizer.ggml.merges")?, "tokenizer.ggml.merges")?;
         let types: Vec<i32> = match metadata.get("tokenizer.ggml.token_type") {
-            Some(v) => v
-                .to_vec()
-                .map_err(|e| LlmError::Tokenizer(e.to_string()))?
-                .iter()
-                .map(|t| t.to_i32().unwrap_or(1))
-                .collect(),
+            Some(v) => v.to_vec().map_err(|e| LlmError::Tokenizer(e.to_string()))?.iter().map(|t| t.to_i32().unwrap_or(1)).collect(),
             None => vec![1; tokens.len()],
         };
-        let pre = metadata
-            .get("tokenizer.ggml.pre")
-            .and_then(|v| v.to_string().ok())
-            .cloned()
-            .unwrap_or_default();
+        let pre = metadata.get("tokenizer.ggml.pre").and_then(|v| v.to_string().ok()).cloned().unwrap_or_default();
 
-        let vocab: tokenizers::models::bpe::Vocab =
-            tokens.iter().enumerate().map(|(i, t)| (t.clone(), i as u32)).collect();
+        let vocab: tokenizers::models::bpe::Vocab = tokens.iter().enumerate().map(|(i, t)| (t.clone(), i as u32)).collect();
         let merges: Vec<(String, String)> = merges
             .iter()
             .map(|m| {
@@ -101,20 +81,14 @@ impl GgufTokenizer {
                     .ok_or_else(|| LlmError::Tokenizer(format!("merge `{m}` has no space")))
             })
             .collect::<Result<_, _>>()?;
-        let bpe = BPE::builder()
-            .vocab_and_merges(vocab, merges)
-            .build()
-            .map_err(|e| LlmError::Tokenizer(format!("building BPE: {e}")))?;
+        let bpe = BPE::builder().vocab_and_merges(vocab, merges).build().map_err(|e| LlmError::Tokenizer(format!("building BPE: {e}")))?;
         let mut inner = Tokenizer::new(bpe);
         // llama.cpp's `smollm` pre-tokenizer: each digit alone, then GPT-2's regex.
         let mut pre_tokenizers: Vec<PreTokenizerWrapper> = Vec::new();
         match pre.as_str() {
             "smollm" | "" => pre_tokenizers.push(Digits::new(true).into()),
             "gpt2" | "gpt-2" | "default" => {}
-            other => tracing::warn!(
-                pre = other,
-                "unknown GGUF pre-tokenizer; using GPT-2's, token ids may differ from llama.cpp"
-            ),
+            other => tracing::warn!(pre = other, "unknown GGUF pre-tokenizer; using GPT-2's, token ids may differ from llama.cpp"),
         }
         pre_tokenizers.push(ByteLevel::new(false, false, true).into());
         inner.with_pre_tokenizer(Some(Sequence::new(pre_tokenizers)));
@@ -140,19 +114,14 @@ impl GgufTokenizer {
                 if special.contains(&(id as u32)) {
                     t.as_bytes().to_vec()
                 } else {
-                    t.chars()
-                        .map(|c| char_to_byte.get(&c).copied().unwrap_or(b'?'))
-                        .collect()
+                    t.chars().map(|c| char_to_byte.get(&c).copied().unwrap_or(b'?')).collect()
                 }
             })
             .collect();
 
         let bos = opt_u32(metadata, "tokenizer.ggml.bos_token_id");
         let eos = opt_u32(metadata, "tokenizer.ggml.eos_token_id");
-        let add_bos = metadata
-            .get("tokenizer.ggml.add_bos_token")
-            .and_then(|v| v.to_bool().ok())
-            .unwrap_or(false);
+        let add_bos = metadata.get("tokenizer.ggml.add_bos_token").and_then(|v| v.to_bool().ok()).unwrap_or(false);
         // Like llama.cpp's end-of-generation set: EOS, EOT and the usual end-of-turn tokens.
         let mut end_of_generation: HashSet<u32> = eos.into_iter().collect();
         end_of_generation.extend(opt_u32(metadata, "tokenizer.ggml.eot_token_id"));
@@ -169,10 +138,7 @@ impl GgufTokenizer {
     /// Token ids of `text`. Special tokens written in the text (`<|im_start|>`) become their
     /// ids, as the chat template needs; no BOS is added here.
     pub fn encode(&self, text: &str) -> Result<Vec<u32>, LlmError> {
-        let enc = self
-            .inner
-            .encode(text, false)
-            .map_err(|e| LlmError::Tokenizer(format!("encoding: {e}")))?;
+        let enc = self.inner.encode(text, false).map_err(|e| LlmError::Tokenizer(format!("encoding: {e}")))?;
         Ok(enc.get_ids().to_vec())
     }
 

@@ -1,8 +1,6 @@
 //! The response cache, in front of a scripted backend that counts its calls.
 
-use roep_llm::{
-    BackendId, Cached, Completion, CompletionRequest, FinishReason, LlmBackend, LlmError, Message, Prompt,
-};
+use roep_llm::{BackendId, Cached, Completion, CompletionRequest, FinishReason, LlmBackend, LlmError, Message, Prompt};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -15,6 +13,9 @@ struct Scripted {
 impl LlmBackend for Scripted {
     fn id(&self) -> BackendId {
         BackendId { kind: "scripted".into(), model: self.model.clone() }
+    }
+    fn spec(&self) -> roep_llm::BackendSpec {
+        roep_llm::BackendSpec::Http { base_url: "scripted".into(), model: self.model.clone(), api_key_env: None }
     }
     fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, LlmError> {
         self.calls += 1;

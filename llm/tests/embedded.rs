@@ -92,9 +92,7 @@ fn stop_sequences_end_generation_before_the_stop_string() {
     let req = CompletionRequest::new(question()).max_tokens(12);
     let full = b.complete(&req, &mut |_| {}).unwrap().text;
     let cut = full.find("Banana").expect("greedy answer names a banana");
-    let stopped = b
-        .complete(&req.clone().stop(["Banana", "never appears"]), &mut |t| assert!(!t.contains("Ban")))
-        .unwrap();
+    let stopped = b.complete(&req.clone().stop(["Banana", "never appears"]), &mut |t| assert!(!t.contains("Ban"))).unwrap();
     assert_eq!(stopped.text, full[..cut]);
     assert_eq!(stopped.finish, FinishReason::Stop);
 }

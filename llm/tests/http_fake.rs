@@ -1,10 +1,7 @@
 //! The HTTP backend against a scripted fake server on 127.0.0.1: retries and backoff,
 //! recorded SSE streams split into small chunks, error payloads, timeouts.
 
-use roep_llm::{
-    ApiKey, CompletionRequest, FinishReason, HttpBackend, HttpConfig, LlmBackend, LlmError, Message, Prompt,
-    RetryPolicy,
-};
+use roep_llm::{ApiKey, CompletionRequest, FinishReason, HttpBackend, HttpConfig, LlmBackend, LlmError, Message, Prompt, RetryPolicy};
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
 use std::sync::{Arc, Mutex};
@@ -15,9 +12,17 @@ const COMPLETION_STREAM: &[u8] = include_bytes!("fixtures/llamacpp_completion_st
 
 #[derive(Clone)]
 enum Reply {
-    Status { code: u16, retry_after: Option<&'static str>, body: &'static str },
+    Status {
+        code: u16,
+        retry_after: Option<&'static str>,
+        body: &'static str,
+    },
     /// 200 with an event stream written in `chunk`-byte pieces, `gap` apart.
-    Stream { body: Vec<u8>, chunk: usize, gap: Duration },
+    Stream {
+        body: Vec<u8>,
+        chunk: usize,
+        gap: Duration,
+    },
     /// Accept, read the request, never answer.
     Hang,
 }
@@ -179,7 +184,8 @@ fn client_errors_are_not_retried() {
 #[test]
 fn error_payloads_in_the_stream_become_errors() {
     // llama.cpp writes an `error:` field; OpenAI and vLLM a data payload with `error`.
-    let llama = b"data: {\"choices\":[{\"delta\":{\"content\":\"A\"}}]}\n\nerror: {\"code\":500,\"message\":\"context shift failed\"}\n\n".to_vec();
+    let llama =
+        b"data: {\"choices\":[{\"delta\":{\"content\":\"A\"}}]}\n\nerror: {\"code\":500,\"message\":\"context shift failed\"}\n\n".to_vec();
     let openai = b"data: {\"error\":{\"message\":\"The server had an error\",\"type\":\"server_error\"}}\n\n".to_vec();
     for (body, want) in [(llama, "context shift failed"), (openai, "The server had an error")] {
         let f = fake(vec![stream(&body, 3)]);

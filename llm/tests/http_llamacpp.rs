@@ -75,8 +75,5 @@ fn server_side_errors_surface_as_errors() {
     // A prompt longer than the server's 2048-token context.
     let long = CompletionRequest::new(Prompt::Raw("word ".repeat(2500))).max_tokens(4);
     let err = http().complete(&long, &mut |_| {}).unwrap_err();
-    assert!(
-        matches!(err, LlmError::Status { status: 400, .. } | LlmError::ServerError { .. }),
-        "{err}"
-    );
+    assert!(matches!(err, LlmError::Status { status: 400, .. } | LlmError::ServerError { .. }), "{err}");
 }

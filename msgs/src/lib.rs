@@ -105,10 +105,7 @@ pub struct Twist {
 impl Twist {
     /// A planar command: forward `vx`, leftward `vy`, anticlockwise `wz`.
     pub fn planar(vx: f64, vy: f64, wz: f64) -> Self {
-        Twist {
-            linear: Vector3 { x: vx, y: vy, z: 0.0 },
-            angular: Vector3 { x: 0.0, y: 0.0, z: wz },
-        }
+        Twist { linear: Vector3 { x: vx, y: vy, z: 0.0 }, angular: Vector3 { x: 0.0, y: 0.0, z: wz } }
     }
     pub fn zero() -> Self {
         Twist::default()
@@ -179,9 +176,7 @@ impl LaserScan {
     }
     /// Whether ray `i` carries a valid return.
     pub fn is_valid(&self, i: usize) -> bool {
-        self.ranges
-            .get(i)
-            .is_some_and(|r| r.is_finite() && *r >= self.range_min && *r <= self.range_max)
+        self.ranges.get(i).is_some_and(|r| r.is_finite() && *r >= self.range_min && *r <= self.range_max)
     }
     /// Valid returns as (x, y) points in the scanner frame.
     pub fn points(&self) -> Vec<(f32, f32)> {

@@ -50,15 +50,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // Where a dataset image's time goes, phase by phase (same plans as the writer's).
     let cfg = DatasetConfig { seed: 7, ..DatasetConfig::default() };
     let plans: Vec<_> = (0..frames as u64).map(|i| dataset::plan(catalog, &cfg, i)).collect();
-    let time_plans = |f: &mut dyn FnMut(&dataset::ImagePlan) -> Result<(), roep_render::RenderError>| -> Result<f64, roep_render::RenderError> {
-        let mut v = Vec::with_capacity(plans.len());
-        for p in &plans {
-            let t = Instant::now();
-            f(p)?;
-            v.push(t.elapsed().as_secs_f64() * 1e3);
-        }
-        Ok(median(v))
-    };
+    let time_plans =
+        |f: &mut dyn FnMut(&dataset::ImagePlan) -> Result<(), roep_render::RenderError>| -> Result<f64, roep_render::RenderError> {
+            let mut v = Vec::with_capacity(plans.len());
+            for p in &plans {
+                let t = Instant::now();
+                f(p)?;
+                v.push(t.elapsed().as_secs_f64() * 1e3);
+            }
+            Ok(median(v))
+        };
     let plan_ms = {
         let mut v: Vec<f64> = (0..frames as u64)
             .map(|i| {
@@ -106,7 +107,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         if renderers == 1 {
             one = rate;
         }
-        println!("| dataset writer, 256x256, {n} images ({} annotations), {renderers} renderer(s) | {rate:.0} images/s | {:.2} of 1 renderer |", summary.annotations, rate / one);
+        println!(
+            "| dataset writer, 256x256, {n} images ({} annotations), {renderers} renderer(s) | {rate:.0} images/s | {:.2} of 1 renderer |",
+            summary.annotations,
+            rate / one
+        );
     }
     Ok(())
 }

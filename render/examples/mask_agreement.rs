@@ -48,7 +48,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 abs_sum += d as f64;
                 n += 1;
                 if d > 0.3 {
-                    worst.push((d, format!("scene {index} {pose} object {i} ({}): mask {:.2} ray {:.2}", catalog.get(sample.scene.objects[i].id).name, m.fraction, r.fraction)));
+                    worst.push((
+                        d,
+                        format!(
+                            "scene {index} {pose} object {i} ({}): mask {:.2} ray {:.2}",
+                            catalog.get(sample.scene.objects[i].id).name,
+                            m.fraction,
+                            r.fraction
+                        ),
+                    ));
                 }
             }
         }

@@ -8,7 +8,8 @@ use roep_sim::{Catalog, Scenario};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut a = std::env::args().skip(1);
-    let (input, out) = (a.next().ok_or("usage: scenario_sheet SCENARIO.toml OUT.png")?, a.next().ok_or("usage: scenario_sheet SCENARIO.toml OUT.png")?);
+    let (input, out) =
+        (a.next().ok_or("usage: scenario_sheet SCENARIO.toml OUT.png")?, a.next().ok_or("usage: scenario_sheet SCENARIO.toml OUT.png")?);
     let catalog = Catalog::embedded();
     let s = Scenario::load(std::path::Path::new(&input), catalog)?;
     let mut r = Renderer::new(catalog, &RenderOptions::default())?;
@@ -18,7 +19,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let cam = Camera::of_pose(pose, CameraModel::default());
         let f = r.render(&p, &cam)?;
         let v = mask_views(&mut r, &p, &cam)?;
-        let seen: Vec<&str> = v.iter().zip(&s.scene.objects).filter(|(v, _)| v.fraction >= 0.5).map(|(_, o)| catalog.get(o.id).name.as_str()).collect();
+        let seen: Vec<&str> =
+            v.iter().zip(&s.scene.objects).filter(|(v, _)| v.fraction >= 0.5).map(|(_, o)| catalog.get(o.id).name.as_str()).collect();
         tiles.push((format!("pose {}: {}", pose.index(), seen.join(",")).chars().take(32).collect(), f));
     }
     contact_sheet(&tiles, 4, &format!("{}: {}", s.title, s.question)).save(std::path::Path::new(&out))?;

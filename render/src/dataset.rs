@@ -17,10 +17,10 @@ use std::sync::mpsc;
 
 use crate::error::RenderError;
 use crate::image::encode_rgb_view;
-use crate::provenance::ViewRecord;
 use crate::look::{Look, Randomization};
 use crate::perception::views_from;
 use crate::pool::RendererPool;
+use crate::provenance::ViewRecord;
 
 /// What to write.
 #[derive(Debug, Clone)]
@@ -74,7 +74,8 @@ pub struct ImagePlan {
 /// Draws image `index`: one to `max_objects` distinct objects on the table, some of them
 /// placed right behind another as seen from the chosen pose (partial occlusions).
 pub fn plan(catalog: &Catalog, cfg: &DatasetConfig, index: u64) -> ImagePlan {
-    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ index.wrapping_mul(0xd1b5_4a32_d192_ed03) ^ 0x64617461);
+    let mut rng =
+        ChaCha8Rng::seed_from_u64(cfg.seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ index.wrapping_mul(0xd1b5_4a32_d192_ed03) ^ 0x64617461);
     let ids = catalog.set(cfg.objects);
     let pose = PoseIndex::new(rng.gen_range(0..12));
     let model = CameraModel { width: cfg.width, height: cfg.height, ..CameraModel::default() };
@@ -115,11 +116,8 @@ pub fn plan(catalog: &Catalog, cfg: &DatasetConfig, index: u64) -> ImagePlan {
     let scene = Scene { objects: placed };
     let rz = Randomization::default();
     let look_seed = rng.gen::<u64>();
-    let (look, camera) = if cfg.randomize {
-        (rz.look(look_seed, scene.objects.len()), rz.jitter(&nominal, look_seed))
-    } else {
-        (Look::default(), nominal)
-    };
+    let (look, camera) =
+        if cfg.randomize { (rz.look(look_seed, scene.objects.len()), rz.jitter(&nominal, look_seed)) } else { (Look::default(), nominal) };
     ImagePlan { index, scene, pose, camera, look, jittered: cfg.randomize }
 }
 
@@ -191,7 +189,8 @@ pub fn write(pool: &RendererPool, cfg: &DatasetConfig, dir: &Path, progress: &(d
     let done = AtomicU64::new(0);
     let stop = AtomicBool::new(false);
     let renderers = cfg.renderers.clamp(1, 8) as u64;
-    let result: Result<Vec<(Vec<CocoImage>, Vec<CocoAnnotation>)>, RenderError> = std::thread::scope(|s| {
+    type Parts = Vec<(Vec<CocoImage>, Vec<CocoAnnotation>)>;
+    let result: Result<Parts, RenderError> = std::thread::scope(|s| {
         let mut encoders = Vec::new();
         for _ in 0..cfg.encoders.max(1) {
             let rx = &rx;
@@ -217,7 +216,9 @@ pub fn write(pool: &RendererPool, cfg: &DatasetConfig, dir: &Path, progress: &(d
                     }
                     let index = cfg.first + k;
                     let p = plan(catalog, cfg, index);
-                    let rendered = renderer.prepare_with(&p.scene, &p.look).and_then(|prepared| renderer.render_with_alone(&prepared, &p.camera, true));
+                    let rendered = renderer
+                        .prepare_with(&p.scene, &p.look)
+                        .and_then(|prepared| renderer.render_with_alone(&prepared, &p.camera, true));
                     let (frame, alone) = match rendered {
                         Ok(f) => f,
                         Err(e) => {
@@ -249,7 +250,8 @@ pub fn write(pool: &RendererPool, cfg: &DatasetConfig, dir: &Path, progress: &(d
             }));
         }
         drop(tx);
-        let rendered: Vec<_> = workers.into_iter().map(|wk| wk.join().map_err(|_| RenderError::BadOption("a rendering thread panicked".into()))?).collect();
+        let rendered: Vec<_> =
+            workers.into_iter().map(|wk| wk.join().map_err(|_| RenderError::BadOption("a rendering thread panicked".into()))?).collect();
         for wk in encoders {
             wk.join().map_err(|_| RenderError::BadOption("a PNG encoder thread panicked".into()))??;
         }

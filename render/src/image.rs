@@ -16,7 +16,14 @@ fn png_err(path: &Path) -> impl FnOnce(png::EncodingError) -> RenderError + '_ {
 }
 
 /// Encodes an image to PNG bytes; `fast` trades size for speed (the dataset writer).
-pub fn encode_png(width: u32, height: u32, color: png::ColorType, depth: png::BitDepth, data: &[u8], fast: bool) -> Result<Vec<u8>, png::EncodingError> {
+pub fn encode_png(
+    width: u32,
+    height: u32,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+    fast: bool,
+) -> Result<Vec<u8>, png::EncodingError> {
     encode_png_with(width, height, color, depth, data, fast, None)
 }
 
@@ -34,7 +41,15 @@ pub fn write_rgb_view(path: &Path, width: u32, height: u32, rgb: &[u8], record: 
     std::fs::write(path, bytes).map_err(io_err(path))
 }
 
-fn encode_png_with(width: u32, height: u32, color: png::ColorType, depth: png::BitDepth, data: &[u8], fast: bool, record: Option<&ViewRecord>) -> Result<Vec<u8>, png::EncodingError> {
+fn encode_png_with(
+    width: u32,
+    height: u32,
+    color: png::ColorType,
+    depth: png::BitDepth,
+    data: &[u8],
+    fast: bool,
+    record: Option<&ViewRecord>,
+) -> Result<Vec<u8>, png::EncodingError> {
     let mut out = Vec::with_capacity(data.len() / 2 + 1024);
     {
         let mut enc = png::Encoder::new(&mut out, width, height);
@@ -94,7 +109,10 @@ pub fn read_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>), RenderError> {
     let mut buf = vec![0; reader.output_buffer_size().unwrap_or(0)];
     let info = reader.next_frame(&mut buf).map_err(perr)?;
     if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
-        return Err(RenderError::Png { path: path.to_path_buf(), reason: format!("expected 8-bit RGB, found {:?} {:?}", info.color_type, info.bit_depth) });
+        return Err(RenderError::Png {
+            path: path.to_path_buf(),
+            reason: format!("expected 8-bit RGB, found {:?} {:?}", info.color_type, info.bit_depth),
+        });
     }
     buf.truncate(info.buffer_size());
     Ok((info.width, info.height, buf))

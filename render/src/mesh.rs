@@ -340,7 +340,16 @@ pub fn lathe_rows(profile: &[[f32; 2]], segs: usize, section: Section, rows: usi
 }
 
 #[allow(clippy::too_many_arguments)]
-fn lathe_row(m: &mut Mesh, p0: [f32; 2], p1: [f32; 2], na: [f32; 2], nb: [f32; 2], segs: usize, section: Section, paint: &impl Fn(f32, f32) -> Rgba) {
+fn lathe_row(
+    m: &mut Mesh,
+    p0: [f32; 2],
+    p1: [f32; 2],
+    na: [f32; 2],
+    nb: [f32; 2],
+    segs: usize,
+    section: Section,
+    paint: &impl Fn(f32, f32) -> Rgba,
+) {
     {
         for k in 0..segs {
             let a0 = k as f32 * TAU / segs as f32;
@@ -354,11 +363,7 @@ fn lathe_row(m: &mut Mesh, p0: [f32; 2], p1: [f32; 2], na: [f32; 2], nb: [f32; 2
                 v_norm([n[0] * h[0], n[0] * h[1], n[1]])
             };
             let c = paint(0.5 * (a0 + a1), 0.5 * (p0[1] + p1[1]));
-            m.quad(
-                [pt(p0, a0), pt(p0, a1), pt(p1, a1), pt(p1, a0)],
-                [nr(na, a0), nr(na, a1), nr(nb, a1), nr(nb, a0)],
-                c,
-            );
+            m.quad([pt(p0, a0), pt(p0, a1), pt(p1, a1), pt(p1, a0)], [nr(na, a0), nr(na, a1), nr(nb, a1), nr(nb, a0)], c);
         }
     }
 }

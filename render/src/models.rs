@@ -19,10 +19,33 @@ const DECAL: f32 = 0.0004;
 
 /// The procedural model names the renderer knows.
 pub const MODELS: &[&str] = &[
-    "cracker_box", "cleanser_bottle", "laptop", "pitcher", "potted_plant", "wine_bottle", "teddy_bear",
-    "electric_kettle", "apple", "baseball", "foam_brick", "mug", "rubiks_cube", "meat_can", "coffee_can",
-    "pear", "bolt", "dice", "key", "marble", "playing_card", "battery", "button_battery", "pencil", "eraser",
-    "coin", "bank_card",
+    "cracker_box",
+    "cleanser_bottle",
+    "laptop",
+    "pitcher",
+    "potted_plant",
+    "wine_bottle",
+    "teddy_bear",
+    "electric_kettle",
+    "apple",
+    "baseball",
+    "foam_brick",
+    "mug",
+    "rubiks_cube",
+    "meat_can",
+    "coffee_can",
+    "pear",
+    "bolt",
+    "dice",
+    "key",
+    "marble",
+    "playing_card",
+    "battery",
+    "button_battery",
+    "pencil",
+    "eraser",
+    "coin",
+    "bank_card",
 ];
 
 /// The mesh of a catalog object, or `None` when its `model` is unknown.
@@ -229,7 +252,10 @@ fn pitcher(w: f32, d: f32, h: f32, blue: Rgba) -> Mesh {
     ];
     let mut m = lathe(&prof, 40, Section::Circle, |_, z| if z > 0.97 * h { shade(blue, 1.1) } else { blue });
     // Spout: a wedge at -x near the rim.
-    let spout = lathe(&[[0.0, 0.0], [0.02 * r, 0.0], [0.24 * r, 0.14 * h], [0.0, 0.14 * h]], 12, Section::Ellipse { sx: 1.0, sy: 0.6 }, |_, _| blue);
+    let spout =
+        lathe(&[[0.0, 0.0], [0.02 * r, 0.0], [0.24 * r, 0.14 * h], [0.0, 0.14 * h]], 12, Section::Ellipse { sx: 1.0, sy: 0.6 }, |_, _| {
+            blue
+        });
     m.add(spout, chain(&[Xf::rot_y(-0.6), at(-0.85 * rb, 0.0, 0.83 * h)]));
     // Handle: a squashed half torus on +x.
     let hh = torus(0.3 * h, 0.06 * r, -FRAC_PI_2, FRAC_PI_2, 16, 8, shade(blue, 0.9));
@@ -384,7 +410,10 @@ fn electric_kettle(w: f32, d: f32, h: f32, white: Rgba) -> Mesh {
         Xf::IDENTITY,
     );
     // Lid knob.
-    m.add(lathe(&[[0.0, 0.9 * h], [0.18 * rb, 0.9 * h], [0.14 * rb, 0.95 * h], [0.0, 0.95 * h]], 16, Section::Circle, |_, _| black), Xf::IDENTITY);
+    m.add(
+        lathe(&[[0.0, 0.9 * h], [0.18 * rb, 0.9 * h], [0.14 * rb, 0.95 * h], [0.0, 0.95 * h]], 16, Section::Circle, |_, _| black),
+        Xf::IDENTITY,
+    );
     // Handle on +x: a vertical grip joined to the body at top and bottom.
     let gx = 0.5 * (rb + r);
     let grip_h = 0.6 * h;
@@ -447,7 +476,10 @@ fn baseball(w: f32, d: f32, h: f32, white: Rgba) -> Mesh {
         let side = v_norm(v_cross(p, t));
         let a = v_add(lift(p), v_scale(side, 0.1 * r));
         let b = v_sub(lift(p), v_scale(side, 0.1 * r));
-        m.add(ribbon(&[lift(v_norm(a)), lift(v_norm(b))].map(|x| v_scale(v_norm(x), r * 1.005)), &[v_norm(a), v_norm(b)], 0.035 * r, red), at(0.0, 0.0, r));
+        m.add(
+            ribbon(&[lift(v_norm(a)), lift(v_norm(b))].map(|x| v_scale(v_norm(x), r * 1.005)), &[v_norm(a), v_norm(b)], 0.035 * r, red),
+            at(0.0, 0.0, r),
+        );
     }
     m
 }
@@ -466,15 +498,7 @@ fn foam_brick(w: f32, d: f32, h: f32, red: Rgba) -> Mesh {
 fn mug(w: f32, d: f32, h: f32, white: Rgba) -> Mesh {
     let r = 0.5 * w.max(d);
     let rb = 0.8 * r;
-    let prof = [
-        [0.0, 0.0],
-        [0.9 * rb, 0.0],
-        [rb, 0.03 * h],
-        [rb, h],
-        [0.9 * rb, h],
-        [0.9 * rb, 0.1 * h],
-        [0.0, 0.1 * h],
-    ];
+    let prof = [[0.0, 0.0], [0.9 * rb, 0.0], [rb, 0.03 * h], [rb, h], [0.9 * rb, h], [0.9 * rb, 0.1 * h], [0.0, 0.1 * h]];
     let blue = rgb(40, 90, 190);
     let mut m = lathe_rows(&prof, 40, Section::Circle, 40, |a, z| {
         // A blue band and an emblem facing the front.
@@ -595,7 +619,9 @@ fn pear(w: f32, d: f32, h: f32, green: Rgba) -> Mesh {
         })
         .collect();
     let blush = rgb(200, 120, 50);
-    let mut m = lathe(&prof, 32, Section::Circle, |a, z| mix(green, blush, 0.35 * (0.5 + 0.5 * a.cos()) * (1.0 - z / body_h) + 0.1 * mesh::hash01(a, z)));
+    let mut m = lathe(&prof, 32, Section::Circle, |a, z| {
+        mix(green, blush, 0.35 * (0.5 + 0.5 * a.cos()) * (1.0 - z / body_h) + 0.1 * mesh::hash01(a, z))
+    });
     m.add(cylinder(0.05 * r, h - body_h + 0.01, 6, rgb(90, 60, 30)), chain(&[Xf::rot_y(0.2), at(0.0, 0.0, body_h - 0.01)]));
     m
 }
@@ -678,12 +704,10 @@ fn key(w: f32, d: f32, h: f32, brass: Rgba) -> Mesh {
     let head_r = 0.5 * d;
     let hx = -0.5 * w + head_r;
     // Head: a ring with a hole.
-    let ring = lathe(
-        &[[0.3 * head_r, 0.0], [head_r, 0.0], [head_r, t], [0.3 * head_r, t], [0.3 * head_r, 0.0]],
-        28,
-        Section::Circle,
-        |_, _| brass,
-    );
+    let ring =
+        lathe(&[[0.3 * head_r, 0.0], [head_r, 0.0], [head_r, t], [0.3 * head_r, t], [0.3 * head_r, 0.0]], 28, Section::Circle, |_, _| {
+            brass
+        });
     let mut m = Mesh::new();
     m.add(ring, at(hx, 0.0, 0.0));
     // Blade with teeth along -y.
@@ -745,15 +769,21 @@ fn battery(w: f32, d: f32, h: f32, black: Rgba) -> Mesh {
     let nub = 0.04 * w;
     let body = w - nub;
     let copper = rgb(200, 120, 50);
-    let mut m = lathe_rows(&[[0.0, 0.0], [0.97 * r, 0.0], [r, 0.01 * w], [r, body - 0.01 * w], [0.97 * r, body], [0.0, body]], 24, Section::Circle, 12, |_, z| {
-        if z > 0.7 * body {
-            copper
-        } else if z < 0.02 * body {
-            rgb(160, 160, 165)
-        } else {
-            black
-        }
-    });
+    let mut m = lathe_rows(
+        &[[0.0, 0.0], [0.97 * r, 0.0], [r, 0.01 * w], [r, body - 0.01 * w], [0.97 * r, body], [0.0, body]],
+        24,
+        Section::Circle,
+        12,
+        |_, z| {
+            if z > 0.7 * body {
+                copper
+            } else if z < 0.02 * body {
+                rgb(160, 160, 165)
+            } else {
+                black
+            }
+        },
+    );
     m.add(cylinder(0.35 * r, nub, 12, rgb(190, 190, 195)), at(0.0, 0.0, body));
     let mut out = Mesh::new();
     out.add(m, along_x(Mesh::new(), w, r));
@@ -762,13 +792,18 @@ fn battery(w: f32, d: f32, h: f32, black: Rgba) -> Mesh {
 
 fn button_battery(w: f32, d: f32, h: f32, silver: Rgba) -> Mesh {
     let r = 0.5 * w.max(d);
-    lathe(&[[0.0, 0.0], [0.92 * r, 0.0], [r, 0.2 * h], [r, 0.75 * h], [0.9 * r, 0.8 * h], [0.88 * r, h], [0.0, h]], 32, Section::Circle, |_, z| {
-        if z > 0.78 * h && z < 0.99 * h {
-            shade(silver, 0.75)
-        } else {
-            silver
-        }
-    })
+    lathe(
+        &[[0.0, 0.0], [0.92 * r, 0.0], [r, 0.2 * h], [r, 0.75 * h], [0.9 * r, 0.8 * h], [0.88 * r, h], [0.0, h]],
+        32,
+        Section::Circle,
+        |_, z| {
+            if z > 0.78 * h && z < 0.99 * h {
+                shade(silver, 0.75)
+            } else {
+                silver
+            }
+        },
+    )
 }
 
 fn pencil(w: f32, d: f32, h: f32, yellow: Rgba) -> Mesh {
@@ -776,13 +811,22 @@ fn pencil(w: f32, d: f32, h: f32, yellow: Rgba) -> Mesh {
     let (eraser, ferrule, tip) = (0.055 * w, 0.05 * w, 0.11 * w);
     let body = w - eraser - ferrule - tip;
     let mut m = lathe(&[[0.0, 0.0], [0.9 * r, 0.0], [0.9 * r, eraser], [0.0, eraser]], 12, Section::Circle, |_, _| rgb(235, 130, 150));
-    m.add(lathe_rows(&[[0.0, eraser], [0.95 * r, eraser], [0.95 * r, eraser + ferrule], [0.0, eraser + ferrule]], 12, Section::Circle, 16, |_, z| {
-        if ((z - eraser) / ferrule * 5.0).fract() < 0.3 {
-            rgb(150, 150, 155)
-        } else {
-            rgb(195, 195, 200)
-        }
-    }), Xf::IDENTITY);
+    m.add(
+        lathe_rows(
+            &[[0.0, eraser], [0.95 * r, eraser], [0.95 * r, eraser + ferrule], [0.0, eraser + ferrule]],
+            12,
+            Section::Circle,
+            16,
+            |_, z| {
+                if ((z - eraser) / ferrule * 5.0).fract() < 0.3 {
+                    rgb(150, 150, 155)
+                } else {
+                    rgb(195, 195, 200)
+                }
+            },
+        ),
+        Xf::IDENTITY,
+    );
     let z0 = eraser + ferrule;
     m.add(lathe(&[[0.0, z0], [r, z0], [r, z0 + body], [0.0, z0 + body]], 6, Section::Circle, |_, _| yellow), Xf::IDENTITY);
     let z1 = z0 + body;
@@ -909,12 +953,14 @@ pub const ROOM_HEIGHT: f32 = 2.8;
 pub fn room() -> Room {
     let wood = rgb(176, 128, 84);
     let top_z0 = TABLE_HEIGHT - TABLE_TOP_THICKNESS;
-    let mut table = lathe(
-        &[[0.0, top_z0], [TABLE_RADIUS, top_z0], [TABLE_RADIUS, TABLE_HEIGHT], [0.0, TABLE_HEIGHT]],
-        96,
-        Section::Circle,
-        |_, z| if z < TABLE_HEIGHT - 1e-4 { shade(wood, 0.8) } else { wood },
-    );
+    let mut table =
+        lathe(&[[0.0, top_z0], [TABLE_RADIUS, top_z0], [TABLE_RADIUS, TABLE_HEIGHT], [0.0, TABLE_HEIGHT]], 96, Section::Circle, |_, z| {
+            if z < TABLE_HEIGHT - 1e-4 {
+                shade(wood, 0.8)
+            } else {
+                wood
+            }
+        });
     for [x, y] in table_legs() {
         table.add(cylinder(TABLE_LEG_RADIUS, top_z0, 16, shade(wood, 0.75)), at(x, y, 0.0));
     }
@@ -943,8 +989,16 @@ pub fn room() -> Room {
             let mut w = Mesh::new();
             let inward = [-1.0, 0.0, 0.0];
             let (h0, h1) = (0.0, ROOM_HEIGHT);
-            w.quad([[ROOM_HALF, -ROOM_HALF, h0], [ROOM_HALF, -ROOM_HALF, 0.12], [ROOM_HALF, ROOM_HALF, 0.12], [ROOM_HALF, ROOM_HALF, h0]], [inward; 4], skirting);
-            w.quad([[ROOM_HALF, -ROOM_HALF, 0.12], [ROOM_HALF, -ROOM_HALF, h1], [ROOM_HALF, ROOM_HALF, h1], [ROOM_HALF, ROOM_HALF, 0.12]], [inward; 4], shade(wall, 0.94 + 0.03 * k as f32));
+            w.quad(
+                [[ROOM_HALF, -ROOM_HALF, h0], [ROOM_HALF, -ROOM_HALF, 0.12], [ROOM_HALF, ROOM_HALF, 0.12], [ROOM_HALF, ROOM_HALF, h0]],
+                [inward; 4],
+                skirting,
+            );
+            w.quad(
+                [[ROOM_HALF, -ROOM_HALF, 0.12], [ROOM_HALF, -ROOM_HALF, h1], [ROOM_HALF, ROOM_HALF, h1], [ROOM_HALF, ROOM_HALF, 0.12]],
+                [inward; 4],
+                shade(wall, 0.94 + 0.03 * k as f32),
+            );
             // A picture frame on each wall, so poses differ in their backgrounds.
             let pic = [rgb(60, 90, 140), rgb(150, 70, 60), rgb(70, 120, 80), rgb(180, 150, 60)][k];
             let (py0, py1) = (-0.6 + 0.3 * k as f32, 0.4 + 0.3 * k as f32);

@@ -47,7 +47,8 @@ pub enum ProvenanceError {
 
 impl ViewRecord {
     pub fn new(catalog: &Catalog, scene: &Scene, camera: &Camera) -> Self {
-        let objects = scene.objects.iter().map(|o| RecordedObject { name: catalog.get(o.id).name.clone(), x: o.x, y: o.y, yaw: o.yaw }).collect();
+        let objects =
+            scene.objects.iter().map(|o| RecordedObject { name: catalog.get(o.id).name.clone(), x: o.x, y: o.y, yaw: o.yaw }).collect();
         ViewRecord { objects, camera: *camera }
     }
 
@@ -61,7 +62,9 @@ impl ViewRecord {
             .objects
             .iter()
             .map(|o| {
-                let spec = catalog.by_name(&o.name).ok_or_else(|| ProvenanceError::UnknownObject { path: path.to_path_buf(), name: o.name.clone() })?;
+                let spec = catalog
+                    .by_name(&o.name)
+                    .ok_or_else(|| ProvenanceError::UnknownObject { path: path.to_path_buf(), name: o.name.clone() })?;
                 Ok(PlacedObject { id: spec.id, x: o.x, y: o.y, yaw: o.yaw })
             })
             .collect::<Result<_, _>>()?;

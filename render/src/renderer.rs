@@ -287,11 +287,7 @@ impl Renderer {
             entries: &[wgpu::BindGroupLayoutEntry {
                 binding: 0,
                 visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
+                ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: None },
                 count: None,
             }],
         });
@@ -357,7 +353,12 @@ impl Renderer {
                     bias: Default::default(),
                 }),
                 multisample: Default::default(),
-                fragment: Some(wgpu::FragmentState { module: &module, entry_point: Some(fs), compilation_options: Default::default(), targets }),
+                fragment: Some(wgpu::FragmentState {
+                    module: &module,
+                    entry_point: Some(fs),
+                    compilation_options: Default::default(),
+                    targets,
+                }),
                 multiview_mask: None,
                 cache: None,
             })
@@ -418,7 +419,8 @@ impl Renderer {
         let mut bounds = Vec::with_capacity(scene.objects.len());
         for (i, o) in scene.objects.iter().enumerate() {
             let idx = o.id.index();
-            let range = *self.object_meshes.get(idx).ok_or(RenderError::UnknownObject { index: i, id: idx, catalog_len: self.catalog_len })?;
+            let range =
+                *self.object_meshes.get(idx).ok_or(RenderError::UnknownObject { index: i, id: idx, catalog_len: self.catalog_len })?;
             if !(o.x.is_finite() && o.y.is_finite() && o.yaw.is_finite()) {
                 return Err(RenderError::BadScene(format!("object {i} has a non-finite pose ({}, {}, yaw {})", o.x, o.y, o.yaw)));
             }
@@ -502,7 +504,8 @@ impl Renderer {
             })
         };
         let id = tex("atlas id", wgpu::TextureFormat::R32Uint, wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC);
-        let zbuf = tex("atlas zbuf", wgpu::TextureFormat::Depth32Float, wgpu::TextureUsages::RENDER_ATTACHMENT).create_view(&Default::default());
+        let zbuf =
+            tex("atlas zbuf", wgpu::TextureFormat::Depth32Float, wgpu::TextureUsages::RENDER_ATTACHMENT).create_view(&Default::default());
         let padded_row = (4 * size.width).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
         let read = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("atlas read"),
@@ -510,7 +513,18 @@ impl Renderer {
             usage: wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::MAP_READ,
             mapped_at_creation: false,
         });
-        self.atlas = Some(Atlas { tile_w: width, tile_h: height, cols, tiles, id_view: id.create_view(&Default::default()), id, zbuf, read, padded_row, height: size.height });
+        self.atlas = Some(Atlas {
+            tile_w: width,
+            tile_h: height,
+            cols,
+            tiles,
+            id_view: id.create_view(&Default::default()),
+            id,
+            zbuf,
+            read,
+            padded_row,
+            height: size.height,
+        });
         Ok(())
     }
 
@@ -531,7 +545,8 @@ impl Renderer {
                 sample_count: 1,
                 dimension: wgpu::TextureDimension::D2,
                 format,
-                usage: wgpu::TextureUsages::RENDER_ATTACHMENT | if copy { wgpu::TextureUsages::COPY_SRC } else { wgpu::TextureUsages::empty() },
+                usage: wgpu::TextureUsages::RENDER_ATTACHMENT
+                    | if copy { wgpu::TextureUsages::COPY_SRC } else { wgpu::TextureUsages::empty() },
                 view_formats: &[],
             })
         };
@@ -565,7 +580,14 @@ impl Renderer {
         Ok(())
     }
 
-    fn pass(&mut self, scene: &PreparedScene, camera: &Camera, only: Only, reads: Reads, alone: bool) -> Result<(Frame, Vec<u32>), RenderError> {
+    fn pass(
+        &mut self,
+        scene: &PreparedScene,
+        camera: &Camera,
+        only: Only,
+        reads: Reads,
+        alone: bool,
+    ) -> Result<(Frame, Vec<u32>), RenderError> {
         let (width, height) = (camera.model.width, camera.model.height);
         self.ensure_targets(width, height)?;
         let alone = alone && scene.n_objects > 0;
@@ -574,7 +596,8 @@ impl Renderer {
         }
         let g = globals(camera, &scene.look)?;
         // Pixel rectangles [x0, y0, x1, y1) that hold each object, for its alone tile.
-        let rects: Vec<[u32; 4]> = if alone { scene.bounds.iter().map(|b| screen_rect(&g.view_proj, b, width, height)).collect() } else { Vec::new() };
+        let rects: Vec<[u32; 4]> =
+            if alone { scene.bounds.iter().map(|b| screen_rect(&g.view_proj, b, width, height)).collect() } else { Vec::new() };
         self.queue.write_buffer(&self.globals, 0, bytemuck::bytes_of(&g));
         let t = self.targets.as_ref().ok_or_else(|| RenderError::Readback("render targets missing".into()))?;
         let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
@@ -724,10 +747,8 @@ impl Renderer {
         let (mut rgb, mut depth, mut mask) = (Vec::new(), Vec::new(), Vec::new());
         for &k in &wanted {
             {
-                let view = t.read[k]
-                    .slice(..)
-                    .get_mapped_range()
-                    .map_err(|e| RenderError::Readback(format!("reading mapped buffer {k}: {e}")))?;
+                let view =
+                    t.read[k].slice(..).get_mapped_range().map_err(|e| RenderError::Readback(format!("reading mapped buffer {k}: {e}")))?;
                 let bytes: &[u8] = &view;
                 let w = width as usize;
                 // Rows start at multiples of 256 bytes in a mapped buffer, so they cast to
@@ -736,7 +757,9 @@ impl Renderer {
                     let r = &bytes[y * row..y * row + 4 * w];
                     match bytemuck::try_cast_slice::<u8, u32>(r) {
                         Ok(t) => std::borrow::Cow::Borrowed(t),
-                        Err(_) => std::borrow::Cow::Owned(r.chunks_exact(4).map(|c| u32::from_ne_bytes([c[0], c[1], c[2], c[3]])).collect()),
+                        Err(_) => {
+                            std::borrow::Cow::Owned(r.chunks_exact(4).map(|c| u32::from_ne_bytes([c[0], c[1], c[2], c[3]])).collect())
+                        }
                     }
                 };
                 match k {
@@ -768,7 +791,8 @@ impl Renderer {
         if alone {
             let a = self.atlas.as_ref().ok_or_else(|| RenderError::Readback("alone atlas missing".into()))?;
             {
-                let view = a.read.slice(..).get_mapped_range().map_err(|e| RenderError::Readback(format!("reading the alone atlas: {e}")))?;
+                let view =
+                    a.read.slice(..).get_mapped_range().map_err(|e| RenderError::Readback(format!("reading the alone atlas: {e}")))?;
                 let bytes: &[u8] = &view;
                 for (i, &[x0, y0, x1, y1]) in rects.iter().enumerate() {
                     let (tx, ty) = ((i as u32 % a.cols) * width, (i as u32 / a.cols) * height);
@@ -824,7 +848,8 @@ fn screen_rect(view_proj: &[[f32; 4]; 4], b: &[V3; 2], width: u32, height: u32) 
     for k in 0..8 {
         let p = [b[k & 1][0], b[(k >> 1) & 1][1], b[(k >> 2) & 1][2], 1.0];
         let clip: [f32; 4] = std::array::from_fn(|i| (0..4).map(|j| view_proj[j][i] * p[j]).sum());
-        if !(clip[3] > NEAR) {
+        // NaN (a degenerate matrix) falls back to the whole frame as well.
+        if clip[3].partial_cmp(&NEAR) != Some(std::cmp::Ordering::Greater) {
             return [0, 0, width, height];
         }
         let (u, v) = ((clip[0] / clip[3] + 1.0) * 0.5 * width as f32, (1.0 - clip[1] / clip[3]) * 0.5 * height as f32);

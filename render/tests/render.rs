@@ -16,9 +16,11 @@ use std::sync::{Mutex, OnceLock};
 /// One renderer for all tests: device creation is the slow part on a software rasteriser.
 fn renderer() -> std::sync::MutexGuard<'static, Renderer> {
     static R: OnceLock<Mutex<Renderer>> = OnceLock::new();
-    R.get_or_init(|| Mutex::new(Renderer::new(Catalog::embedded(), &RenderOptions::default()).expect("a renderer (install mesa-vulkan-drivers)")))
-        .lock()
-        .unwrap_or_else(|e| e.into_inner())
+    R.get_or_init(|| {
+        Mutex::new(Renderer::new(Catalog::embedded(), &RenderOptions::default()).expect("a renderer (install mesa-vulkan-drivers)"))
+    })
+    .lock()
+    .unwrap_or_else(|e| e.into_inner())
 }
 
 fn place(name: &str, x: f32, y: f32, yaw: f32) -> PlacedObject {
@@ -26,7 +28,14 @@ fn place(name: &str, x: f32, y: f32, yaw: f32) -> PlacedObject {
 }
 
 fn demo_scene() -> Scene {
-    Scene { objects: vec![place("laptop", 0.05, 0.08, 0.0), place("mug", 0.25, -0.15, 0.0), place("apple", -0.2, -0.1, 0.0), place("eraser", 0.2, 0.32, 0.3)] }
+    Scene {
+        objects: vec![
+            place("laptop", 0.05, 0.08, 0.0),
+            place("mug", 0.25, -0.15, 0.0),
+            place("apple", -0.2, -0.1, 0.0),
+            place("eraser", 0.2, 0.32, 0.3),
+        ],
+    }
 }
 
 fn small() -> CameraModel {
@@ -104,7 +113,13 @@ fn an_object_the_generator_hid_at_l3_is_mostly_hidden_in_the_start_view_mask() {
         let k = if rays[0].fraction < rays[1].fraction { 0 } else { 1 };
         let p = r.prepare(&s.scene).unwrap();
         let views = mask_views(&mut r, &p, &cam).unwrap();
-        eprintln!("sample {i}: {} behind {}: mask {:.2} ray {:.2}", catalog.get(s.scene.objects[k].id).name, catalog.get(s.scene.objects[1 - k].id).name, views[k].fraction, rays[k].fraction);
+        eprintln!(
+            "sample {i}: {} behind {}: mask {:.2} ray {:.2}",
+            catalog.get(s.scene.objects[k].id).name,
+            catalog.get(s.scene.objects[1 - k].id).name,
+            views[k].fraction,
+            rays[k].fraction
+        );
         hidden += (views[k].fraction < 0.25) as usize;
         small += (views[k].fraction < 0.5) as usize;
         assert!(views[1 - k].fraction > 0.9, "sample {i}: the occluder is in full view");

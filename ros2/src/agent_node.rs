@@ -10,11 +10,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use ros2_client::{Publisher, Subscription};
 use roep_agent::episode::{run_episode, Trace};
 use roep_agent::policy::{Decision, DecisionObserver, EpisodeView, Observed, Policy, PolicyOutput, Question};
 use roep_msgs::{type_names, StringMsg};
 use roep_sim::Catalog;
+use ros2_client::{Publisher, Subscription};
 use serde_json::json;
 
 use crate::error::Ros2Error;

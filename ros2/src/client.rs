@@ -3,8 +3,8 @@
 
 use std::time::{Duration, Instant};
 
-use ros2_client::{Publisher, Subscription};
 use roep_msgs::{type_names, StringMsg};
+use ros2_client::{Publisher, Subscription};
 
 use crate::error::Ros2Error;
 use crate::node::{Ros2Node, Topic};

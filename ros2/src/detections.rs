@@ -48,9 +48,8 @@ pub fn from_msg(msg: &Detection2DArray) -> Vec<Detection> {
             if ![cx, cy, w, h].iter().all(|v| v.is_finite()) || w < 0.0 || h < 0.0 {
                 return None;
             }
-            let bbox = (w > 0.0 && h > 0.0).then(|| {
-                BBox::from_corners((cx - w / 2.0) as f32, (cy - h / 2.0) as f32, (cx + w / 2.0) as f32, (cy + h / 2.0) as f32)
-            });
+            let bbox = (w > 0.0 && h > 0.0)
+                .then(|| BBox::from_corners((cx - w / 2.0) as f32, (cy - h / 2.0) as f32, (cx + w / 2.0) as f32, (cy + h / 2.0) as f32));
             Some(Detection { label: best.hypothesis.class_id.clone(), score: best.hypothesis.score as f32, bbox })
         })
         .collect()

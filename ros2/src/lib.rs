@@ -6,6 +6,11 @@
 //! DDS stays on the loopback interface unless the network config names others.
 
 pub mod agent_node;
+#[cfg(target_os = "linux")]
+pub mod bind_guard;
+#[cfg(not(target_os = "linux"))]
+#[path = "bind_guard_portable.rs"]
+pub mod bind_guard;
 pub mod client;
 pub mod detections;
 pub mod error;

@@ -38,7 +38,10 @@ impl Ros2Node {
         if !net.interfaces.is_empty() {
             b = b.with_only_networks(net.interfaces.iter().copied());
         }
-        let participant = b.build().map_err(|e| Ros2Error::dds("creating the DDS participant", e))?;
+        // RustDDS binds its sockets to 0.0.0.0 whatever the networks; see bind_guard.
+        let address = crate::bind_guard::bind_address(net)?;
+        let participant = crate::bind_guard::with_bound_sockets(address, net.domain_id, || b.build())
+            .map_err(|e| Ros2Error::dds("creating the DDS participant", e))?;
         let context = Context::from_domain_participant(participant).map_err(|e| Ros2Error::dds("creating the ROS 2 context", e))?;
         let node_name = NodeName::new("/", name).map_err(|e| Ros2Error::Config(format!("node name `{name}`: {e:?}")))?;
         let options = NodeOptions::new().enable_rosout(false).start_parameter_services(false);
@@ -50,17 +53,12 @@ impl Ros2Node {
 
     fn topic(&mut self, topic: &str, type_name: &str, qos: &QosSpec) -> Result<ros2_client::dds::rustdds::Topic, Ros2Error> {
         let name = Name::parse(topic).map_err(|e| Ros2Error::Config(format!("topic `{topic}`: {e:?}")))?;
-        self.node
-            .create_topic(&name, message_type(type_name)?, &qos.profile())
-            .map_err(|e| Ros2Error::dds(format!("topic {topic}"), e))
+        self.node.create_topic(&name, message_type(type_name)?, &qos.profile()).map_err(|e| Ros2Error::dds(format!("topic {topic}"), e))
     }
 
     pub fn publisher<M: Serialize>(&mut self, topic: &str, type_name: &str, qos: &QosSpec) -> Result<Topic<Publisher<M>>, Ros2Error> {
         let t = self.topic(topic, type_name, qos)?;
-        let p = self
-            .node
-            .create_publisher(&t, Some(qos.profile()))
-            .map_err(|e| Ros2Error::dds(format!("publisher on {topic}"), e))?;
+        let p = self.node.create_publisher(&t, Some(qos.profile())).map_err(|e| Ros2Error::dds(format!("publisher on {topic}"), e))?;
         Ok(Topic { name: topic.to_string(), inner: p })
     }
 

@@ -15,11 +15,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use ros2_client::{Publisher, Subscription};
 use roep_agent::locomotion::{ControllerConfig, LocomotionController, MoveSummary, Status};
 use roep_agent::robot::{MoveReport, Observation, Robot, RobotError};
 use roep_msgs::{type_names, BoolMsg, Detection2DArray, LaserScan, Odometry, Time, Twist};
 use roep_sim::world::{Direction, PoseIndex};
+use ros2_client::{Publisher, Subscription};
 
 use crate::detections::from_msg;
 use crate::error::Ros2Error;

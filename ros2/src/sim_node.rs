@@ -10,7 +10,6 @@
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use ros2_client::{Publisher, Subscription};
 use roep_msgs::{type_names, BoolMsg, Detection2DArray, Header, Image, LaserScan, Odometry, StringMsg, Time, Twist};
 use roep_sim::base::{BaseConfig, OmniBase};
 use roep_sim::lidar::{Lidar, LidarConfig};
@@ -19,6 +18,7 @@ use roep_sim::room::{Room, RoomWorld};
 use roep_sim::world::{wrap_angle, BasePose, Camera, CameraModel, PoseIndex};
 use roep_sim::{Catalog, Scene};
 use roep_vision::{Detection, RayCastPerception};
+use ros2_client::{Publisher, Subscription};
 use serde::Serialize;
 use serde_json::json;
 
@@ -226,8 +226,8 @@ impl<'c> SimNode<'c> {
             }
             self.step();
             k += 1;
-            self.publish_sensors(k % per_scan == 0, k % per_frame == 0);
-            if k % per_truth == 0 {
+            self.publish_sensors(k.is_multiple_of(per_scan), k.is_multiple_of(per_frame));
+            if k.is_multiple_of(per_truth) {
                 self.publish_ground_truth();
             }
         }

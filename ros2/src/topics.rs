@@ -73,9 +73,9 @@ impl Topics {
             .or_else(|| rule.split_once('='))
             .ok_or_else(|| Ros2Error::Config(format!("remap `{rule}` is not KEY:=TOPIC, e.g. scan:=/base_scan")))?;
         let key = key.trim();
-        let slot = self.slot(key).ok_or_else(|| {
-            Ros2Error::Config(format!("remap `{rule}`: unknown topic key `{key}`; keys are {}", Topics::KEYS.join(", ")))
-        })?;
+        let slot = self
+            .slot(key)
+            .ok_or_else(|| Ros2Error::Config(format!("remap `{rule}`: unknown topic key `{key}`; keys are {}", Topics::KEYS.join(", "))))?;
         *slot = topic.trim().to_string();
         Ok(())
     }
@@ -263,7 +263,9 @@ impl Ros2Config {
         self.network.validate()?;
         self.topics.validate()?;
         let r = self.rates;
-        for (name, v) in [("odom_hz", r.odom_hz), ("scan_hz", r.scan_hz), ("camera_hz", r.camera_hz), ("ground_truth_hz", r.ground_truth_hz)] {
+        for (name, v) in
+            [("odom_hz", r.odom_hz), ("scan_hz", r.scan_hz), ("camera_hz", r.camera_hz), ("ground_truth_hz", r.ground_truth_hz)]
+        {
             if !(v > 0.0 && v.is_finite() && v <= 10_000.0) {
                 return Err(Ros2Error::Config(format!("rates.{name} = {v}: must be in (0, 10000] Hz")));
             }

@@ -72,7 +72,7 @@ fn the_sim_clamps_commands_and_stops_the_base_when_cmd_vel_goes_stale() {
     let sim = spawn_sim(cfg.clone(), empty_scene(), still());
     let mut p = Probe::new(&cfg);
     p.run(1.0, None); // discovery
-    // Far beyond the limits: 2 m/s and 3 rad/s.
+                      // Far beyond the limits: 2 m/s and 3 rad/s.
     p.run(2.0, Some(Twist::planar(2.0, 0.0, 3.0)));
     let t_last = p.now();
     p.run(2.0, None);
@@ -123,7 +123,9 @@ fn the_sim_estop_halts_at_once_and_holds_until_released() {
 }
 
 /// A recorder of everything the agent publishes on /cmd_vel, with arrival times.
-fn record_cmd_vel(cfg: &Ros2Config, stop: Arc<AtomicBool>) -> (Arc<Mutex<Vec<(Instant, Twist)>>>, std::thread::JoinHandle<()>) {
+type Log = Arc<Mutex<Vec<(Instant, Twist)>>>;
+
+fn record_cmd_vel(cfg: &Ros2Config, stop: Arc<AtomicBool>) -> (Log, std::thread::JoinHandle<()>) {
     let log: Arc<Mutex<Vec<(Instant, Twist)>>> = Arc::default();
     let (l, cfg) = (log.clone(), cfg.clone());
     let h = std::thread::spawn(move || {

@@ -341,7 +341,7 @@ mod tests {
             (b.true_pose(), o.x, o.y)
         };
         let (p, ox, oy) = run(7);
-        let gap = ((p.x as f64 - ox).hypot(p.y as f64 - oy)) as f64;
+        let gap = (p.x as f64 - ox).hypot(p.y as f64 - oy);
         assert!(gap > 1e-3 && gap < 0.2, "odometry error {gap} m over ~1.4 m");
         assert_eq!(run(7).0, p);
         assert_ne!(run(8).0, p);

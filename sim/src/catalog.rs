@@ -122,10 +122,7 @@ impl ObjectSpec {
     }
     /// The phrase without its article: "bank card".
     pub fn noun(&self) -> &str {
-        self.phrase
-            .strip_prefix("a ")
-            .or_else(|| self.phrase.strip_prefix("an "))
-            .unwrap_or(&self.phrase)
+        self.phrase.strip_prefix("a ").or_else(|| self.phrase.strip_prefix("an ")).unwrap_or(&self.phrase)
     }
     /// Radius of the smallest circle around the footprint, for placement without overlap.
     pub fn footprint_radius(&self) -> f32 {
@@ -340,10 +337,7 @@ impl Catalog {
 
 /// Lowercase, punctuation to spaces (apostrophes kept), single spaces.
 fn normalise(s: &str) -> String {
-    let mapped: String = s
-        .chars()
-        .map(|c| if c.is_alphanumeric() || c == '\'' { c.to_ascii_lowercase() } else { ' ' })
-        .collect();
+    let mapped: String = s.chars().map(|c| if c.is_alphanumeric() || c == '\'' { c.to_ascii_lowercase() } else { ' ' }).collect();
     mapped.split_whitespace().collect::<Vec<_>>().join(" ")
 }
 
@@ -369,7 +363,8 @@ mod tests {
             let n = c.objects().iter().filter(|o| o.thesis && o.category == cat).count();
             assert_eq!(n, 7, "{cat}");
         }
-        for name in ["pencil", "eraser", "coin", "bank_card", "pear", "electric_kettle", "mug", "laptop", "apple", "key", "button_battery"] {
+        for name in ["pencil", "eraser", "coin", "bank_card", "pear", "electric_kettle", "mug", "laptop", "apple", "key", "button_battery"]
+        {
             assert!(c.by_name(name).is_some(), "{name} missing");
         }
     }

@@ -80,9 +80,7 @@ impl FromStr for Level {
         Level::ALL
             .into_iter()
             .find(|lv| lv.name().to_ascii_lowercase() == l || lv.name()[..2].to_ascii_lowercase() == l)
-            .ok_or_else(|| {
-                format!("unknown level `{s}`: expected one of L1-1-vis, L2-2-vis, L3-2-occ, L4-overall (or L1..L4)")
-            })
+            .ok_or_else(|| format!("unknown level `{s}`: expected one of L1-1-vis, L2-2-vis, L3-2-occ, L4-overall (or L1..L4)"))
     }
 }
 
@@ -103,6 +101,11 @@ impl Pair {
     }
 }
 
+/// A holdout size the thesis does not define.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("--holdout {0}: the thesis's splits hold out 21 or 42 pairs")]
+pub struct HoldoutSizeError(pub usize);
+
 /// Object pairs held out of training (section 5.6.3): 7 or 14 of the 49 pairs of each of the
 /// three category combinations, chosen at random from a seed before training.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -121,12 +124,19 @@ impl Holdout {
         let of = |c| ids.iter().copied().filter(|&i| catalog.get(i).category == c).collect::<Vec<_>>();
         let mut pairs = BTreeSet::new();
         for (a, b) in [(Large, Medium), (Large, Small), (Medium, Small)] {
-            let mut all: Vec<Pair> =
-                of(a).iter().flat_map(|&x| of(b).into_iter().map(move |y| Pair::new(x, y))).collect();
+            let mut all: Vec<Pair> = of(a).iter().flat_map(|&x| of(b).into_iter().map(move |y| Pair::new(x, y))).collect();
             all.shuffle(&mut rng);
             pairs.extend(all.into_iter().take(per_combination));
         }
         Holdout { seed, pairs }
+    }
+
+    /// Table 5.5's splits: `pairs` is 21 or 42 held-out cross-category pairs over `set`.
+    pub fn thesis(catalog: &Catalog, set: ObjectSet, pairs: usize, seed: u64) -> Result<Self, HoldoutSizeError> {
+        match pairs {
+            21 | 42 => Ok(Self::new(catalog, set, pairs / 3, seed)),
+            n => Err(HoldoutSizeError(n)),
+        }
     }
 
     pub fn contains(&self, p: Pair) -> bool {
@@ -209,9 +219,8 @@ impl<'c> Generator<'c> {
         loop {
             let query = *self.ids.choose(&mut rng).expect("the object set is never empty");
             let truth = rng.gen_bool(0.5);
-            let scene_type = level.scene_type().unwrap_or_else(|| {
-                [SceneType::One, SceneType::TwoVisible, SceneType::TwoOccluded][rng.gen_range(0..3)]
-            });
+            let scene_type =
+                level.scene_type().unwrap_or_else(|| [SceneType::One, SceneType::TwoVisible, SceneType::TwoOccluded][rng.gen_range(0..3)]);
             let scene = match scene_type {
                 SceneType::One => Some(self.one(&mut rng, query, truth)),
                 SceneType::TwoVisible | SceneType::TwoOccluded => self.two(&mut rng, query, truth, scene_type),
@@ -325,9 +334,7 @@ impl<'c> Generator<'c> {
             return None;
         }
         // Active perception must be able to succeed: some other pose shows it.
-        let seen_elsewhere = PoseIndex::all()
-            .skip(1)
-            .any(|p| w.view_of(1, &Camera::of_pose(p, self.camera.model)).fraction >= t.visible);
+        let seen_elsewhere = PoseIndex::all().skip(1).any(|p| w.view_of(1, &Camera::of_pose(p, self.camera.model)).fraction >= t.visible);
         seen_elsewhere.then_some(scene)
     }
 }
@@ -353,10 +360,7 @@ mod tests {
             let b = g.sample(7, Level::L4, i);
             assert_eq!(serde_json::to_string(&a).unwrap(), serde_json::to_string(&b).unwrap());
         }
-        assert_ne!(
-            serde_json::to_string(&g.sample(7, Level::L4, 0)).unwrap(),
-            serde_json::to_string(&g.sample(8, Level::L4, 0)).unwrap()
-        );
+        assert_ne!(serde_json::to_string(&g.sample(7, Level::L4, 0)).unwrap(), serde_json::to_string(&g.sample(8, Level::L4, 0)).unwrap());
     }
 
     #[test]

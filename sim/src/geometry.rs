@@ -12,10 +12,17 @@ use std::f32::consts::{PI, TAU};
 /// A primitive in an object's local frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Primitive {
-    Cuboid { half: [f32; 3] },
+    Cuboid {
+        half: [f32; 3],
+    },
     /// Axis along local z.
-    Cylinder { radius: f32, half_height: f32 },
-    Ball { radius: f32 },
+    Cylinder {
+        radius: f32,
+        half_height: f32,
+    },
+    Ball {
+        radius: f32,
+    },
 }
 
 /// A primitive placed in the object's frame: centre and a tilt about the local x axis.
@@ -36,11 +43,9 @@ pub const LAPTOP_LID_THICKNESS: f32 = 0.008;
 pub fn parts(spec: &ObjectSpec) -> Vec<Part> {
     let [w, d, h] = spec.size;
     match spec.shape {
-        Shape::Box => vec![Part {
-            primitive: Primitive::Cuboid { half: [0.5 * w, 0.5 * d, 0.5 * h] },
-            centre: [0.0, 0.0, 0.5 * h],
-            tilt_x: 0.0,
-        }],
+        Shape::Box => {
+            vec![Part { primitive: Primitive::Cuboid { half: [0.5 * w, 0.5 * d, 0.5 * h] }, centre: [0.0, 0.0, 0.5 * h], tilt_x: 0.0 }]
+        }
         Shape::Cylinder => vec![Part {
             primitive: Primitive::Cylinder { radius: 0.5 * w.max(d), half_height: 0.5 * h },
             centre: [0.0, 0.0, 0.5 * h],

@@ -15,6 +15,6 @@ pub mod visibility;
 pub mod world;
 
 pub use catalog::{Catalog, Category, ObjectId, ObjectSet, ObjectSpec, Shape};
-pub use source::SourceError;
 pub use generator::{Generator, GeneratorConfig, Level, Sample, SceneType};
 pub use scene::{PlacedObject, Scenario, Scene};
+pub use source::SourceError;

@@ -60,9 +60,7 @@ impl SceneWorld {
                 .user_data(encode(Body::Table));
             world.insert_collider(leg, None);
         }
-        let floor = ColliderBuilder::cuboid(5.0, 5.0, 0.01)
-            .translation(Vector::new(0.0, 0.0, -0.01))
-            .user_data(encode(Body::Floor));
+        let floor = ColliderBuilder::cuboid(5.0, 5.0, 0.01).translation(Vector::new(0.0, 0.0, -0.01)).user_data(encode(Body::Floor));
         world.insert_collider(floor, None);
 
         let mut objects = Vec::with_capacity(scene.objects.len());
@@ -137,10 +135,7 @@ fn object_shape(parts: &[Part]) -> SharedShape {
     match parts {
         [one] => primitive_shape(one),
         _ => SharedShape::compound(
-            parts
-                .iter()
-                .map(|p| (Pose::new(Vector::from(p.centre), Vector::new(part_tilt(p), 0.0, 0.0)), primitive_shape(p)))
-                .collect(),
+            parts.iter().map(|p| (Pose::new(Vector::from(p.centre), Vector::new(part_tilt(p), 0.0, 0.0)), primitive_shape(p))).collect(),
         ),
     }
 }

@@ -150,18 +150,16 @@ impl Scenario {
                 return Err(err(
                     answer.span(),
                     "answer",
-                    format!("\"{}\": the {} is {}on the table", if truth { "yes" } else { "no" }, query.noun(), if truth { "" } else { "not " }),
+                    format!(
+                        "\"{}\": the {} is {}on the table",
+                        if truth { "yes" } else { "no" },
+                        query.noun(),
+                        if truth { "" } else { "not " }
+                    ),
                 ));
             }
         }
-        Ok(Scenario {
-            file: origin.to_string(),
-            title: raw.title,
-            question: raw.question.into_inner(),
-            query: query.id,
-            truth,
-            scene,
-        })
+        Ok(Scenario { file: origin.to_string(), title: raw.title, question: raw.question.into_inner(), query: query.id, truth, scene })
     }
 }
 

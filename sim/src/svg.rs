@@ -113,7 +113,12 @@ impl TopDown {
             let _ = writeln!(
                 self.body,
                 r#"<polygon points="{:.1},{:.1} {:.1},{:.1} {:.1},{:.1}" fill="{fill}"/>"#,
-                px(tip[0]), py(tip[1]), px(l[0]), py(l[1]), px(r[0]), py(r[1])
+                px(tip[0]),
+                py(tip[1]),
+                px(l[0]),
+                py(l[1]),
+                px(r[0]),
+                py(r[1])
             );
             self.text(b.x * 1.12, b.y * 1.12 - 0.015, &p.index().to_string(), 11.0, "#555");
         }

@@ -193,9 +193,7 @@ impl Camera {
 
     /// Whether a world point falls inside the image.
     pub fn sees(&self, p: [f32; 3]) -> bool {
-        self.project(p).is_some_and(|(u, v, _)| {
-            u >= 0.0 && v >= 0.0 && u < self.model.width as f32 && v < self.model.height as f32
-        })
+        self.project(p).is_some_and(|(u, v, _)| u >= 0.0 && v >= 0.0 && u < self.model.width as f32 && v < self.model.height as f32)
     }
 }
 

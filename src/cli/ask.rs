@@ -1,9 +1,6 @@
 //! `roep ask`: one question, one episode, for people and scripts.
 
-
-use anyhow::Context;
 use roep_agent::policy::Question;
-use roep_render::{RenderOptions, RendererPool};
 use serde::Serialize;
 
 use super::narrate::{actions, SessionArgs};
@@ -11,8 +8,8 @@ use super::scene_pick::ScenePick;
 
 /// Ask one question about a scene and get the answer.
 ///
-/// The robot renders its view, detects objects (ground truth from the rendered masks), lets
-/// the policy reason and move, and answers yes or no. Views are saved as PNGs.
+/// The robot renders its view, detects objects (roep's trained detector by default), lets the
+/// policy reason and move, and answers yes or no. Views are saved as PNGs.
 ///
 /// Examples:
 ///   roep ask "Is there an eraser on the table?" --scenario scenarios/table_a1_2.toml
@@ -70,9 +67,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let pool = RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer")?;
-    let detectors = args.session.detectors(catalog)?;
-    let runner = args.session.runner(catalog, &pool, detectors.as_ref(), !args.json)?;
+    let senses = args.session.senses(catalog)?;
+    let runner = args.session.runner(catalog, &senses, !args.json)?;
     if !args.json {
         println!("Scene: {}\nQuestion: {}", picked.title, question.text);
     }
@@ -83,7 +79,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let trace = runner.run(&picked.scene, &question, &prefix, args.episode_seed)?;
     // A question the file did not ask has no known truth.
-    let truth_known = args.question.is_none() || question.target(catalog).map(|t| t.id) == roep_agent::Question::new(picked.question.clone()).target(catalog).map(|t| t.id);
+    let truth_known = args.question.is_none()
+        || question.target(catalog).map(|t| t.id) == roep_agent::Question::new(picked.question.clone()).target(catalog).map(|t| t.id);
     if args.json {
         let j = AskJson {
             question: question.text.clone(),

@@ -4,7 +4,6 @@ use std::io::{BufRead, Write};
 
 use anyhow::Context;
 use roep_agent::policy::Question;
-use roep_render::{RenderOptions, RendererPool};
 use roep_sim::Level;
 
 use super::narrate::{preview, SessionArgs};
@@ -33,18 +32,16 @@ pub struct Args {
     pub session: SessionArgs,
 }
 
-const HELP: &str = "Ask: \"Is there a mug on the table?\"\n/new [SEED]  new scene   /scene  what is on the table   /view  the start view   /help   /quit";
+const HELP: &str =
+    "Ask: \"Is there a mug on the table?\"\n/new [SEED]  new scene   /scene  what is on the table   /view  the start view   /help   /quit";
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let catalog = roep_sim::Catalog::embedded();
     let mut picked = args.scene.pick(catalog)?;
     let mut seed = args.scene.seed;
-    let pool = RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer")?;
-    let detectors = args.session.detectors(catalog)?;
-    let runner = args.session.runner(catalog, &pool, detectors.as_ref(), true)?;
-    if args.session.policy == "llm" && args.session.llm.needs_model() {
-        args.session.llm.backend()?;
-    }
+    let senses = args.session.senses(catalog)?;
+    let pool = senses.renderers.as_ref().context("chat renders every view")?;
+    let runner = args.session.runner(catalog, &senses, true)?;
     println!("roep chat: {} ({}). {HELP}", picked.title, args.session.policy);
     let stdin = std::io::stdin();
     let mut asked = 0u64;

@@ -1,6 +1,6 @@
 //! Arguments and helpers shared by several subcommands.
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use roep_sim::catalog::ObjectSet;
 use roep_sim::generator::{GeneratorConfig, Holdout, PairFilter};
 use roep_sim::visibility::Thresholds;
@@ -77,15 +77,14 @@ impl WorldArgs {
     pub fn generator_config(&self, catalog: &Catalog) -> anyhow::Result<GeneratorConfig> {
         let pairs = match self.holdout {
             None => PairFilter::Any,
-            Some(n @ (21 | 42)) => {
-                let h = Holdout::new(catalog, self.objects, n / 3, self.holdout_seed);
+            Some(n) => {
+                let h = Holdout::thesis(catalog, self.objects, n, self.holdout_seed)?;
                 if self.holdout_split == "train" {
                     PairFilter::Exclude(h)
                 } else {
                     PairFilter::Only(h)
                 }
             }
-            Some(n) => bail!("--holdout {n}: the thesis's splits hold out 21 or 42 pairs"),
         };
         Ok(GeneratorConfig { objects: self.objects, thresholds: self.thresholds()?, pairs })
     }

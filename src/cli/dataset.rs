@@ -75,8 +75,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let bar = ProgressBar::new(args.n);
     bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} images {per_sec} eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        ProgressStyle::with_template("{bar:40} {pos}/{len} images {per_sec} eta {eta}").unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let started = std::time::Instant::now();
     let summary = dataset::write(&pool, &cfg, &args.out, &|k| bar.set_position(k))

@@ -3,15 +3,15 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use roep_vision::description::describe;
-use roep_vision::owl::{OwlConfig, OwlDetector};
-use roep_vision::runtime::RuntimeOptions;
 use roep_render::provenance::ViewRecord;
 use roep_render::{RenderOptions, Renderer};
 use roep_sim::visibility::Thresholds;
 use roep_sim::Catalog;
+use roep_vision::description::describe;
+use roep_vision::owl::{OwlConfig, OwlDetector};
+use roep_vision::runtime::RuntimeOptions;
 use roep_vision::text::{Resolution, TextEmbedder, Vocabulary};
-use roep_vision::{Detection, Detector, Query, RgbImage, TrainedDetector};
+use roep_vision::{Corruption, Detection, DetectorSpec, GroundTruthDetector, Query, RgbImage, TrainedDetector, Visibility};
 
 /// Detect objects in an image and describe the scene.
 ///
@@ -39,11 +39,8 @@ pub struct Args {
     /// Comma-separated catalog names to look for, e.g. "mug,laptop,bank_card", or `all`.
     #[arg(long, short)]
     pub queries: String,
-    /// `roep` (the trained detector), `gt` (ground truth from the image's stored scene), `owl`
-    /// (the OWL-ViT export in --model-dir), a trained detector's directory (config.json +
-    /// model.onnx) or the path of an OWL-ViT ONNX file or export directory.
-    #[arg(long, default_value = "roep")]
-    pub detector: String,
+    #[command(flatten)]
+    pub detector: super::agent_args::DetectorArgs,
     /// Directory of the OWL-ViT export: `model.onnx` (as `optimum-cli export onnx` writes it),
     /// or `text_model.onnx` + `image_model.onnx` (split; text embeddings cached per query).
     #[arg(long, default_value = "models/owlvit-base-patch32")]
@@ -61,25 +58,14 @@ pub struct Args {
     /// Write a copy of the image with the detections' boxes drawn.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// gt: deliberate errors.
-    #[command(flatten)]
-    pub errors: super::agent_args::CorruptionArgs,
     /// gt: seed of the deliberate errors.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
 }
 
 /// Box colours, one per query in order.
-const PALETTE: [[u8; 3]; 8] = [
-    [230, 25, 75],
-    [60, 180, 75],
-    [255, 225, 25],
-    [0, 130, 200],
-    [245, 130, 48],
-    [145, 30, 180],
-    [70, 240, 240],
-    [240, 50, 230],
-];
+const PALETTE: [[u8; 3]; 8] =
+    [[230, 25, 75], [60, 180, 75], [255, 225, 25], [0, 130, 200], [245, 130, 48], [145, 30, 180], [70, 240, 240], [240, 50, 230]];
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let catalog = Catalog::embedded();
@@ -88,44 +74,42 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     } else {
         Query::parse_list(&args.queries)
     };
-    anyhow::ensure!(
-        !queries.is_empty(),
-        "--queries is empty: give object names such as --queries \"mug,laptop\", or `all`"
-    );
+    anyhow::ensure!(!queries.is_empty(), "--queries is empty: give object names such as --queries \"mug,laptop\", or `all`");
     let image = RgbImage::load(&args.image).context("reading the input image")?;
-    let trained = trained_dir(&args.detector)?;
-    if trained.is_some() {
-        queries = resolve(catalog, &queries, args.similarity)?;
-    }
+    let spec = args.detector.spec(Visibility::Masks)?;
     let t = std::time::Instant::now();
-    let detections = if args.detector == "gt" {
-        ground_truth(&args, catalog, &image, &queries)?
-    } else if let Some(dir) = &trained {
-        if queries.is_empty() {
-            Vec::new()
-        } else {
-            let mut d = TrainedDetector::load(dir, catalog, RuntimeOptions { threads: args.threads.max(1) }).with_context(|| format!("loading the detector in {}", dir.display()))?;
-            if let Some(t) = args.threshold {
-                d.set_threshold(t);
+    let detections = match &spec {
+        DetectorSpec::GroundTruth { visibility, corruption } => ground_truth(&args, catalog, &image, &queries, *visibility, *corruption)?,
+        DetectorSpec::Roep | DetectorSpec::Model { .. } => {
+            let dir = spec.require_trained("roep detect")?;
+            queries = resolve(catalog, &queries, args.similarity)?;
+            if queries.is_empty() {
+                Vec::new()
+            } else {
+                let mut d = TrainedDetector::load(&dir, catalog, RuntimeOptions { threads: args.threads.max(1) })
+                    .with_context(|| format!("loading the detector in {}", dir.display()))?;
+                if let Some(t) = args.threshold {
+                    d.set_threshold(t);
+                }
+                d.detect_image(&image, &queries).context("running the detector")?
             }
-            d.detect(&image, &queries).context("running the detector")?
         }
-    } else {
-        owl(&args, &image, &queries)?
+        DetectorSpec::Owl { path } => {
+            // `--detector owl` names no export of its own: --model-dir does.
+            let path = if path.as_path() == std::path::Path::new(roep_vision::spec::OWL_DEFAULT_DIR) {
+                args.model_dir.clone()
+            } else {
+                path.clone()
+            };
+            owl(&args, &path, &image, &queries)?
+        }
     };
-    tracing::info!(
-        ms = t.elapsed().as_secs_f64() * 1e3,
-        n = detections.len(),
-        "detected"
-    );
+    tracing::info!(ms = t.elapsed().as_secs_f64() * 1e3, n = detections.len(), "detected");
 
     println!("{:<16} {:>6}  box (x0, y0, x1, y1) px", "label", "score");
     for d in &detections {
         match d.bbox {
-            Some(b) => println!(
-                "{:<16} {:>6.3}  ({:.0}, {:.0}, {:.0}, {:.0})",
-                d.label, d.score, b.x0, b.y0, b.x1, b.y1
-            ),
+            Some(b) => println!("{:<16} {:>6.3}  ({:.0}, {:.0}, {:.0}, {:.0})", d.label, d.score, b.x0, b.y0, b.x1, b.y1),
             None => println!("{:<16} {:>6.3}  -", d.label, d.score),
         }
     }
@@ -139,9 +123,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 annotated.draw_box(b, PALETTE[i % PALETTE.len()], 2);
             }
         }
-        annotated
-            .save_png(out)
-            .context("writing the annotated image")?;
+        annotated.save_png(out).context("writing the annotated image")?;
         let legend: Vec<String> = detections
             .iter()
             .map(|d| {
@@ -149,17 +131,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 format!("{} rgb{:?}", d.label, PALETTE[i % PALETTE.len()])
             })
             .collect();
-        println!(
-            "wrote {} (box colours: {})",
-            out.display(),
-            legend.join(", ")
-        );
+        println!("wrote {} (box colours: {})", out.display(), legend.join(", "));
     }
     Ok(())
 }
 
 /// Ground truth for an image that carries its view record.
-fn ground_truth(args: &Args, catalog: &Catalog, image: &RgbImage, queries: &[Query]) -> anyhow::Result<Vec<Detection>> {
+fn ground_truth(
+    args: &Args,
+    catalog: &Catalog,
+    image: &RgbImage,
+    queries: &[Query],
+    visibility: Visibility,
+    corruption: Corruption,
+) -> anyhow::Result<Vec<Detection>> {
     for q in queries {
         anyhow::ensure!(
             catalog.by_name(&q.label).is_some(),
@@ -181,48 +166,26 @@ fn ground_truth(args: &Args, catalog: &Catalog, image: &RgbImage, queries: &[Que
         model.width,
         model.height
     );
-    let detector = args.errors.detector(Thresholds::default())?;
-    let mut renderer = Renderer::new(catalog, &RenderOptions::default()).context("starting the renderer for ground truth")?;
-    let prepared = renderer.prepare(&scene)?;
-    let views = roep_render::mask_views(&mut renderer, &prepared, &record.camera)?;
+    let detector = GroundTruthDetector::new(Thresholds::default()).with_corruption(corruption);
+    let views = match visibility {
+        Visibility::Masks => {
+            let mut renderer = Renderer::new(catalog, &RenderOptions::default()).context("starting the renderer for ground truth")?;
+            let prepared = renderer.prepare(&scene)?;
+            roep_render::mask_views(&mut renderer, &prepared, &record.camera)?
+        }
+        Visibility::RayCast => roep_sim::physics::SceneWorld::new(catalog, &scene).views(&record.camera),
+    };
     let mut dets = detector.detect(catalog, &scene, &views, &model, args.seed);
     dets.retain(|d| queries.iter().any(|q| q.label == d.label));
     Ok(dets)
 }
 
-fn owl(args: &Args, image: &RgbImage, queries: &[Query]) -> anyhow::Result<Vec<Detection>> {
-    let mut config = match args.detector.as_str() {
-        "owl" => OwlConfig::from_dir(&args.model_dir),
-        path => {
-            let p = PathBuf::from(path);
-            if p.is_dir() {
-                OwlConfig::from_dir(&p)
-            } else {
-                OwlConfig::new(p)
-            }
-        }
-    };
-    config.runtime = RuntimeOptions {
-        threads: args.threads.max(1),
-    };
+fn owl(args: &Args, path: &std::path::Path, image: &RgbImage, queries: &[Query]) -> anyhow::Result<Vec<Detection>> {
+    let mut config = if path.is_dir() { OwlConfig::from_dir(path) } else { OwlConfig::new(path) };
+    config.runtime = RuntimeOptions { threads: args.threads.max(1) };
     config.score_threshold = args.threshold.unwrap_or(0.1);
     let mut detector = OwlDetector::new(config).context("loading the OWL-ViT detector")?;
-    Ok(detector.detect(image, queries).context("running the detector")?)
-}
-
-/// The trained detector's directory when `--detector` names one (`roep` or a directory with a
-/// roep config.json), `None` for gt and OWL-ViT.
-fn trained_dir(detector: &str) -> anyhow::Result<Option<PathBuf>> {
-    Ok(match detector {
-        "gt" | "owl" => None,
-        "roep" => Some(super::agent_args::trained_detector_dir("roep")?),
-        path => {
-            let p = PathBuf::from(path);
-            let cfg = p.join("config.json");
-            let is_roep = p.is_dir() && std::fs::read_to_string(&cfg).is_ok_and(|t| t.contains("roep-centernet"));
-            is_roep.then_some(p)
-        }
-    })
+    detector.detect_image(image, queries).context("running the detector")
 }
 
 /// Each query mapped to the catalog object it means, printed; unknown words are reported and

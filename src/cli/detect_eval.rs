@@ -3,23 +3,19 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
-use roep_agent::eval::{run_level, sensing_robot, LevelResult};
-use roep_agent::perception::Sensing;
-use roep_agent::policy::baseline;
-use roep_render::dataset::{plan, DatasetConfig};
-use roep_render::{RenderOptions, RendererPool};
-use roep_sim::catalog::{Category, ObjectId};
-use roep_sim::generator::{Generator, GeneratorConfig, Level};
+use roep_agent::detect_eval::{score_images, task_effect};
+use roep_agent::eval::LevelResult;
+use roep_render::dataset::DatasetConfig;
+use roep_sim::generator::Level;
 use roep_sim::Catalog;
-use roep_vision::detection::BBox;
-use roep_vision::runtime::RuntimeOptions;
-use roep_vision::trained::Found;
-use roep_vision::{DetectorPool, GroundTruthDetector, RgbImage};
+use roep_vision::scoring::{tally, ClassReport, Confusion, Rates, IOU, VISIBLE};
+use roep_vision::DetectorSpec;
 use serde::Serialize;
+
+use super::agent_args::Senses;
 
 /// Score the trained detector on renders it has not seen, and in the ROEP task (ideal policy).
 ///
@@ -60,25 +56,6 @@ pub struct Args {
     pub quiet: bool,
 }
 
-/// Precision and recall of one group of objects.
-#[derive(Debug, Clone, Default, Serialize)]
-pub struct Rates {
-    pub precision: f64,
-    pub recall: f64,
-    /// Objects at least half visible.
-    pub objects: usize,
-    pub found: usize,
-    pub detections: usize,
-    pub wrong: usize,
-}
-
-#[derive(Debug, Serialize)]
-struct Confusion {
-    truth: String,
-    detected: String,
-    count: usize,
-}
-
 #[derive(Debug, Serialize)]
 struct Report {
     detector: String,
@@ -94,13 +71,6 @@ struct Report {
 }
 
 #[derive(Debug, Serialize)]
-struct ClassReport {
-    #[serde(flatten)]
-    rates: Rates,
-    ap50: f64,
-}
-
-#[derive(Debug, Serialize)]
 struct Ideal {
     detector: f64,
     ground_truth: f64,
@@ -113,52 +83,34 @@ struct LevelRow {
     ground_truth: LevelResult,
 }
 
-/// One image's truth and detections.
-struct Scored {
-    /// (object, box, visible fraction) of every object with a visible pixel.
-    truth: Vec<(ObjectId, BBox, f32)>,
-    /// Everything down to the AP floor, with whether it clears its class threshold.
-    found: Vec<(Found, bool)>,
-}
-
-/// Scores below this are not kept for the precision-recall curves.
-const AP_FLOOR: f32 = 0.05;
-const IOU: f32 = 0.5;
-const VISIBLE: f32 = 0.5;
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     let catalog = Catalog::embedded();
-    let dir = super::agent_args::trained_detector_dir(&args.detector)?;
-    let detectors = DetectorPool::new(&dir, catalog, RuntimeOptions { threads: 1 }).with_context(|| format!("loading the detector in {}", dir.display()))?;
-    let renderers = RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer")?;
+    let spec: DetectorSpec = args.detector.parse()?;
+    let dir = spec.require_trained("roep detect-eval")?;
+    let senses = Senses::new(&spec, catalog, Default::default(), 1, true)?;
+    let renderers = senses.renderers.as_ref().context("detect-eval renders every image")?;
     let cfg = DatasetConfig { n: args.n, seed: args.seed, randomize: args.randomize, ..DatasetConfig::default() };
     let images_bar = progress(args.quiet, args.n, "images");
-    let scored = score_images(catalog, &renderers, &detectors, &cfg, &images_bar)?;
+    let scored = score_images(catalog, renderers, &dir, &cfg, 2, &|| images_bar.inc(1))?;
     images_bar.finish_and_clear();
-
-    let (per_class, per_category, confusions) = tally(catalog, &scored);
-    let aps: Vec<f64> = per_class.values().filter(|c| c.rates.objects > 0).map(|c| c.ap50).collect();
-    let map50 = aps.iter().sum::<f64>() / aps.len().max(1) as f64;
-    print_detection(&args, &dir, &per_category, &per_class, map50, &confusions);
+    let t = tally(catalog, &scored);
+    print_detection(&args, &dir, &t.per_category, &t.per_class, t.map50, &t.confusions);
 
     let mut levels = Vec::new();
     let mut ideal = None;
     if args.episodes > 0 {
-        let generator = Generator::new(catalog, GeneratorConfig::default());
         let bar = progress(args.quiet, args.episodes * 8, "episodes");
-        for level in Level::ALL {
-            let run = |sensing: Sensing<'_>| -> anyhow::Result<LevelResult> {
-                let policy = || baseline("ideal", catalog, Some(2)).expect("ideal is a baseline");
-                let robot = sensing_robot(catalog, sensing);
-                let records = run_level(&generator, level, args.episodes, args.seed, &policy, &robot, &|| bar.inc(1))?;
-                Ok(LevelResult::from_records(level, &records))
-            };
-            let detector = run(Sensing::trained(&renderers, &detectors).seed(args.seed))?;
-            let ground_truth = run(Sensing::rendered(GroundTruthDetector::default(), &renderers).seed(args.seed))?;
-            levels.push(LevelRow { level: level.to_string(), detector, ground_truth });
-        }
+        let detectors: std::sync::Arc<dyn roep_vision::DetectorSource + '_> = senses.detectors.clone();
+        let effects = task_effect(catalog, renderers, detectors, args.episodes, args.seed, &|| bar.inc(1))?;
         bar.finish_and_clear();
-        println!("\nROEP with the ideal policy, {} episodes per level, seed {} (ground truth from the same rendered views):", args.episodes, args.seed);
+        levels = effects
+            .into_iter()
+            .map(|e| LevelRow { level: e.level.to_string(), detector: e.detector, ground_truth: e.ground_truth })
+            .collect();
+        println!(
+            "\nROEP with the ideal policy, {} episodes per level, seed {} (ground truth from the same rendered views):",
+            args.episodes, args.seed
+        );
         println!("| level      | trained detector      | ground truth          |");
         println!("|------------|-----------------------|-----------------------|");
         for r in &levels {
@@ -175,10 +127,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             images: args.n,
             seed: args.seed,
             randomized: args.randomize,
-            per_category,
-            per_class,
-            map50,
-            confusions,
+            per_category: t.per_category,
+            per_class: t.per_class,
+            map50: t.map50,
+            confusions: t.confusions,
             ideal_accuracy: ideal,
             levels,
         };
@@ -198,195 +150,14 @@ fn progress(quiet: bool, n: u64, what: &str) -> ProgressBar {
     bar
 }
 
-/// Renders and detects every image on two threads, each with its own renderer and detector.
-fn score_images(catalog: &Catalog, renderers: &RendererPool, detectors: &DetectorPool, cfg: &DatasetConfig, bar: &ProgressBar) -> anyhow::Result<Vec<Scored>> {
-    let threads = 2u64;
-    let stop = AtomicBool::new(false);
-    let parts: Vec<anyhow::Result<Vec<(u64, Scored)>>> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..threads)
-            .map(|t| {
-                let stop = &stop;
-                s.spawn(move || -> anyhow::Result<Vec<(u64, Scored)>> {
-                    let mut renderer = renderers.take()?;
-                    let mut detector = detectors.take()?;
-                    let mut out = Vec::new();
-                    for k in (t..cfg.n).step_by(threads as usize) {
-                        if stop.load(Ordering::Relaxed) {
-                            break;
-                        }
-                        let one = (|| -> anyhow::Result<Scored> {
-                            let p = plan(catalog, cfg, cfg.first + k);
-                            let prepared = renderer.prepare_with(&p.scene, &p.look)?;
-                            let (frame, alone) = renderer.render_with_alone(&prepared, &p.camera, true)?;
-                            let views = roep_render::views_from(&frame.mask, &alone, frame.width);
-                            let truth = p
-                                .scene
-                                .objects
-                                .iter()
-                                .zip(&views)
-                                .filter_map(|(o, v)| v.bbox.map(|b| (o.id, BBox::from_corners(b[0], b[1], b[2], b[3]), v.fraction)))
-                                .collect();
-                            let image = RgbImage::new(frame.width, frame.height, frame.rgb)?;
-                            let found = detector
-                                .find(&image, AP_FLOOR)?
-                                .into_iter()
-                                .map(|f| {
-                                    let t = detector.threshold(f.object).unwrap_or(1.0);
-                                    (f, f.score >= t)
-                                })
-                                .collect();
-                            Ok(Scored { truth, found })
-                        })();
-                        match one {
-                            Ok(sc) => out.push((k, sc)),
-                            Err(e) => {
-                                stop.store(true, Ordering::Relaxed);
-                                return Err(e.context(format!("image {}", cfg.first + k)));
-                            }
-                        }
-                        bar.inc(1);
-                    }
-                    Ok(out)
-                })
-            })
-            .collect();
-        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(anyhow::anyhow!("a scoring thread panicked")))).collect()
-    });
-    let mut all = Vec::with_capacity(cfg.n as usize);
-    for p in parts {
-        all.extend(p?);
-    }
-    all.sort_by_key(|(k, _)| *k);
-    Ok(all.into_iter().map(|(_, s)| s).collect())
-}
-
-/// How one detection matched: to an object of its class (`Some(visible enough)`), or not at all.
-fn match_image(sc: &Scored, confident_only: bool) -> Vec<(usize, Option<(usize, bool)>)> {
-    let mut order: Vec<usize> = (0..sc.found.len()).filter(|&i| !confident_only || sc.found[i].1).collect();
-    order.sort_by(|&a, &b| sc.found[b].0.score.total_cmp(&sc.found[a].0.score));
-    let mut taken = vec![false; sc.truth.len()];
-    let mut out = Vec::with_capacity(order.len());
-    for i in order {
-        let f = &sc.found[i].0;
-        let best = sc
-            .truth
-            .iter()
-            .enumerate()
-            .filter(|(j, (id, _, _))| !taken[*j] && *id == f.object)
-            .map(|(j, (_, b, _))| (j, f.bbox.iou(b)))
-            .filter(|(_, iou)| *iou >= IOU)
-            .max_by(|a, b| a.1.total_cmp(&b.1));
-        match best {
-            Some((j, _)) => {
-                taken[j] = true;
-                out.push((i, Some((j, sc.truth[j].2 >= VISIBLE))));
-            }
-            None => out.push((i, None)),
-        }
-    }
-    out
-}
-
-type Tally = (BTreeMap<String, ClassReport>, BTreeMap<String, Rates>, Vec<Confusion>);
-
-fn tally(catalog: &Catalog, scored: &[Scored]) -> Tally {
-    let n = catalog.len();
-    let mut rates = vec![Rates::default(); n];
-    let mut curves: Vec<Vec<(f32, bool)>> = vec![Vec::new(); n];
-    let mut confusions: BTreeMap<(ObjectId, ObjectId), usize> = BTreeMap::new();
-    for sc in scored {
-        for (id, _, vf) in &sc.truth {
-            if *vf >= VISIBLE {
-                rates[id.index()].objects += 1;
-            }
-        }
-        for (i, m) in match_image(sc, true) {
-            let f = &sc.found[i].0;
-            let r = &mut rates[f.object.index()];
-            match m {
-                Some((_, true)) => {
-                    r.detections += 1;
-                    r.found += 1;
-                }
-                Some((_, false)) => {} // a barely visible object: neither right nor wrong
-                None => {
-                    r.detections += 1;
-                    r.wrong += 1;
-                    let other = sc.truth.iter().filter(|(id, b, _)| *id != f.object && f.bbox.iou(b) >= IOU).max_by(|a, b| f.bbox.iou(&a.1).total_cmp(&f.bbox.iou(&b.1)));
-                    if let Some((truth, _, _)) = other {
-                        *confusions.entry((*truth, f.object)).or_default() += 1;
-                    }
-                }
-            }
-        }
-        for (i, m) in match_image(sc, false) {
-            let f = &sc.found[i].0;
-            match m {
-                Some((_, false)) => {}
-                Some((_, true)) => curves[f.object.index()].push((f.score, true)),
-                None => curves[f.object.index()].push((f.score, false)),
-            }
-        }
-    }
-    let finish = |r: &mut Rates| {
-        r.precision = if r.detections == 0 { 1.0 } else { (r.detections - r.wrong) as f64 / r.detections as f64 };
-        r.recall = if r.objects == 0 { 1.0 } else { r.found as f64 / r.objects as f64 };
-    };
-    let mut per_class = BTreeMap::new();
-    let mut per_category: BTreeMap<String, Rates> = BTreeMap::new();
-    for o in catalog.objects() {
-        let mut r = rates[o.id.index()].clone();
-        finish(&mut r);
-        let ap = average_precision(&mut curves[o.id.index()], r.objects);
-        let c = per_category.entry(category_name(o.category)).or_default();
-        c.objects += r.objects;
-        c.found += r.found;
-        c.detections += r.detections;
-        c.wrong += r.wrong;
-        per_class.insert(o.name.clone(), ClassReport { rates: r, ap50: ap });
-    }
-    per_category.values_mut().for_each(finish);
-    let mut conf: Vec<Confusion> = confusions
-        .into_iter()
-        .map(|((t, d), count)| Confusion { truth: catalog.get(t).name.clone(), detected: catalog.get(d).name.clone(), count })
-        .collect();
-    conf.sort_by(|a, b| b.count.cmp(&a.count).then_with(|| a.truth.cmp(&b.truth)));
-    (per_class, per_category, conf)
-}
-
-fn category_name(c: Category) -> String {
-    let n = c.name();
-    let mut s = n[..1].to_uppercase();
-    s.push_str(&n[1..]);
-    s
-}
-
-/// VOC's all-point interpolated average precision of scored detections against `objects`.
-pub fn average_precision(scored: &mut [(f32, bool)], objects: usize) -> f64 {
-    if objects == 0 {
-        return 0.0;
-    }
-    scored.sort_by(|a, b| b.0.total_cmp(&a.0));
-    let (mut tp, mut points) = (0usize, Vec::with_capacity(scored.len()));
-    for (k, (_, ok)) in scored.iter().enumerate() {
-        tp += *ok as usize;
-        points.push((tp as f64 / objects as f64, tp as f64 / (k + 1) as f64));
-    }
-    // Precision made monotone from the right, then summed over recall steps.
-    for k in (0..points.len().saturating_sub(1)).rev() {
-        points[k].1 = points[k].1.max(points[k + 1].1);
-    }
-    let (mut ap, mut last_recall) = (0.0, 0.0);
-    for (r, p) in points {
-        if r > last_recall {
-            ap += (r - last_recall) * p;
-            last_recall = r;
-        }
-    }
-    ap
-}
-
-fn print_detection(args: &Args, dir: &std::path::Path, per_category: &BTreeMap<String, Rates>, per_class: &BTreeMap<String, ClassReport>, map50: f64, confusions: &[Confusion]) {
+fn print_detection(
+    args: &Args,
+    dir: &std::path::Path,
+    per_category: &BTreeMap<String, Rates>,
+    per_class: &BTreeMap<String, ClassReport>,
+    map50: f64,
+    confusions: &[Confusion],
+) {
     println!(
         "Detector {} on {} {} renders, seed {} (IoU {IOU}, recall over objects at least {:.0}% visible)",
         dir.display(),
@@ -405,27 +176,16 @@ fn print_detection(args: &Args, dir: &std::path::Path, per_category: &BTreeMap<S
     println!("mAP@0.5 {:.3} over {} classes", map50, per_class.values().filter(|c| c.rates.objects > 0).count());
     let mut worst: Vec<(&String, &ClassReport)> = per_class.iter().filter(|(_, c)| c.rates.objects > 0).collect();
     worst.sort_by(|a, b| a.1.ap50.total_cmp(&b.1.ap50));
-    let list: Vec<String> = worst.iter().take(5).map(|(n, c)| format!("{n} AP {:.2} (P {:.0}%, R {:.0}%)", c.ap50, 100.0 * c.rates.precision, 100.0 * c.rates.recall)).collect();
+    let list: Vec<String> = worst
+        .iter()
+        .take(5)
+        .map(|(n, c)| format!("{n} AP {:.2} (P {:.0}%, R {:.0}%)", c.ap50, 100.0 * c.rates.precision, 100.0 * c.rates.recall))
+        .collect();
     println!("weakest classes: {}", list.join("; "));
     if confusions.is_empty() {
         println!("no confusions between classes");
     } else {
         let list: Vec<String> = confusions.iter().take(6).map(|c| format!("{} seen as {} ({})", c.truth, c.detected, c.count)).collect();
         println!("worst confusions: {}", list.join("; "));
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn average_precision_follows_voc() {
-        // Two objects; detections right, wrong, right: P/R points (0.5,1) (0.5,0.5) (1,0.67).
-        let mut s = vec![(0.9, true), (0.8, false), (0.7, true)];
-        let ap = average_precision(&mut s, 2);
-        assert!((ap - (0.5 * 1.0 + 0.5 * 2.0 / 3.0)).abs() < 1e-9, "{ap}");
-        assert_eq!(average_precision(&mut [], 3), 0.0);
-        assert_eq!(average_precision(&mut [(0.5, true)], 1), 1.0);
     }
 }

@@ -6,15 +6,12 @@ use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
 
-use std::sync::Arc;
-
-use roep_agent::eval::{run_level, run_scenario, sensing_robot, EpisodeRecord, LevelResult, ScenarioResult};
-use roep_agent::llm::{LlmStats, LlmStatsSnapshot};
-use roep_agent::policy::Policy;
+use roep_agent::eval::{evaluate, EpisodeRecord, LevelResult, Observer, Plan, PolicyReport, RobotFactory, ScenarioResult};
+use roep_agent::policy::llm::LlmStatsSnapshot;
 use roep_sim::generator::Level;
 use roep_sim::{Generator, Scenario};
 
-use super::agent_args::{check_policies, rule_policy, LlmArgs, PerceptionArgs, Unavailable};
+use super::agent_args::{DetectorArgs, PolicyArgs, Senses};
 use super::common::{parse_count, parse_seed, WorldArgs};
 
 /// Evaluate policies on generated levels and scenario files.
@@ -57,11 +54,6 @@ pub struct Args {
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
-    /// With `--policy rl`: the checkpoint directory (default: the shipped
-    /// agent/models/rl-detections). A `pixels` checkpoint (roep train --obs pixels) reads the
-    /// trained detector's features of the rendered view and needs the detector it was trained with.
-    #[arg(long, value_name = "DIR")]
-    pub checkpoint: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -72,9 +64,9 @@ pub struct Args {
     #[command(flatten)]
     pub world: WorldArgs,
     #[command(flatten)]
-    pub perception: PerceptionArgs,
+    pub detector: DetectorArgs,
     #[command(flatten)]
-    pub llm: LlmArgs,
+    pub policies: PolicyArgs,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -84,20 +76,12 @@ pub enum Motion {
 }
 
 #[derive(Serialize)]
-struct PolicyReport {
+struct PolicyJson {
     policy: String,
     levels: Vec<LevelResult>,
     scenarios: Vec<ScenarioSummary>,
     /// LLM counters per level (and `scenarios`), for `--policy llm`.
     #[serde(skip_serializing_if = "Vec::is_empty")]
-    llm: Vec<(String, LlmStatsSnapshot)>,
-}
-
-/// One policy's results.
-struct Report {
-    name: String,
-    levels: Vec<LevelResult>,
-    scenarios: Vec<ScenarioResult>,
     llm: Vec<(String, LlmStatsSnapshot)>,
 }
 
@@ -126,176 +110,122 @@ pub fn parse_levels(s: &str) -> anyhow::Result<Vec<Level>> {
     }
 }
 
+/// The progress bar and the traces file, fed by the evaluation as it goes.
+struct Progress {
+    bar: ProgressBar,
+    traces: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl Observer for Progress {
+    fn set(&self, policy: &str, set: &str) {
+        self.bar.set_message(format!("{policy} {set}"));
+    }
+    fn episode(&self) {
+        self.bar.inc(1);
+    }
+    fn level(&mut self, records: &[EpisodeRecord]) -> std::io::Result<()> {
+        match self.traces.as_mut() {
+            Some(w) => write_lines(w, records),
+            None => Ok(()),
+        }
+    }
+    fn scenario(&mut self, result: &ScenarioResult) -> std::io::Result<()> {
+        match self.traces.as_mut() {
+            Some(w) => write_lines(w, std::slice::from_ref(result)),
+            None => Ok(()),
+        }
+    }
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     let catalog = args.world.catalog()?;
     let config = args.world.generator_config(catalog)?;
     let thresholds = config.thresholds;
     let levels = parse_levels(&args.level)?;
-    let policies: Vec<String> = args.policy.split(',').map(|p| p.trim().to_string()).collect();
-    check_policies(&policies)?;
-    let rl_model = match policies.iter().any(|p| p == "rl") {
-        true => {
-            let dir = args.checkpoint.clone().unwrap_or_else(roep_agent::rl::default_checkpoint_dir);
-            let (model, ck) = roep_agent::rl::checkpoint::load(&dir, catalog).with_context(|| format!("loading the RL checkpoint {}", dir.display()))?;
-            if ck.obs == roep_agent::rl::ObsKind::Pixels {
-                match args.perception.choice()? {
-                    super::agent_args::DetectorChoice::Trained(det) => ck.check_detector(&det).with_context(|| format!("checking {}", dir.display()))?,
-                    super::agent_args::DetectorChoice::GroundTruth(_) => {
-                        bail!("{} reads the trained detector's features of rendered views; it cannot run with --detector gt", dir.display())
-                    }
-                }
-            }
-            Some(model)
-        }
-        false => None,
+    let detector = args.detector.spec(roep_vision::Visibility::RayCast)?;
+    let plan = Plan {
+        policies: args.policies.specs(&args.policy)?,
+        levels,
+        episodes: args.episodes,
+        seed: args.seed,
+        scenarios: match &args.scenarios {
+            Some(dir) => Scenario::load_dir(dir, catalog).with_context(|| format!("loading scenarios from {}", dir.display()))?,
+            None => Vec::new(),
+        },
     };
-    if policies.iter().any(|p| p == "llm") && args.llm.needs_model() {
-        // Load once here so that a missing model or server is one clear error, not one per worker.
-        args.llm.backend()?;
-    }
-    let llm_stats = Arc::new(LlmStats::default());
-    let make = |name: &str, max_objects: Option<usize>| -> Box<dyn Policy + Send + '_> {
-        match (name, &rl_model) {
-            ("rl", Some(m)) => Box::new(roep_agent::rl::RlPolicy::new(catalog, m.clone())),
-            ("llm", _) => match args.llm.policy(catalog, max_objects, llm_stats.clone()) {
-                Ok(p) => Box::new(p),
-                Err(e) => Box::new(Unavailable(format!("{e:#}"))),
-            },
-            _ => rule_policy(name, catalog, max_objects),
-        }
-    };
-    let scenarios = match &args.scenarios {
-        Some(dir) => Scenario::load_dir(dir, catalog).with_context(|| format!("loading scenarios from {}", dir.display()))?,
-        None => Vec::new(),
-    };
-    if levels.is_empty() && scenarios.is_empty() {
+    if plan.levels.is_empty() && plan.scenarios.is_empty() {
         bail!("nothing to evaluate: --level none needs --scenarios DIR");
     }
     if let Some(t) = args.threads {
         rayon::ThreadPoolBuilder::new().num_threads(t.max(1)).build_global().ok();
     }
+    let ctx = args.policies.context(catalog, &detector)?;
     let generator = Generator::new(catalog, config);
-    let pool = args.perception.pool(catalog)?;
     // Episodes run on every core, one inference thread each.
-    let detectors = args.perception.detectors(catalog, 1)?;
-    let sensing = args.perception.sensing(thresholds, pool.as_ref(), detectors.as_ref(), args.seed)?;
-    let robot: Box<roep_agent::eval::RobotFactory> = match args.motion {
-        Motion::Teleport => Box::new(sensing_robot(catalog, sensing)),
+    let senses = Senses::new(&detector, catalog, thresholds, 1, false)?;
+    let perception = senses.perception(catalog, args.seed)?;
+    let robot: Box<RobotFactory> = match args.motion {
+        Motion::Teleport => Box::new(roep_agent::eval::sim_robot(catalog, perception)),
         Motion::Drive => Box::new(
-            roep_agent::drive_robot::drive_robot(catalog, sensing, roep_agent::locomotion::DriveConfig::jittered(), args.seed)
+            roep_agent::drive_robot::drive_robot(catalog, perception, roep_agent::locomotion::DriveConfig::jittered(), args.seed)
                 .context("configuring the drive simulation")?,
         ),
     };
-    let mut traces_out = match &args.traces {
-        Some(p) => Some(std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?,
-        )),
+    let traces = match &args.traces {
+        Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)),
         None => None,
     };
-
-    let total = (args.episodes * levels.len() as u64 + scenarios.len() as u64) * policies.len() as u64;
-    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(total) };
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(plan.total()) };
     bar.set_style(
         ProgressStyle::with_template("{spinner} {msg:24} [{bar:40}] {pos}/{len} episodes ({per_sec}, eta {eta})")
             .expect("static template")
             .progress_chars("=> "),
     );
-    let mut reports: Vec<Report> = Vec::new();
-    // A failure (a server gone, say) ends the run, but what finished is still printed and
-    // written below: a long evaluation loses at most the level it was in.
-    let outcome = (|| -> anyhow::Result<()> {
-        for name in &policies {
-            // The generated levels hold at most two objects; the task says so, the ideal uses it.
-            let factory = || make(name.as_str(), Some(2));
-            let label = if name == "llm" { args.llm.label() } else { name.clone() };
-            reports.push(Report { name: label, levels: Vec::new(), scenarios: Vec::new(), llm: Vec::new() });
-            let report = reports.last_mut().expect("just pushed");
-            for &level in &levels {
-                bar.set_message(format!("{name} {level}"));
-                let before = llm_stats.snapshot();
-                let tick = || bar.inc(1);
-                let records = run_level(&generator, level, args.episodes, args.seed, &factory, &robot, &tick)
-                    .with_context(|| format!("policy {name} on {}", level.name()))?;
-                if let Some(w) = traces_out.as_mut() {
-                    write_traces(w, &records)?;
-                }
-                report.levels.push(LevelResult::from_records(level, &records));
-                if name == "llm" {
-                    report.llm.push((level.name().to_string(), delta(&llm_stats.snapshot(), &before)));
-                }
-            }
-            let before = llm_stats.snapshot();
-            for s in &scenarios {
-                bar.set_message(format!("{name} scenarios"));
-                let mut pol: Box<dyn Policy + Send> = make(name.as_str(), None);
-                let r: ScenarioResult =
-                    run_scenario(catalog, s, pol.as_mut(), &robot, args.seed).with_context(|| format!("policy {name} on scenario {}", s.file))?;
-                bar.inc(1);
-                if let Some(w) = traces_out.as_mut() {
-                    serde_json::to_writer(&mut *w, &r)?;
-                    writeln!(w)?;
-                }
-                report.scenarios.push(r);
-            }
-            if name == "llm" && !scenarios.is_empty() {
-                report.llm.push(("scenarios".to_string(), delta(&llm_stats.snapshot(), &before)));
-            }
-        }
-        Ok(())
-    })();
-    bar.finish_and_clear();
+    let mut progress = Progress { bar, traces };
+    let (reports, outcome) = evaluate(&plan, &ctx, &generator, robot.as_ref(), &mut progress);
+    progress.bar.finish_and_clear();
     if outcome.is_err() {
         eprintln!("the evaluation stopped early; what finished follows (and is in --json and --traces)");
     }
-
-    print_table(&reports, args.episodes, args.seed, &args.world, args.motion, &args.perception.describe());
+    print_table(&reports, args.episodes, args.seed, &args.world, args.motion, &detector.describe());
     if let Some(path) = &args.json {
-        let json: Vec<PolicyReport> = reports
+        let json: Vec<PolicyJson> = reports
             .iter()
-            .map(|r| PolicyReport {
+            .map(|r| PolicyJson {
                 policy: r.name.clone(),
                 levels: r.levels.clone(),
                 llm: r.llm.clone(),
                 scenarios: r
                     .scenarios
                     .iter()
-                    .map(|r| ScenarioSummary { file: r.file.clone(), correct: r.correct, moves: r.moves, answer: yes_no(r.answer), truth: yes_no(r.truth) })
+                    .map(|r| ScenarioSummary {
+                        file: r.file.clone(),
+                        correct: r.correct,
+                        moves: r.moves,
+                        answer: yes_no(r.answer),
+                        truth: yes_no(r.truth),
+                    })
                     .collect(),
             })
             .collect();
         let text = if json.len() == 1 { serde_json::to_string_pretty(&json[0])? } else { serde_json::to_string_pretty(&json)? };
         std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
     }
-    if let Some(mut w) = traces_out {
+    if let Some(mut w) = progress.traces {
         w.flush()?;
     }
-    outcome
+    Ok(outcome?)
 }
 
-fn write_traces(w: &mut impl Write, records: &[EpisodeRecord]) -> anyhow::Result<()> {
-    for r in records {
+fn write_lines<T: Serialize>(w: &mut impl Write, items: &[T]) -> std::io::Result<()> {
+    for r in items {
         serde_json::to_writer(&mut *w, r)?;
         writeln!(w)?;
     }
     Ok(())
 }
 
-/// Counters of `after` minus `before`.
-fn delta(after: &LlmStatsSnapshot, before: &LlmStatsSnapshot) -> LlmStatsSnapshot {
-    LlmStatsSnapshot {
-        decisions: after.decisions - before.decisions,
-        completions: after.completions - before.completions,
-        scorings: after.scorings - before.scorings,
-        invalid_replies: after.invalid_replies - before.invalid_replies,
-        fallbacks: after.fallbacks - before.fallbacks,
-        model_targets: after.model_targets - before.model_targets,
-        prompt_tokens: after.prompt_tokens - before.prompt_tokens,
-        completion_tokens: after.completion_tokens - before.completion_tokens,
-        model_micros: after.model_micros - before.model_micros,
-    }
-}
-
-fn print_table(reports: &[Report], episodes: u64, seed: u64, world: &WorldArgs, motion: Motion, perception: &str) {
+fn print_table(reports: &[PolicyReport], episodes: u64, seed: u64, world: &WorldArgs, motion: Motion, perception: &str) {
     if reports.iter().any(|r| !r.levels.is_empty()) {
         println!(
             "Accuracy (95% interval) and mean moves; {episodes} episodes per level, seed {seed}, objects {:?}, {perception}, {} motion",

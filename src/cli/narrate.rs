@@ -3,31 +3,27 @@
 
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use anyhow::Context;
-use roep_agent::llm::LlmStats;
-use roep_agent::perception::Sensing;
-use roep_agent::policy::{Decision, DecisionObserver, EpisodeView, Observed, Policy, PolicyOutput, Question};
+use roep_agent::perception::Perception;
+use roep_agent::policy::{Decision, DecisionObserver, EpisodeView, Observed, PolicyMaker, PolicyOutput, Question};
 use roep_agent::robot::{MoveReport, Observation, Robot, RobotError};
 use roep_agent::{run_episode, SimRobot, Trace};
-use roep_render::RendererPool;
 use roep_sim::world::Direction;
 use roep_sim::{Catalog, Scene};
-use roep_vision::runtime::RuntimeOptions;
-use roep_vision::{describe, DetectorPool, GroundTruthDetector};
+use roep_vision::{describe, Visibility};
 
-use super::agent_args::{rule_policy, LlmArgs};
+use super::agent_args::{DetectorArgs, PolicyArgs, Senses};
 
 /// The flags of the interactive commands (`ask`, `chat`).
 #[derive(clap::Args, Debug, Clone)]
 pub struct SessionArgs {
-    /// Who decides: llm (see --chain, --backend) or a rule baseline (passive, random,
-    /// exhaustive, ideal).
+    /// Who decides: llm (see --chain, --backend), rl (see --checkpoint) or a rule baseline
+    /// (passive, random, exhaustive, ideal).
     #[arg(long, default_value = "llm")]
     pub policy: String,
     #[command(flatten)]
-    pub llm: LlmArgs,
+    pub policies: PolicyArgs,
     /// Directory for the saved views.
     #[arg(long, default_value = "target/roep-views")]
     pub views: PathBuf,
@@ -37,35 +33,28 @@ pub struct SessionArgs {
     /// Read the reasoning aloud with espeak-ng.
     #[arg(long)]
     pub speak: bool,
-    /// What turns each view into detections: `roep` (the trained detector, default), `gt`
-    /// (ground truth from the rendered instance masks) or a trained detector's directory.
-    #[arg(long, default_value = "roep", value_name = "roep|gt|DIR")]
-    pub detector: String,
+    #[command(flatten)]
+    pub detector: DetectorArgs,
 }
 
 impl SessionArgs {
-    /// The trained detector `--detector` names, or `None` for ground truth.
-    pub fn detectors<'c>(&self, catalog: &'c Catalog) -> anyhow::Result<Option<DetectorPool<'c>>> {
-        if self.detector == "gt" {
-            return Ok(None);
-        }
-        let dir = super::agent_args::trained_detector_dir(&self.detector)?;
-        Ok(Some(DetectorPool::new(&dir, catalog, RuntimeOptions::default()).with_context(|| format!("loading the detector in {} (--detector gt uses ground truth instead)", dir.display()))?))
+    /// The renderer (every view is rendered and saved) and the detector these flags name.
+    pub fn senses<'c>(&self, catalog: &'c Catalog) -> anyhow::Result<Senses<'c>> {
+        let spec = self.detector.spec(Visibility::Masks)?;
+        Senses::new(&spec, catalog, Default::default(), 2, true)
     }
 
     /// A runner for these flags; `live` prints the episode as it happens.
-    pub fn runner<'c>(&self, catalog: &'c Catalog, pool: &'c RendererPool<'c>, detectors: Option<&'c DetectorPool<'c>>, live: bool) -> anyhow::Result<Runner<'c>> {
-        super::agent_args::check_policies(std::slice::from_ref(&self.policy))?;
-        anyhow::ensure!(self.policy != "rl", "this command runs llm or a rule baseline; evaluate the RL agent with roep eval --policy rl");
+    pub fn runner<'c>(&self, catalog: &'c Catalog, senses: &'c Senses<'_>, live: bool) -> anyhow::Result<Runner<'c>> {
+        let detector = self.detector.spec(Visibility::Masks)?;
+        let spec = self.policies.spec(&self.policy)?;
+        let maker = spec.prepare(&self.policies.context(catalog, &detector)?)?;
         Ok(Runner {
             catalog,
-            pool,
-            detectors,
-            policy: self.policy.clone(),
-            llm: self.llm.clone(),
+            perception: senses.perception(catalog, 0)?,
+            maker,
             views: self.views.clone(),
             show: Show { live, preview: !self.no_preview, speak: self.speak },
-            stats: Arc::new(LlmStats::default()),
         })
     }
 }
@@ -84,42 +73,19 @@ pub struct Show {
 /// Everything one episode needs besides the scene and the question.
 pub struct Runner<'c> {
     pub catalog: &'c Catalog,
-    pub pool: &'c RendererPool<'c>,
-    /// The trained detector; `None` is ground truth from the rendered masks.
-    pub detectors: Option<&'c DetectorPool<'c>>,
-    pub policy: String,
-    pub llm: LlmArgs,
+    pub perception: Perception<'c>,
+    pub maker: PolicyMaker<'c>,
     pub views: PathBuf,
     pub show: Show,
-    pub stats: Arc<LlmStats>,
 }
 
 impl<'c> Runner<'c> {
     pub fn run(&self, scene: &Scene, question: &Question, prefix: &str, seed: u64) -> anyhow::Result<Trace> {
-        let sensing = match self.detectors {
-            Some(d) => Sensing::trained(self.pool, d),
-            None => Sensing::rendered(GroundTruthDetector::default(), self.pool),
-        }
-        .seed(seed);
-        let mut robot = SimRobot::with_sensing(self.catalog, scene.clone(), sensing).context("setting up the simulated robot")?;
+        let perception = self.perception.clone().seed(seed);
+        let mut robot = SimRobot::new(self.catalog, scene.clone(), &perception).context("setting up the simulated robot")?;
         robot.keep_views(self.views.clone(), prefix.to_string())?;
-        let live = self.show.live;
-        let mut policy: Box<dyn Policy + Send + 'c> = match self.policy.as_str() {
-            "llm" => {
-                let p = self.llm.policy(self.catalog, None, self.stats.clone())?;
-                if live && self.llm.chain == super::agent_args::ChainArg::Paper {
-                    Box::new(p.with_token_sink(|t: &str| {
-                        print!("{t}");
-                        std::io::stdout().flush().ok();
-                    }))
-                } else {
-                    Box::new(p)
-                }
-            }
-            name => rule_policy(name, self.catalog, None),
-        };
-        let streams = live && self.policy == "llm" && self.llm.chain == super::agent_args::ChainArg::Paper;
-        let mut told = Observed { inner: policy.as_mut(), observer: Told { show: self.show, streams } };
+        let mut policy = self.maker.build()?;
+        let mut told = Observed { inner: policy.as_mut(), observer: Told { show: self.show, streamed: false } };
         let mut narrated = Narrated { inner: &mut robot, catalog: self.catalog, show: self.show };
         let trace = run_episode(&mut narrated, &mut told, question, self.catalog, seed)?;
         Ok(trace)
@@ -158,23 +124,31 @@ impl Robot for Narrated<'_, '_> {
     }
 }
 
-/// Prints (and speaks) each decision's reasoning.
+/// Prints (and speaks) each decision's reasoning: as the model writes it when the policy
+/// generates text, else when the decision is taken.
 struct Told {
     show: Show,
-    /// The reasoning was already printed token by token.
-    streams: bool,
+    /// This decision's reasoning was printed piece by piece.
+    streamed: bool,
 }
 
 impl DecisionObserver for Told {
     fn before(&mut self, _view: &EpisodeView) {
-        if self.show.live && self.streams {
-            print!("Thought: ");
+        self.streamed = false;
+    }
+    fn text(&mut self, piece: &str) {
+        if self.show.live {
+            if !self.streamed {
+                print!("Thought: ");
+            }
+            print!("{piece}");
             std::io::stdout().flush().ok();
         }
+        self.streamed = true;
     }
     fn after(&mut self, _view: &EpisodeView, out: &PolicyOutput) {
         if self.show.live {
-            if self.streams {
+            if self.streamed {
                 println!();
                 // The streamed text is the model's; a fallback decision is the runner's own.
                 if out.reasoning.starts_with("Fallback") {
@@ -198,7 +172,12 @@ impl DecisionObserver for Told {
 /// Reads `text` aloud with espeak-ng when it is installed; says once when it is not.
 fn speak(text: &str) {
     static WARNED: std::sync::Once = std::sync::Once::new();
-    let status = std::process::Command::new("espeak-ng").arg("--").arg(text).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).status();
+    let status = std::process::Command::new("espeak-ng")
+        .arg("--")
+        .arg(text)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status();
     if status.is_err() {
         WARNED.call_once(|| eprintln!("--speak: espeak-ng is not installed (apt-get install espeak-ng); reasoning is shown as text only"));
     }

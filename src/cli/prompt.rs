@@ -1,12 +1,12 @@
 //! `roep prompt show`: the exact prompt the paper chain opens an episode with.
 
 use anyhow::Context;
-use roep_agent::llm::PromptSet;
+use roep_agent::policy::llm::PromptSet;
 use roep_agent::policy::Question;
 use roep_agent::robot::Robot;
 use roep_agent::SimRobot;
 use roep_llm::{EmbeddedBackend, EmbeddedConfig, Message, Prompt};
-use roep_vision::{describe, RayCastPerception};
+use roep_vision::describe;
 
 use super::scene_pick::ScenePick;
 
@@ -46,7 +46,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let catalog = roep_sim::Catalog::embedded();
     let picked = a.scene.pick(catalog)?;
     let question = Question::new(a.question.clone().unwrap_or(picked.question));
-    let mut robot = SimRobot::new(catalog, picked.scene, RayCastPerception::default());
+    let mut robot = SimRobot::ray_cast_default(catalog, picked.scene);
     let first = describe(&robot.observe()?.detections, catalog);
     let prompts = PromptSet::load();
     let messages = prompts.initial_prompt(&question.text, &first);

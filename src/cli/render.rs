@@ -62,9 +62,7 @@ pub struct Args {
 }
 
 pub fn parse_size(s: &str) -> anyhow::Result<(u32, u32)> {
-    let (w, h) = s
-        .split_once(['x', 'X'])
-        .with_context(|| format!("--size `{s}` is not WIDTHxHEIGHT, e.g. 256x256"))?;
+    let (w, h) = s.split_once(['x', 'X']).with_context(|| format!("--size `{s}` is not WIDTHxHEIGHT, e.g. 256x256"))?;
     let w: u32 = w.trim().parse().with_context(|| format!("--size `{s}`: width `{w}` is not a number"))?;
     let h: u32 = h.trim().parse().with_context(|| format!("--size `{s}`: height `{h}` is not a number"))?;
     anyhow::ensure!((1..=8192).contains(&w) && (1..=8192).contains(&h), "--size `{s}`: each side must be 1..8192 pixels");
@@ -101,7 +99,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let model = CameraModel { width, height, ..CameraModel::default() };
     let camera_of = |k: i64| {
         let c = Camera::of_pose(PoseIndex::new(k), model);
-        if args.randomize { rz.jitter(&c, args.look_seed.wrapping_add(k as u64)) } else { c }
+        if args.randomize {
+            rz.jitter(&c, args.look_seed.wrapping_add(k as u64))
+        } else {
+            c
+        }
     };
     if args.out.is_some() || args.depth.is_some() || args.mask.is_some() {
         let camera = camera_of(args.pose);

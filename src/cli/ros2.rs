@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use anyhow::{bail, Context};
-use roep_agent::policy::{baseline, Question, BASELINES};
+use roep_agent::policy::Question;
 use roep_render::{Backend, PreparedScene, RenderOptions, Renderer};
 use roep_ros2::{AgentNode, AskClient, ImageSource, Ros2Config, SchematicImage, SimNode, SimOptions, SimScene};
 use roep_sim::world::{Camera, CameraModel};
@@ -64,11 +64,11 @@ pub struct NodeArgs {
     /// DDS domain id (ROS_DOMAIN_ID); defaults to $ROS_DOMAIN_ID, else the config's, else 0.
     #[arg(long, value_name = "0..232")]
     pub domain_id: Option<u16>,
-    /// Local interface address DDS may use (repeatable). Default: 127.0.0.1 only.
+    /// The local IPv4 address DDS binds its sockets to and talks on. Default: 127.0.0.1 only.
     #[arg(long = "interface", value_name = "IP")]
-    pub interfaces: Vec<IpAddr>,
+    pub interface: Option<IpAddr>,
     /// Use every network interface (to reach a robot on the LAN).
-    #[arg(long, conflicts_with = "interfaces")]
+    #[arg(long, conflicts_with = "interface")]
     pub all_interfaces: bool,
     /// Rename a topic, ROS style: KEY:=TOPIC, e.g. scan:=/base_scan (repeatable). Keys: image,
     /// scan, odom, cmd_vel, detections, question, answer, reasoning, status, estop, ground_truth.
@@ -93,8 +93,7 @@ impl NodeArgs {
         };
         if let Ok(v) = std::env::var("ROS_DOMAIN_ID") {
             if !v.trim().is_empty() {
-                c.network.domain_id =
-                    v.trim().parse().with_context(|| format!("ROS_DOMAIN_ID=`{v}` is not a domain id (0..232)"))?;
+                c.network.domain_id = v.trim().parse().with_context(|| format!("ROS_DOMAIN_ID=`{v}` is not a domain id (0..232)"))?;
             }
         }
         if let Some(d) = self.domain_id {
@@ -102,8 +101,8 @@ impl NodeArgs {
         }
         if self.all_interfaces {
             c.network.interfaces.clear();
-        } else if !self.interfaces.is_empty() {
-            c.network.interfaces = self.interfaces.clone();
+        } else if let Some(ip) = self.interface {
+            c.network.interfaces = vec![ip];
         }
         for r in &self.remaps {
             c.topics.remap(r)?;
@@ -135,12 +134,12 @@ impl NodeArgs {
 pub struct AgentArgs {
     #[command(flatten)]
     pub node: NodeArgs,
-    /// Policy: passive, random, exhaustive, ideal, rl (the shipped checkpoint) or llm (see
-    /// --chain, --sizes, --backend).
+    /// Policy: passive, random, exhaustive, ideal, rl (see --checkpoint) or llm (see --chain,
+    /// --sizes, --backend).
     #[arg(long, default_value = "ideal")]
     pub policy: String,
     #[command(flatten)]
-    pub llm: super::agent_args::LlmArgs,
+    pub policies: super::agent_args::PolicyArgs,
     /// Exit after this many questions (default: run until interrupted).
     #[arg(long)]
     pub questions: Option<u64>,
@@ -246,16 +245,11 @@ fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         None => Catalog::embedded(),
         Some(p) => Box::leak(Box::new(Catalog::load(p).with_context(|| format!("loading the catalog {}", p.display()))?)),
     };
-    super::agent_args::check_policies(std::slice::from_ref(&args.policy))?;
-    let policy: Box<dyn roep_agent::Policy> = match args.policy.as_str() {
-        "llm" => Box::new(args.llm.policy(catalog, None, std::sync::Arc::new(roep_agent::llm::LlmStats::default()))?),
-        "rl" => {
-            let dir = roep_agent::rl::default_checkpoint_dir();
-            let model = roep_agent::rl::checkpoint::load(&dir, catalog).with_context(|| format!("loading the RL checkpoint {}", dir.display()))?.0;
-            Box::new(roep_agent::rl::RlPolicy::new(catalog, model))
-        }
-        name => baseline(name, catalog, None).with_context(|| format!("unknown policy `{name}`: expected one of {}", BASELINES.join(", ")))?,
-    };
+    // The robot's detections arrive over DDS; no local detector is involved.
+    let mut ctx = roep_agent::policy::BuildContext::new(catalog);
+    ctx.llm_cache = args.policies.llm.cache_dir();
+    ctx.detector = "the robot's own (its detections arrive over ROS 2)".into();
+    let policy = args.policies.spec(&args.policy)?.prepare(&ctx)?.build()?;
     let (domain, topics) = (cfg.network.domain_id, cfg.topics.clone());
     let mut agent = AgentNode::new(cfg, policy, catalog, args.seed).context("starting the ROS 2 agent node")?;
     eprintln!(
@@ -328,8 +322,8 @@ fn run_sim(args: SimArgs) -> anyhow::Result<()> {
     };
     let opts = SimOptions { seed: args.seed, jitter: !args.no_jitter, time_scale: args.time_scale, duration: args.duration, camera };
     let (domain, question, source) = (cfg.network.domain_id, scene.question.clone(), scene.source.clone());
-    let mut sim = SimNode::new(cfg, catalog, scene, opts, RayCastPerception::new(thresholds), image)
-        .context("starting the ROS 2 simulator node")?;
+    let mut sim =
+        SimNode::new(cfg, catalog, scene, opts, RayCastPerception::new(thresholds), image).context("starting the ROS 2 simulator node")?;
     eprintln!("roep sim on DDS domain {domain}: {source}; its question: {}", question.unwrap_or_default());
     let stats = sim.run(&stop_on_signals());
     eprintln!("{}", serde_json::to_string(&stats).unwrap_or_default());
@@ -343,9 +337,9 @@ fn run_ask(args: AskArgs) -> anyhow::Result<()> {
     }
     anyhow::ensure!(args.timeout > 0.0 && args.timeout.is_finite(), "--timeout must be a positive number of seconds");
     let mut client = AskClient::new(&cfg).context("starting the ROS 2 client node")?;
-    let reply = client
-        .ask(&args.question, std::time::Duration::from_secs_f64(args.timeout))
-        .with_context(|| format!("asking on {} (is `roep ros2 agent` running on domain {}?)", cfg.topics.question, cfg.network.domain_id))?;
+    let reply = client.ask(&args.question, std::time::Duration::from_secs_f64(args.timeout)).with_context(|| {
+        format!("asking on {} (is `roep ros2 agent` running on domain {}?)", cfg.topics.question, cfg.network.domain_id)
+    })?;
     for r in &reply.reasoning {
         println!("{r}");
     }

@@ -115,7 +115,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .iter()
             .map(|o| {
                 let s = catalog.get(o.id);
-                ObjectOut { name: s.name.clone(), category: s.category.name().into(), x: o.x, y: o.y, yaw_deg: o.yaw.to_degrees(), size: s.size }
+                ObjectOut {
+                    name: s.name.clone(),
+                    category: s.category.name().into(),
+                    x: o.x,
+                    y: o.y,
+                    yaw_deg: o.yaw.to_degrees(),
+                    size: s.size,
+                }
             })
             .collect(),
         poses,

@@ -6,19 +6,18 @@ use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use roep_agent::eval::{run_level, sensing_robot, LevelResult};
-use roep_agent::perception::Sensing;
-use roep_agent::policy::Policy;
+use roep_agent::eval::{factory, run_level, sim_robot, LevelResult};
+use roep_agent::perception::Perception;
+use roep_agent::policy::{BuildContext, PolicySpec};
 use roep_agent::rl::checkpoint::{self, CheckpointConfig, DetectorStamp, ObsKind};
 use roep_agent::rl::plot::{line_chart, Series};
-use roep_agent::rl::train::{Algo, Curriculum, MetricRow, Progress, TrainConfig, Trainer};
-use roep_agent::rl::{features::Encoding, ModelConfig, RewardKind, RlModel, RlPolicy};
+use roep_agent::rl::train::{Algo, Curriculum, MetricRow, Progress, TrainConfig, TrainOutcome, Trainer};
+use roep_agent::rl::{features::Encoding, ModelConfig, RewardKind, RlModel};
 use roep_sim::generator::{GeneratorConfig, Holdout, Level, PairFilter};
 use roep_sim::{Catalog, Generator, ObjectSet};
-use roep_render::{RenderOptions, RendererPool};
-use roep_vision::runtime::RuntimeOptions;
-use roep_vision::{DetectorPool, RayCastPerception};
+use roep_vision::DetectorSpec;
 
+use super::agent_args::Senses;
 use super::common::{parse_count, parse_seed};
 
 /// Train the recurrent RL agent with REINFORCE or PPO, then evaluate it on L1-L4.
@@ -159,109 +158,31 @@ struct HoldoutMetrics {
     l3_holdout: LevelResult,
 }
 
-fn holdout(catalog: &Catalog, n: Option<usize>, seed: u64) -> anyhow::Result<Option<Holdout>> {
-    match n {
-        None => Ok(None),
-        Some(n @ (21 | 42)) => Ok(Some(Holdout::new(catalog, ObjectSet::Thesis, n / 3, seed))),
-        Some(n) => bail!("--holdout {n}: the thesis's splits hold out 21 or 42 pairs"),
-    }
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(dir) = &args.summarize {
         return summarize(dir, &args.out);
     }
     let catalog = Catalog::embedded();
-    if args.obs == ObsKind::Detections && args.detector != "roep" {
-        bail!("--detector applies to --obs pixels (detections training reads ray-cast ground truth)");
-    }
-    // Pixels: a renderer per worker and the detector whose class score maps are the input.
-    let (renderers, detectors, stamp) = match args.obs {
-        ObsKind::Detections => (None, None, None),
-        ObsKind::Pixels => {
-            let dir = super::agent_args::trained_detector_dir(&args.detector)?;
-            let renderers = RendererPool::new(catalog, RenderOptions::default()).context("starting the renderer (--obs pixels renders every view)")?;
-            let detectors = DetectorPool::new(&dir, catalog, RuntimeOptions { threads: 1 }).with_context(|| format!("loading the detector in {}", dir.display()))?;
-            let sha256 = roep_vision::model_checksum(&dir)?;
-            (Some(renderers), Some(detectors), Some(DetectorStamp { dir: dir.display().to_string(), sha256 }))
-        }
+    let (senses, stamp) = pixels_input(&args, catalog)?;
+    let perception = match &senses {
+        Some(s) => s.perception(catalog, 0)?,
+        None => Perception::ray_cast_default(catalog, Default::default()),
     };
-    let sensing = match (&renderers, &detectors) {
-        (Some(r), Some(d)) => Sensing::trained(r, d),
-        _ => Sensing::ray_cast(RayCastPerception::default()),
-    };
-    let enc = match &detectors {
-        Some(d) => {
-            let shape = d.take()?.feature_shape();
-            Encoding::pixels(shape)
-                .with_context(|| format!("the detector's `features` output is {shape:?}: --obs pixels needs [channels, n, n] score maps (re-export it with vision/train/train.py)"))?
-        }
+    let enc = match senses.as_ref().map(|s| s.detectors.feature_shape()) {
+        Some(Some(shape)) => Encoding::pixels(shape)
+            .with_context(|| format!("the detector's `features` output is {shape:?}: --obs pixels needs [channels, n, n] score maps (re-export it with vision/train/train.py)"))?,
+        Some(None) => bail!("--obs pixels needs a detector whose features have a fixed shape"),
         None => Encoding::detections(catalog),
     };
-    let held = holdout(catalog, args.holdout, args.holdout_seed)?;
-    let train_gen = Generator::new(
-        catalog,
-        GeneratorConfig { pairs: held.clone().map(PairFilter::Exclude).unwrap_or_default(), ..Default::default() },
-    );
-    let stage_episodes = match &args.stage_episodes {
-        Some(v) if v.len() != 4 => bail!("--stage-episodes needs four counts (L1,L2,L3,L4), got {}", v.len()),
-        Some(v) if args.curriculum == Curriculum::Thesis => Some([v[0], v[1], v[2], v[3]]),
-        Some(_) => bail!("--stage-episodes needs --curriculum thesis"),
-        None => None,
-    };
-    let episodes = stage_episodes.map(|s| s.iter().sum::<usize>() as u64).unwrap_or(args.episodes);
-    let config = TrainConfig {
-        algo: args.algo,
-        reward: args.reward,
-        curriculum: args.curriculum,
-        episodes: episodes as usize,
-        stage_episodes,
-        ppo: roep_agent::rl::train::PpoConfig { epochs: args.ppo_epochs.max(1), minibatches: args.ppo_minibatches.max(1), ..Default::default() },
-        seed: args.seed,
-        data_seed: args.data_seed,
-        batch: args.batch.max(1),
-        lr: args.lr,
-        entropy: args.entropy,
-        pool: args.pool.max(1),
-        val_episodes: args.val_episodes.max(1),
-        eval_every: args.eval_every.max(1),
-        holdout: args.holdout.map(|n| (n, args.holdout_seed)),
-        requery: args.requery,
-        one_pool: args.one_pool,
-        ..Default::default()
-    };
+    let held = args.holdout.map(|n| Holdout::thesis(catalog, ObjectSet::Thesis, n, args.holdout_seed)).transpose()?;
+    let train_gen =
+        Generator::new(catalog, GeneratorConfig { pairs: held.clone().map(PairFilter::Exclude).unwrap_or_default(), ..Default::default() });
+    let config = train_config(&args)?;
     let model = match &args.init {
         Some(dir) => checkpoint::load(dir, catalog).with_context(|| format!("loading {}", dir.display()))?.0,
         None => RlModel::new(ModelConfig::thesis(enc, catalog.len()), args.seed)?,
     };
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
-    let csv_path = args.out.join("metrics.csv");
-    let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?);
-    writeln!(csv, "{}", MetricRow::CSV_HEADER)?;
-
-    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(config.episodes as u64) };
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} {msg:40} [{bar:30}] {pos}/{len} episodes ({per_sec}, eta {eta})")
-            .expect("static template")
-            .progress_chars("=> "),
-    );
-    let trainer = Trainer::new(config.clone(), &train_gen, sensing, enc);
-    let mut csv_err = None;
-    let outcome = trainer.run(model, &mut |p| match p {
-        Progress::Generating { level, scenes, done } => bar.set_message(format!("caching {level} scenes {done}/{scenes}")),
-        Progress::Episodes { done, .. } => bar.set_position(done as u64),
-        Progress::Row(r) => {
-            bar.set_message(format!("{} val acc {:.3} moves {:.2}", r.stage, r.val_accuracy, r.val_moves));
-            if let Err(e) = writeln!(csv, "{}", r.csv()).and_then(|_| csv.flush()) {
-                csv_err.get_or_insert(e);
-            }
-        }
-    })?;
-    if let Some(e) = csv_err {
-        return Err(e).context("writing metrics.csv");
-    }
-    csv.flush()?;
-    bar.finish_and_clear();
+    let outcome = train(&args, &config, Trainer::new(config.clone(), &train_gen, perception.clone(), enc), model)?;
     let ck = CheckpointConfig {
         obs: args.obs,
         model: outcome.model.config,
@@ -281,27 +202,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         outcome.pool_seconds,
         outcome.model.parameter_count()
     );
-
-    // Evaluate the saved (F16) checkpoint through the same path as every other policy.
-    let mut levels = Vec::new();
-    let mut hold = None;
-    if args.eval_episodes > 0 {
-        let test_gen = Generator::new(catalog, GeneratorConfig::default());
-        levels = evaluate(&test_gen, &args.out, catalog, sensing, &Level::ALL, args.eval_episodes, args.eval_seed)?;
-        if let Some(h) = held {
-            let n = h.pairs.len();
-            let gen = Generator::new(catalog, GeneratorConfig { pairs: PairFilter::Only(h), ..Default::default() });
-            let r = evaluate(&gen, &args.out, catalog, sensing, &[Level::L3], args.eval_episodes, args.eval_seed)?;
-            hold = r.into_iter().next().map(|l3| HoldoutMetrics { pairs: n, seed: args.holdout_seed, l3_holdout: l3 });
-        }
-        println!("{:<12} {:>9} {:>8}", "level", "accuracy", "moves");
-        for l in &levels {
-            println!("{:<12} {:>8.1}% {:>8.2}", l.level.name(), 100.0 * l.accuracy, l.mean_moves);
-        }
-        if let Some(h) = &hold {
-            println!("{:<12} {:>8.1}% {:>8.2}   ({} held-out pairs)", "L3-holdout", 100.0 * h.l3_holdout.accuracy, h.l3_holdout.mean_moves, h.pairs);
-        }
-    }
+    let (levels, holdout) = final_evaluation(&args, catalog, &perception, senses.as_ref(), held)?;
     let metrics = FinalMetrics {
         algo: config.algo.to_string(),
         reward: config.reward.to_string(),
@@ -314,31 +215,146 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         threads: rayon::current_num_threads(),
         eval_seed: args.eval_seed,
         levels,
-        holdout: hold,
+        holdout,
     };
     std::fs::write(args.out.join("metrics.json"), serde_json::to_string_pretty(&metrics)? + "\n")?;
     eprintln!("wrote {}", args.out.display());
     Ok(())
 }
 
-/// The saved checkpoint on `levels`, perceiving as in training (ray casts for `detections`, the
-/// trained detector on rendered views for `pixels`).
-fn evaluate(gen: &Generator, dir: &Path, catalog: &'static Catalog, sensing: Sensing, levels: &[Level], n: u64, seed: u64) -> anyhow::Result<Vec<LevelResult>> {
-    let (model, _) = checkpoint::load(dir, catalog).with_context(|| format!("loading {}", dir.display()))?;
-    let factory = move || Box::new(RlPolicy::new(catalog, model.clone())) as Box<dyn Policy + Send>;
-    let robot = sensing_robot(catalog, sensing);
-    let mut out = Vec::new();
-    for &level in levels {
-        let records = run_level(gen, level, n, seed, &factory, &robot, &|| {})?;
-        out.push(LevelResult::from_records(level, &records));
+/// With `--obs pixels`: the renderer and the detector whose class score maps are the input,
+/// and its stamp for the checkpoint.
+fn pixels_input<'c>(args: &Args, catalog: &'c Catalog) -> anyhow::Result<(Option<Senses<'c>>, Option<DetectorStamp>)> {
+    if args.obs == ObsKind::Detections {
+        anyhow::ensure!(args.detector == "roep", "--detector applies to --obs pixels (detections training reads ray-cast ground truth)");
+        return Ok((None, None));
     }
-    Ok(out)
+    let spec: DetectorSpec = args.detector.parse()?;
+    let dir = spec.require_trained("--obs pixels")?;
+    let senses = Senses::new(&spec, catalog, Default::default(), 1, true)?;
+    let sha256 = roep_vision::model_checksum(&dir)?;
+    Ok((Some(senses), Some(DetectorStamp { dir: dir.display().to_string(), sha256 })))
+}
+
+/// The trainer's settings from the flags.
+fn train_config(args: &Args) -> anyhow::Result<TrainConfig> {
+    let stage_episodes = match &args.stage_episodes {
+        Some(v) if v.len() != 4 => bail!("--stage-episodes needs four counts (L1,L2,L3,L4), got {}", v.len()),
+        Some(v) if args.curriculum == Curriculum::Thesis => Some([v[0], v[1], v[2], v[3]]),
+        Some(_) => bail!("--stage-episodes needs --curriculum thesis"),
+        None => None,
+    };
+    let episodes = stage_episodes.map(|s| s.iter().sum::<usize>() as u64).unwrap_or(args.episodes);
+    Ok(TrainConfig {
+        algo: args.algo,
+        reward: args.reward,
+        curriculum: args.curriculum,
+        episodes: episodes as usize,
+        stage_episodes,
+        ppo: roep_agent::rl::train::PpoConfig {
+            epochs: args.ppo_epochs.max(1),
+            minibatches: args.ppo_minibatches.max(1),
+            ..Default::default()
+        },
+        seed: args.seed,
+        data_seed: args.data_seed,
+        batch: args.batch.max(1),
+        lr: args.lr,
+        entropy: args.entropy,
+        pool: args.pool.max(1),
+        val_episodes: args.val_episodes.max(1),
+        eval_every: args.eval_every.max(1),
+        holdout: args.holdout.map(|n| (n, args.holdout_seed)),
+        requery: args.requery,
+        one_pool: args.one_pool,
+        ..Default::default()
+    })
+}
+
+/// Runs the trainer with a progress bar, writing each validation row to OUT/metrics.csv.
+fn train(args: &Args, config: &TrainConfig, trainer: Trainer, model: RlModel) -> anyhow::Result<TrainOutcome> {
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let csv_path = args.out.join("metrics.csv");
+    let mut csv = std::io::BufWriter::new(std::fs::File::create(&csv_path).with_context(|| format!("creating {}", csv_path.display()))?);
+    writeln!(csv, "{}", MetricRow::CSV_HEADER)?;
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(config.episodes as u64) };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {msg:40} [{bar:30}] {pos}/{len} episodes ({per_sec}, eta {eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    let mut csv_err = None;
+    let outcome = trainer.run(model, &mut |p| match p {
+        Progress::Generating { level, scenes, done } => bar.set_message(format!("caching {level} scenes {done}/{scenes}")),
+        Progress::Episodes { done, .. } => bar.set_position(done as u64),
+        Progress::Row(r) => {
+            bar.set_message(format!("{} val acc {:.3} moves {:.2}", r.stage, r.val_accuracy, r.val_moves));
+            if let Err(e) = writeln!(csv, "{}", r.csv()).and_then(|_| csv.flush()) {
+                csv_err.get_or_insert(e);
+            }
+        }
+    })?;
+    if let Some(e) = csv_err {
+        return Err(e).context("writing metrics.csv");
+    }
+    csv.flush()?;
+    bar.finish_and_clear();
+    Ok(outcome)
+}
+
+/// The saved (F16) checkpoint evaluated through the same path as every other policy, on L1-L4
+/// and (with --holdout) L3 restricted to the held-out pairs; printed as a table.
+fn final_evaluation(
+    args: &Args,
+    catalog: &'static Catalog,
+    perception: &Perception,
+    senses: Option<&Senses>,
+    held: Option<Holdout>,
+) -> anyhow::Result<(Vec<LevelResult>, Option<HoldoutMetrics>)> {
+    if args.eval_episodes == 0 {
+        return Ok((Vec::new(), None));
+    }
+    let mut ctx = BuildContext::new(catalog);
+    ctx.detector_dir = senses.and_then(|s| s.detectors.dir());
+    let maker = PolicySpec::Rl { checkpoint: args.out.clone() }.prepare(&ctx)?;
+    let robot = sim_robot(catalog, perception.clone());
+    let run = |gen: &Generator, levels: &[Level]| -> anyhow::Result<Vec<LevelResult>> {
+        let mut out = Vec::new();
+        for &level in levels {
+            let records = run_level(gen, level, args.eval_episodes, args.eval_seed, &factory(&maker), &robot, &|| {})?;
+            out.push(LevelResult::from_records(level, &records));
+        }
+        Ok(out)
+    };
+    let levels = run(&Generator::new(catalog, GeneratorConfig::default()), &Level::ALL)?;
+    let hold = match held {
+        Some(h) => {
+            let n = h.pairs.len();
+            let gen = Generator::new(catalog, GeneratorConfig { pairs: PairFilter::Only(h), ..Default::default() });
+            run(&gen, &[Level::L3])?.into_iter().next().map(|l3| HoldoutMetrics { pairs: n, seed: args.holdout_seed, l3_holdout: l3 })
+        }
+        None => None,
+    };
+    println!("{:<12} {:>9} {:>8}", "level", "accuracy", "moves");
+    for l in &levels {
+        println!("{:<12} {:>8.1}% {:>8.2}", l.level.name(), 100.0 * l.accuracy, l.mean_moves);
+    }
+    if let Some(h) = &hold {
+        println!(
+            "{:<12} {:>8.1}% {:>8.2}   ({} held-out pairs)",
+            "L3-holdout",
+            100.0 * h.l3_holdout.accuracy,
+            h.l3_holdout.mean_moves,
+            h.pairs
+        );
+    }
+    Ok((levels, hold))
 }
 
 fn curves_svg(rows: &[MetricRow]) -> String {
     let pts = |f: fn(&MetricRow) -> f64| rows.iter().map(|r| (r.episodes as f64, f(r))).collect::<Vec<_>>();
     let s = |name: &str, f: fn(&MetricRow) -> f64| Series { name: name.into(), points: pts(f), band: vec![] };
-    let acc = line_chart(
+    line_chart(
         "validation accuracy (L4 mix) vs training episodes",
         "episodes",
         "accuracy",
@@ -349,15 +365,15 @@ fn curves_svg(rows: &[MetricRow]) -> String {
             s("two occluded", |r| r.val_accuracy_two_occluded),
         ],
         Some((0.4, 1.0)),
-    );
-    acc
+    )
 }
 
 /// Groups `dir/NAME-sSEED/metrics.csv` by NAME and plots mean ± sd curves.
 fn summarize(dir: &Path, out: &Path) -> anyhow::Result<()> {
     use roep_agent::rl::plot::{mean_sd, read_curve};
     use std::collections::BTreeMap;
-    let mut groups: BTreeMap<String, Vec<Vec<(f64, f64, f64)>>> = BTreeMap::new();
+    type Curve = Vec<(f64, f64, f64)>;
+    let mut groups: BTreeMap<String, Vec<Curve>> = BTreeMap::new();
     let mut entries: Vec<_> = std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))?.flatten().collect();
     entries.sort_by_key(|e| e.file_name());
     for e in entries {
@@ -378,7 +394,8 @@ fn summarize(dir: &Path, out: &Path) -> anyhow::Result<()> {
         groups
             .iter()
             .map(|(g, runs)| {
-                let r: Vec<Vec<(f64, f64)>> = runs.iter().map(|c| c.iter().map(|p| (p.0, if k == 1 { p.1 } else { p.2 })).collect()).collect();
+                let r: Vec<Vec<(f64, f64)>> =
+                    runs.iter().map(|c| c.iter().map(|p| (p.0, if k == 1 { p.1 } else { p.2 })).collect()).collect();
                 mean_sd(&format!("{g} ({})", runs.len()), &r)
             })
             .collect()
@@ -387,8 +404,14 @@ fn summarize(dir: &Path, out: &Path) -> anyhow::Result<()> {
     if let Some(parent) = out.parent() {
         std::fs::create_dir_all(parent).ok();
     }
-    std::fs::write(format!("{base}-accuracy.svg"), line_chart("validation accuracy (L4 mix), mean ± sd over seeds", "training episodes", "accuracy", &series(1), Some((0.4, 1.0))))?;
-    std::fs::write(format!("{base}-moves.svg"), line_chart("validation mean moves (L4 mix), mean ± sd over seeds", "training episodes", "mean moves", &series(2), Some((0.0, 6.0))))?;
+    std::fs::write(
+        format!("{base}-accuracy.svg"),
+        line_chart("validation accuracy (L4 mix), mean ± sd over seeds", "training episodes", "accuracy", &series(1), Some((0.4, 1.0))),
+    )?;
+    std::fs::write(
+        format!("{base}-moves.svg"),
+        line_chart("validation mean moves (L4 mix), mean ± sd over seeds", "training episodes", "mean moves", &series(2), Some((0.0, 6.0))),
+    )?;
     println!("| run | seeds | final val accuracy | final val moves |");
     println!("|---|---|---|---|");
     for (g, runs) in &groups {

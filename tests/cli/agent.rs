@@ -14,8 +14,16 @@ fn tmp(name: &str) -> PathBuf {
 fn ask_finds_the_hidden_eraser_through_rendered_views() {
     let views = tmp("views-ask");
     let out = roep(&[
-        "ask", "--scenario", "scenarios/table_a1_2.toml", "--chain", "structured", "--sizes", "catalog", "--json",
-        "--views", views.to_str().unwrap(),
+        "ask",
+        "--scenario",
+        "scenarios/table_a1_2.toml",
+        "--chain",
+        "structured",
+        "--sizes",
+        "catalog",
+        "--json",
+        "--views",
+        views.to_str().unwrap(),
     ]);
     let v: serde_json::Value = serde_json::from_str(&ok(&out)).unwrap();
     assert_eq!(v["answer"], "yes");
@@ -50,8 +58,24 @@ fn model_traces_replay_to_the_same_actions_and_a_changed_record_is_caught() {
     let cache = tmp("llm-cache");
     // The real embedded model asks the size questions (scored choices).
     let out = roep(&[
-        "eval", "--policy", "llm", "--chain", "structured", "--sizes", "ask", "--level", "none", "--scenarios", "scenarios", "--detector", "gt",
-        "--traces", traces.to_str().unwrap(), "--cache", cache.to_str().unwrap(), "--quiet",
+        "eval",
+        "--policy",
+        "llm",
+        "--chain",
+        "structured",
+        "--sizes",
+        "ask",
+        "--level",
+        "none",
+        "--scenarios",
+        "scenarios",
+        "--detector",
+        "gt",
+        "--traces",
+        traces.to_str().unwrap(),
+        "--cache",
+        cache.to_str().unwrap(),
+        "--quiet",
     ]);
     let text = ok(&out);
     assert!(text.contains("LLM calls, policy llm-structured-ask"), "{text}");
@@ -91,8 +115,59 @@ fn model_traces_replay_to_the_same_actions_and_a_changed_record_is_caught() {
 }
 
 #[test]
+fn rl_traces_replay_from_their_spec_for_both_observations() {
+    // The detections agent on ray-cast ground truth, and the pixels agent, whose detector
+    // features the trace keeps, on the trained detector's rendered views.
+    for (name, flags) in [
+        ("rl-detections", &["--detector", "gt", "--level", "L3", "--episodes", "30"][..]),
+        ("rl-pixels", &["--checkpoint", "agent/models/rl-pixels", "--level", "L3", "--episodes", "6"][..]),
+    ] {
+        let traces = tmp(&format!("{name}.jsonl"));
+        let mut args = vec!["eval", "--policy", "rl", "--quiet", "--traces", traces.to_str().unwrap()];
+        args.extend_from_slice(flags);
+        ok(&roep(&args));
+        let first: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&traces).unwrap().lines().next().unwrap()).unwrap();
+        assert_eq!(first["trace"]["spec"]["kind"], "rl", "{first}");
+        let replay = ok(&roep(&["replay", traces.to_str().unwrap()]));
+        let n = if name == "rl-pixels" { 6 } else { 30 };
+        assert!(
+            replay.contains(&format!("{n} episodes replayed")) && replay.contains(&format!("{n} the same, 0 different")),
+            "{name}: {replay}"
+        );
+        // A trace whose features were dropped cannot feed the pixels agent: the replay says so.
+        if name == "rl-pixels" {
+            let stripped: Vec<String> =
+                std::fs::read_to_string(&traces).unwrap().lines().map(|l| l.replace("\"features\":[", "\"dropped\":[")).collect();
+            let bad = tmp("rl-pixels-stripped.jsonl");
+            std::fs::write(&bad, stripped.join("\n")).unwrap();
+            let out = roep(&["replay", bad.to_str().unwrap()]);
+            assert!(
+                !out.status.success() && String::from_utf8_lossy(&out.stdout).contains("no detector features"),
+                "{}",
+                String::from_utf8_lossy(&out.stdout)
+            );
+        }
+    }
+}
+
+#[test]
 fn eval_with_rendered_masks_and_a_corrupted_detector() {
-    let clean = roep(&["eval", "--policy", "ideal", "--detector", "gt", "--perception", "mask", "--level", "L3", "--episodes", "30", "--quiet", "--json", tmp("mask.json").to_str().unwrap()]);
+    let clean = roep(&[
+        "eval",
+        "--policy",
+        "ideal",
+        "--detector",
+        "gt",
+        "--perception",
+        "mask",
+        "--level",
+        "L3",
+        "--episodes",
+        "30",
+        "--quiet",
+        "--json",
+        tmp("mask.json").to_str().unwrap(),
+    ]);
     let text = ok(&clean);
     assert!(text.contains("ground truth (rendered masks)"), "{text}");
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(tmp("mask.json")).unwrap()).unwrap();
@@ -100,7 +175,22 @@ fn eval_with_rendered_masks_and_a_corrupted_detector() {
     assert!(acc >= 0.9, "ideal on rendered masks: {acc}");
 
     // Missing every object: the robot never sees the target and always answers no.
-    let blind = roep(&["eval", "--policy", "passive", "--detector", "gt", "--miss-rate", "1", "--level", "L1", "--episodes", "200", "--quiet", "--json", tmp("blind.json").to_str().unwrap()]);
+    let blind = roep(&[
+        "eval",
+        "--policy",
+        "passive",
+        "--detector",
+        "gt",
+        "--miss-rate",
+        "1",
+        "--level",
+        "L1",
+        "--episodes",
+        "200",
+        "--quiet",
+        "--json",
+        tmp("blind.json").to_str().unwrap(),
+    ]);
     ok(&blind);
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(tmp("blind.json")).unwrap()).unwrap();
     let acc = v["levels"][0]["accuracy"].as_f64().unwrap();
@@ -134,7 +224,18 @@ fn chat_answers_questions_and_its_commands() {
     let mut child = Command::new(env!("CARGO_BIN_EXE_roep"))
         // Ground truth, so that the one move the eraser needs is exact; the trained detector's
         // own run of this scene is in ask_finds_the_hidden_eraser_through_rendered_views.
-        .args(["chat", "--scenario", "scenarios/table_a1_2.toml", "--sizes", "catalog", "--no-preview", "--detector", "gt", "--views", views.to_str().unwrap()])
+        .args([
+            "chat",
+            "--scenario",
+            "scenarios/table_a1_2.toml",
+            "--sizes",
+            "catalog",
+            "--no-preview",
+            "--detector",
+            "gt",
+            "--views",
+            views.to_str().unwrap(),
+        ])
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .env("XDG_RUNTIME_DIR", std::env::temp_dir())
         .stdin(std::process::Stdio::piped())

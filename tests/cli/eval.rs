@@ -11,8 +11,24 @@ fn eval_writes_the_documented_json_and_solves_table_a1() {
     let json = tmp("eval.json");
     let traces = tmp("traces.jsonl");
     let out = roep(&[
-        "eval", "--policy", "ideal", "--level", "all", "--episodes", "300", "--seed", "5", "--scenarios", "scenarios",
-        "--detector", "gt", "--json", json.to_str().unwrap(), "--traces", traces.to_str().unwrap(), "--quiet",
+        "eval",
+        "--policy",
+        "ideal",
+        "--level",
+        "all",
+        "--episodes",
+        "300",
+        "--seed",
+        "5",
+        "--scenarios",
+        "scenarios",
+        "--detector",
+        "gt",
+        "--json",
+        json.to_str().unwrap(),
+        "--traces",
+        traces.to_str().unwrap(),
+        "--quiet",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
@@ -41,7 +57,20 @@ fn eval_writes_the_documented_json_and_solves_table_a1() {
 fn the_same_seed_gives_the_same_episodes() {
     let run = |seed: &str| {
         let t = tmp(&format!("t{seed}.jsonl"));
-        let out = roep(&["eval", "--policy", "random", "--level", "L4", "--episodes", "50", "--seed", seed, "--traces", t.to_str().unwrap(), "--quiet"]);
+        let out = roep(&[
+            "eval",
+            "--policy",
+            "random",
+            "--level",
+            "L4",
+            "--episodes",
+            "50",
+            "--seed",
+            seed,
+            "--traces",
+            t.to_str().unwrap(),
+            "--quiet",
+        ]);
         assert!(out.status.success());
         std::fs::read_to_string(t).unwrap()
     };
@@ -98,8 +127,20 @@ fn a_failing_policy_stops_the_run_but_what_finished_is_written() {
     // retries), and the ideal policy's finished level must still reach the table and JSON.
     let json = tmp("partial.json");
     let out = roep(&[
-        "eval", "--policy", "ideal,llm", "--backend", "http", "--base-url", "http://127.0.0.1:9", "--level", "L1",
-        "--episodes", "20", "--json", json.to_str().unwrap(), "--quiet",
+        "eval",
+        "--policy",
+        "ideal,llm",
+        "--backend",
+        "http",
+        "--base-url",
+        "http://127.0.0.1:9",
+        "--level",
+        "L1",
+        "--episodes",
+        "20",
+        "--json",
+        json.to_str().unwrap(),
+        "--quiet",
     ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{err}");

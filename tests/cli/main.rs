@@ -3,6 +3,7 @@
 
 mod agent;
 mod eval;
+mod hardening;
 mod rl;
 mod ros2;
 mod support;

@@ -9,10 +9,28 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 /// A few hundred episodes on a handful of cached scenes: the pipeline, not the policy.
-fn train(obs: &str, out: &PathBuf) -> String {
+fn train(obs: &str, out: &std::path::Path) -> String {
     ok(&roep(&[
-        "train", "--obs", obs, "--curriculum", "none", "--episodes", "256", "--batch", "64", "--pool", "6", "--val-episodes", "4",
-        "--eval-every", "128", "--eval-episodes", "3", "--quiet", "--out", out.to_str().unwrap(),
+        "train",
+        "--obs",
+        obs,
+        "--curriculum",
+        "none",
+        "--episodes",
+        "256",
+        "--batch",
+        "64",
+        "--pool",
+        "6",
+        "--val-episodes",
+        "4",
+        "--eval-every",
+        "128",
+        "--eval-episodes",
+        "3",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
     ]))
 }
 
@@ -55,8 +73,20 @@ fn a_detections_agent_trains_and_pixels_flags_are_refused_for_it() {
 fn the_shipped_pixels_checkpoint_reads_the_shipped_detector_and_answers() {
     let json = tmp("shipped-pixels.json");
     ok(&roep(&[
-        "eval", "--policy", "rl", "--checkpoint", "agent/models/rl-pixels", "--level", "L4", "--episodes", "40", "--seed", "3", "--quiet",
-        "--json", json.to_str().unwrap(),
+        "eval",
+        "--policy",
+        "rl",
+        "--checkpoint",
+        "agent/models/rl-pixels",
+        "--level",
+        "L4",
+        "--episodes",
+        "40",
+        "--seed",
+        "3",
+        "--quiet",
+        "--json",
+        json.to_str().unwrap(),
     ]));
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let text = doc.to_string();

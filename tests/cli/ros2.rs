@@ -40,7 +40,19 @@ fn two_processes_answer_a_question_that_needs_a_move() {
     let domain = "93";
     // No start jitter: from the nominal pose the laptop is right of the image centre, `ideal`
     // turns right, and the eraser behind the laptop comes into view after one move.
-    let _sim = roep(&["ros2", "sim", "--domain-id", domain, "--scenario", "scenarios/table_a1_2.toml", "--no-jitter", "--seed", "1", "--duration", "90"]);
+    let _sim = roep(&[
+        "ros2",
+        "sim",
+        "--domain-id",
+        domain,
+        "--scenario",
+        "scenarios/table_a1_2.toml",
+        "--no-jitter",
+        "--seed",
+        "1",
+        "--duration",
+        "90",
+    ]);
     let mut agent = roep(&["ros2", "agent", "--domain-id", domain, "--policy", "ideal", "--questions", "1"]);
 
     let mut cfg = Ros2Config::default();

@@ -93,7 +93,14 @@ fn the_trained_detector_reads_free_words_and_says_which_it_does_not_know() {
     let view = tmp("trained_pose0.png");
     ok(&roep(&["render", "--scenario", "scenarios/table_a1_2.toml", "--pose", "0", "--out", view.to_str().unwrap()]));
     let boxes = tmp("trained_boxes.png");
-    let s = ok(&roep(&["detect", view.to_str().unwrap(), "--queries", "laptop computer,coffee mug,toy bear,giraffe", "--out", boxes.to_str().unwrap()]));
+    let s = ok(&roep(&[
+        "detect",
+        view.to_str().unwrap(),
+        "--queries",
+        "laptop computer,coffee mug,toy bear,giraffe",
+        "--out",
+        boxes.to_str().unwrap(),
+    ]));
     assert!(s.contains("\"laptop computer\" -> laptop (a catalog word)"), "{s}");
     assert!(s.contains("\"toy bear\" -> teddy_bear (like"), "{s}");
     assert!(s.contains("\"giraffe\": unknown"), "{s}");
@@ -137,5 +144,9 @@ fn eval_runs_the_trained_detector_by_default() {
     assert!(v["levels"][0]["accuracy"].as_f64().unwrap() >= 0.9, "{v}");
     let bad = roep(&["eval", "--policy", "ideal", "--detector", "no/such/dir", "--level", "L1", "--episodes", "1"]);
     assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("expected `roep`, `gt` or a directory"), "{}", String::from_utf8_lossy(&bad.stderr));
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("expected `roep`, `gt` or a directory"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
 }

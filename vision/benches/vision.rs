@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use roep_vision::description::{describe, PhraseTable};
 use roep_vision::owl::{preprocess, OwlConfig, OwlDetector};
 use roep_vision::runtime::RuntimeOptions;
-use roep_vision::{BBox, Detection, Detector, Query, RgbImage};
+use roep_vision::{BBox, Detection, Query, RgbImage};
 
 fn median(mut f: impl FnMut(), warmup: usize, reps: usize) -> Duration {
     for _ in 0..warmup {
@@ -28,10 +28,7 @@ fn median(mut f: impl FnMut(), warmup: usize, reps: usize) -> Duration {
 }
 
 fn main() {
-    let threads = std::env::var("ROEP_BENCH_THREADS")
-        .ok()
-        .and_then(|t| t.parse().ok())
-        .unwrap_or(2);
+    let threads = std::env::var("ROEP_BENCH_THREADS").ok().and_then(|t| t.parse().ok()).unwrap_or(2);
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/owl_tiny.onnx");
     let mut config = OwlConfig::new(model);
     config.runtime = RuntimeOptions { threads };
@@ -42,35 +39,19 @@ fn main() {
             std::process::exit(1);
         }
     };
-    let image = RgbImage::from_fn(256, 256, |x, y| [x as u8, y as u8, (x ^ y) as u8])
-        .expect("256x256 image");
-    let queries: Vec<Query> = ["mug", "laptop", "bank_card"]
-        .iter()
-        .map(|q| Query::new(*q))
-        .collect();
+    let image = RgbImage::from_fn(256, 256, |x, y| [x as u8, y as u8, (x ^ y) as u8]).expect("256x256 image");
+    let queries: Vec<Query> = ["mug", "laptop", "bank_card"].iter().map(|q| Query::new(*q)).collect();
 
     let mut rows: Vec<(String, Duration, usize)> = Vec::new();
     let reps = 30;
     rows.push((
         "preprocess 256x256 -> 768x768".into(),
-        median(
-            || drop(std::hint::black_box(preprocess::pixel_values(&image, 768))),
-            3,
-            reps,
-        ),
+        median(|| drop(std::hint::black_box(preprocess::pixel_values(&image, 768))), 3, reps),
         reps,
     ));
     rows.push((
         format!("OWL detect 256x256, 3 queries, {threads} threads (fixture)"),
-        median(
-            || {
-                drop(std::hint::black_box(
-                    det.detect(&image, &queries).expect("detect"),
-                ))
-            },
-            3,
-            reps,
-        ),
+        median(|| drop(std::hint::black_box(det.detect_image(&image, &queries).expect("detect"))), 3, reps),
         reps,
     ));
 
@@ -81,7 +62,7 @@ fn main() {
     let mut split = OwlDetector::new(split).expect("the split fixture loads");
     rows.push((
         format!("OWL detect, split graphs, text embeddings cached, {threads} threads (fixture)"),
-        median(|| drop(std::hint::black_box(split.detect(&image, &queries).expect("detect"))), 3, reps),
+        median(|| drop(std::hint::black_box(split.detect_image(&image, &queries).expect("detect"))), 3, reps),
         reps,
     ));
     assert_eq!(split.text_encodings(), Some((3, 1)), "three queries encoded once");
@@ -114,44 +95,26 @@ fn main() {
         Err(e) => eprintln!("MiniLM row skipped: {e}"),
     }
 
-    let table = PhraseTable::default()
-        .with("mug", "a mug", "mugs", &["cup"])
-        .with("laptop", "a laptop", "laptops", &[])
-        .with("bank_card", "a bank card", "bank cards", &[]);
-    let labels = [
-        "mug",
-        "cup",
-        "laptop",
+    let table = PhraseTable::default().with("mug", "a mug", "mugs", &["cup"]).with("laptop", "a laptop", "laptops", &[]).with(
         "bank_card",
-        "pencil",
-        "mug",
-        "die",
-        "die",
-        "apple",
-        "eraser",
-    ];
+        "a bank card",
+        "bank cards",
+        &[],
+    );
+    let labels = ["mug", "cup", "laptop", "bank_card", "pencil", "mug", "die", "die", "apple", "eraser"];
     let dets: Vec<Detection> = labels
         .iter()
         .enumerate()
         .map(|(i, l)| Detection {
             label: l.to_string(),
             score: 0.5,
-            bbox: Some(BBox::from_corners(
-                i as f32 * 20.0,
-                0.0,
-                i as f32 * 20.0 + 15.0,
-                15.0,
-            )),
+            bbox: Some(BBox::from_corners(i as f32 * 20.0, 0.0, i as f32 * 20.0 + 15.0, 15.0)),
         })
         .collect();
     let reps_d = 1000;
     rows.push((
         "scene description, 10 detections".into(),
-        median(
-            || drop(std::hint::black_box(describe(&dets, &table))),
-            50,
-            reps_d,
-        ),
+        median(|| drop(std::hint::black_box(describe(&dets, &table))), 50, reps_d),
         reps_d,
     ));
 
@@ -159,11 +122,7 @@ fn main() {
     println!("{:<72} {:>12} {:>6} {:>9}", "step", "median", "reps", "x prep");
     for (name, d, n) in rows {
         let s = d.as_secs_f64();
-        let shown = if s >= 1e-3 {
-            format!("{:.2} ms", s * 1e3)
-        } else {
-            format!("{:.2} us", s * 1e6)
-        };
+        let shown = if s >= 1e-3 { format!("{:.2} ms", s * 1e3) } else { format!("{:.2} us", s * 1e6) };
         println!("{name:<72} {shown:>12} {n:>6} {:>9.2}", s / base);
     }
 }

@@ -56,11 +56,7 @@ impl PhraseTable {
 }
 
 fn normalise(word: &str) -> String {
-    word.replace('_', " ")
-        .split_whitespace()
-        .collect::<Vec<_>>()
-        .join(" ")
-        .to_lowercase()
+    word.replace('_', " ").split_whitespace().collect::<Vec<_>>().join(" ").to_lowercase()
 }
 
 impl Phrases for PhraseTable {
@@ -72,10 +68,7 @@ impl Phrases for PhraseTable {
     }
     fn canonical(&self, word: &str) -> Option<&str> {
         let w = normalise(word);
-        self.entries
-            .iter()
-            .find(|e| normalise(&e.name) == w || e.synonyms.iter().any(|s| normalise(s) == w))
-            .map(|e| e.name.as_str())
+        self.entries.iter().find(|e| normalise(&e.name) == w || e.synonyms.iter().any(|s| normalise(s) == w)).map(|e| e.name.as_str())
     }
 }
 
@@ -95,10 +88,7 @@ pub fn scene_items(detections: &[Detection], phrases: &dyn Phrases) -> Vec<Scene
     // label -> (count, leftmost centre x)
     let mut groups: BTreeMap<String, (usize, Option<f32>)> = BTreeMap::new();
     for d in detections {
-        let label = phrases
-            .canonical(&d.label)
-            .map(str::to_owned)
-            .unwrap_or_else(|| d.label.clone());
+        let label = phrases.canonical(&d.label).map(str::to_owned).unwrap_or_else(|| d.label.clone());
         let x = d.bbox.map(|b| b.center().0).filter(|x| x.is_finite());
         let g = groups.entry(label).or_insert((0, None));
         g.0 += 1;
@@ -107,8 +97,7 @@ pub fn scene_items(detections: &[Detection], phrases: &dyn Phrases) -> Vec<Scene
             (a, b) => a.or(b),
         };
     }
-    let mut items: Vec<(String, usize, Option<f32>)> =
-        groups.into_iter().map(|(l, (c, x))| (l, c, x)).collect();
+    let mut items: Vec<(String, usize, Option<f32>)> = groups.into_iter().map(|(l, (c, x))| (l, c, x)).collect();
     items.sort_by(|a, b| {
         let by_x = match (a.2, b.2) {
             (Some(xa), Some(xb)) => xa.partial_cmp(&xb).unwrap_or(Ordering::Equal),
@@ -118,10 +107,7 @@ pub fn scene_items(detections: &[Detection], phrases: &dyn Phrases) -> Vec<Scene
         };
         by_x.then_with(|| a.0.cmp(&b.0))
     });
-    items
-        .into_iter()
-        .map(|(label, count, _)| SceneItem { label, count })
-        .collect()
+    items.into_iter().map(|(label, count, _)| SceneItem { label, count }).collect()
 }
 
 /// The scene description the LLM reads, e.g. "I see a pencil, two mugs and a laptop.",
@@ -138,15 +124,9 @@ pub fn describe(detections: &[Detection], phrases: &dyn Phrases) -> String {
 fn item_phrase(item: &SceneItem, phrases: &dyn Phrases) -> String {
     let words = item.label.replace('_', " ");
     if item.count == 1 {
-        phrases
-            .phrase(&item.label)
-            .map(str::to_owned)
-            .unwrap_or_else(|| with_article(&words))
+        phrases.phrase(&item.label).map(str::to_owned).unwrap_or_else(|| with_article(&words))
     } else {
-        let plural = phrases
-            .plural(&item.label)
-            .map(str::to_owned)
-            .unwrap_or_else(|| pluralise(&words));
+        let plural = phrases.plural(&item.label).map(str::to_owned).unwrap_or_else(|| pluralise(&words));
         format!("{} {plural}", count_word(item.count))
     }
 }
@@ -167,28 +147,14 @@ pub fn pluralise(noun: &str) -> String {
         Some(i) => noun.split_at(i + 1),
         None => ("", noun),
     };
-    let irregular = [
-        ("die", "dice"),
-        ("knife", "knives"),
-        ("leaf", "leaves"),
-        ("mouse", "mice"),
-        ("person", "people"),
-    ];
+    let irregular = [("die", "dice"), ("knife", "knives"), ("leaf", "leaves"), ("mouse", "mice"), ("person", "people")];
     if let Some((_, p)) = irregular.iter().find(|(s, _)| *s == last) {
         return format!("{head}{p}");
     }
     let lower = last.to_lowercase();
-    let plural = if ["s", "x", "z", "ch", "sh"]
-        .iter()
-        .any(|e| lower.ends_with(e))
-    {
+    let plural = if ["s", "x", "z", "ch", "sh"].iter().any(|e| lower.ends_with(e)) {
         format!("{last}es")
-    } else if lower.ends_with('y')
-        && !lower.ends_with("ay")
-        && !lower.ends_with("ey")
-        && !lower.ends_with("oy")
-        && !lower.ends_with("uy")
-    {
+    } else if lower.ends_with('y') && !lower.ends_with("ay") && !lower.ends_with("ey") && !lower.ends_with("oy") && !lower.ends_with("uy") {
         format!("{}ies", &last[..last.len() - 1])
     } else {
         format!("{last}s")
@@ -198,14 +164,8 @@ pub fn pluralise(noun: &str) -> String {
 
 /// "two" .. "twelve", then digits.
 pub fn count_word(n: usize) -> String {
-    const WORDS: [&str; 13] = [
-        "zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten",
-        "eleven", "twelve",
-    ];
-    WORDS
-        .get(n)
-        .map(|w| w.to_string())
-        .unwrap_or_else(|| n.to_string())
+    const WORDS: [&str; 13] = ["zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten", "eleven", "twelve"];
+    WORDS.get(n).map(|w| w.to_string()).unwrap_or_else(|| n.to_string())
 }
 
 /// "a", "a and b", "a, b and c".
@@ -233,11 +193,7 @@ mod tests {
     }
 
     fn det(label: &str, x: f32) -> Detection {
-        Detection {
-            label: label.into(),
-            score: 0.9,
-            bbox: Some(BBox::from_corners(x - 5.0, 0.0, x + 5.0, 10.0)),
-        }
+        Detection { label: label.into(), score: 0.9, bbox: Some(BBox::from_corners(x - 5.0, 0.0, x + 5.0, 10.0)) }
     }
 
     #[test]
@@ -248,100 +204,43 @@ mod tests {
     #[test]
     fn single_objects_use_the_catalog_phrase_and_its_article() {
         assert_eq!(describe(&[det("apple", 10.0)], &table()), "I see an apple.");
-        assert_eq!(
-            describe(&[det("bank_card", 10.0)], &table()),
-            "I see a bank card."
-        );
+        assert_eq!(describe(&[det("bank_card", 10.0)], &table()), "I see a bank card.");
     }
 
     #[test]
     fn duplicates_are_counted_with_the_catalog_plural() {
-        let d = [
-            det("mug", 10.0),
-            det("die", 50.0),
-            det("mug", 30.0),
-            det("die", 60.0),
-            det("die", 70.0),
-        ];
+        let d = [det("mug", 10.0), det("die", 50.0), det("mug", 30.0), det("die", 60.0), det("die", 70.0)];
         assert_eq!(describe(&d, &table()), "I see two mugs and three dice.");
     }
 
     #[test]
     fn order_is_left_to_right_by_box_centre_regardless_of_input_order() {
-        let d = [
-            det("laptop", 300.0),
-            det("pencil", 20.0),
-            det("mug", 150.0),
-            det("mug", 400.0),
-        ];
-        assert_eq!(
-            describe(&d, &table()),
-            "I see a pencil, two mugs and a laptop."
-        );
+        let d = [det("laptop", 300.0), det("pencil", 20.0), det("mug", 150.0), det("mug", 400.0)];
+        assert_eq!(describe(&d, &table()), "I see a pencil, two mugs and a laptop.");
         let mut rev = d.to_vec();
         rev.reverse();
-        assert_eq!(
-            describe(&rev, &table()),
-            "I see a pencil, two mugs and a laptop."
-        );
+        assert_eq!(describe(&rev, &table()), "I see a pencil, two mugs and a laptop.");
     }
 
     #[test]
     fn ties_and_boxless_detections_are_ordered_by_label_after_boxed_ones() {
-        let boxless = |l: &str| Detection {
-            label: l.into(),
-            score: 0.5,
-            bbox: None,
-        };
-        let d = [
-            boxless("pencil"),
-            det("mug", 10.0),
-            det("laptop", 10.0),
-            boxless("apple"),
-        ];
-        assert_eq!(
-            describe(&d, &table()),
-            "I see a laptop, a mug, an apple and a pencil."
-        );
+        let boxless = |l: &str| Detection { label: l.into(), score: 0.5, bbox: None };
+        let d = [boxless("pencil"), det("mug", 10.0), det("laptop", 10.0), boxless("apple")];
+        assert_eq!(describe(&d, &table()), "I see a laptop, a mug, an apple and a pencil.");
     }
 
     #[test]
     fn synonyms_are_merged_into_the_catalog_name() {
-        let d = [
-            det("cup", 10.0),
-            det("Coffee_Mug", 20.0),
-            det("credit card", 30.0),
-        ];
+        let d = [det("cup", 10.0), det("Coffee_Mug", 20.0), det("credit card", 30.0)];
         assert_eq!(describe(&d, &table()), "I see two mugs and a bank card.");
         let items = scene_items(&d, &table());
-        assert_eq!(
-            items,
-            vec![
-                SceneItem {
-                    label: "mug".into(),
-                    count: 2
-                },
-                SceneItem {
-                    label: "bank_card".into(),
-                    count: 1
-                }
-            ]
-        );
+        assert_eq!(items, vec![SceneItem { label: "mug".into(), count: 2 }, SceneItem { label: "bank_card".into(), count: 1 }]);
     }
 
     #[test]
     fn labels_unknown_to_the_catalog_get_a_derived_phrase() {
-        let d = [
-            det("orange", 1.0),
-            det("glass_box", 2.0),
-            det("glass_box", 3.0),
-            det("toy_lorry", 4.0),
-            det("toy_lorry", 5.0),
-        ];
-        assert_eq!(
-            describe(&d, &table()),
-            "I see an orange, two glass boxes and two toy lorries."
-        );
+        let d = [det("orange", 1.0), det("glass_box", 2.0), det("glass_box", 3.0), det("toy_lorry", 4.0), det("toy_lorry", 5.0)];
+        assert_eq!(describe(&d, &table()), "I see an orange, two glass boxes and two toy lorries.");
         assert_eq!(pluralise("key"), "keys");
         assert_eq!(count_word(13), "13");
     }

@@ -8,7 +8,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use roep_sim::physics::SceneWorld;
 use roep_sim::visibility::{ObjectView, Thresholds};
@@ -16,9 +16,11 @@ use roep_sim::world::{Camera, CameraModel};
 use roep_sim::{Catalog, Scene};
 
 use crate::detection::{BBox, Detection};
+use crate::detector::{Detected, Detector, DetectorSource, Needs, View, Visibility};
+use crate::error::VisionError;
 
 /// Rates of deliberate detector errors. All zero is a perfect detector.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Corruption {
     /// Probability that a visible object is not reported.
     pub miss: f64,
@@ -100,7 +102,7 @@ impl GroundTruthDetector {
         };
         // Draw every decision even when its rate is 0, so that raising one rate does not
         // reshuffle the others' errors.
-        dets.retain(|_| !(rng.gen::<f64>() < c.miss));
+        dets.retain(|_| rng.gen::<f64>() >= c.miss);
         for d in dets.iter_mut() {
             let confuse = rng.gen::<f64>() < c.confusion;
             let label = other(&mut rng, Some(&d.label));
@@ -116,6 +118,40 @@ impl GroundTruthDetector {
         if add && !dets.iter().any(|d| d.label == label) {
             dets.push(Detection { label, score: 0.5, bbox: Some(BBox::from_corners(cx - s, cy - s, cx + s, cy + s)) });
         }
+    }
+}
+
+/// Ground truth as the robot's detector: the simulator's visibility, from `visibility`.
+#[derive(Debug, Clone, Copy)]
+pub struct GroundTruth {
+    pub detector: GroundTruthDetector,
+    pub visibility: Visibility,
+}
+
+impl GroundTruth {
+    /// Perfect ground truth from ray casts.
+    pub fn ray_cast(thresholds: Thresholds) -> Self {
+        GroundTruth { detector: GroundTruthDetector::new(thresholds), visibility: Visibility::RayCast }
+    }
+}
+
+impl Detector for GroundTruth {
+    fn needs(&self) -> Needs {
+        Needs { image: false, visibility: Some(self.visibility) }
+    }
+    fn detect(&mut self, view: &View<'_>) -> Result<Detected, VisionError> {
+        let truth = view.require_truth("gt")?;
+        Ok(Detected { detections: self.detector.detect(view.catalog, truth.scene, truth.views, view.camera, view.seed), features: None })
+    }
+}
+
+/// Ground truth needs no model: each thread gets a copy.
+impl<'c> DetectorSource<'c> for GroundTruth {
+    fn needs(&self) -> Needs {
+        Detector::needs(self)
+    }
+    fn take(&self) -> Result<Box<dyn Detector + 'c>, VisionError> {
+        Ok(Box::new(*self))
     }
 }
 
@@ -184,19 +220,19 @@ mod tests {
         fractions
             .iter()
             .enumerate()
-            .map(|(i, &f)| ObjectView { seen: (f * 100.0) as u32, unoccluded: 100, fraction: f, bbox: Some([10.0 + 40.0 * i as f32, 100.0, 40.0 + 40.0 * i as f32, 140.0]) })
+            .map(|(i, &f)| ObjectView {
+                seen: (f * 100.0) as u32,
+                unoccluded: 100,
+                fraction: f,
+                bbox: Some([10.0 + 40.0 * i as f32, 100.0, 40.0 + 40.0 * i as f32, 140.0]),
+            })
             .collect()
     }
 
     fn three() -> Scene {
         let c = Catalog::embedded();
         let id = |n: &str| c.by_name(n).unwrap().id;
-        Scene {
-            objects: ["mug", "laptop", "eraser"]
-                .iter()
-                .map(|n| PlacedObject { id: id(n), x: 0.0, y: 0.0, yaw: 0.0 })
-                .collect(),
-        }
+        Scene { objects: ["mug", "laptop", "eraser"].iter().map(|n| PlacedObject { id: id(n), x: 0.0, y: 0.0, yaw: 0.0 }).collect() }
     }
 
     #[test]

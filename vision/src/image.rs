@@ -31,29 +31,17 @@ impl RgbImage {
                 found: format!("{} bytes", data.len()),
             });
         }
-        Ok(RgbImage {
-            width,
-            height,
-            data,
-        })
+        Ok(RgbImage { width, height, data })
     }
 
     /// An image with every pixel set to `rgb`.
     pub fn filled(width: u32, height: u32, rgb: [u8; 3]) -> Result<Self, VisionError> {
         let n = width as usize * height as usize;
-        RgbImage::new(
-            width,
-            height,
-            rgb.iter().copied().cycle().take(3 * n).collect(),
-        )
+        RgbImage::new(width, height, rgb.iter().copied().cycle().take(3 * n).collect())
     }
 
     /// An image whose pixel (x, y) is `f(x, y)`.
-    pub fn from_fn(
-        width: u32,
-        height: u32,
-        mut f: impl FnMut(u32, u32) -> [u8; 3],
-    ) -> Result<Self, VisionError> {
+    pub fn from_fn(width: u32, height: u32, mut f: impl FnMut(u32, u32) -> [u8; 3]) -> Result<Self, VisionError> {
         let mut data = Vec::with_capacity(3 * width as usize * height as usize);
         for y in 0..height {
             for x in 0..width {
@@ -115,10 +103,7 @@ impl RgbImage {
     pub fn load(path: impl AsRef<Path>) -> Result<Self, VisionError> {
         let path = path.as_ref();
         if !path.is_file() {
-            return Err(VisionError::ImageFile {
-                path: path.to_path_buf(),
-                reason: "no such file (expected an RGB PNG image)".into(),
-            });
+            return Err(VisionError::ImageFile { path: path.to_path_buf(), reason: "no such file (expected an RGB PNG image)".into() });
         }
         let img = image::open(path).map_err(|e| VisionError::ImageFile {
             path: path.to_path_buf(),
@@ -132,18 +117,8 @@ impl RgbImage {
     /// Writes the image as PNG.
     pub fn save_png(&self, path: impl AsRef<Path>) -> Result<(), VisionError> {
         let path = path.as_ref();
-        image::save_buffer_with_format(
-            path,
-            &self.data,
-            self.width,
-            self.height,
-            image::ExtendedColorType::Rgb8,
-            image::ImageFormat::Png,
-        )
-        .map_err(|e| VisionError::ImageFile {
-            path: path.to_path_buf(),
-            reason: format!("cannot write PNG: {e}"),
-        })
+        image::save_buffer_with_format(path, &self.data, self.width, self.height, image::ExtendedColorType::Rgb8, image::ImageFormat::Png)
+            .map_err(|e| VisionError::ImageFile { path: path.to_path_buf(), reason: format!("cannot write PNG: {e}") })
     }
 }
 
@@ -154,18 +129,14 @@ mod tests {
     #[test]
     fn constructor_rejects_wrong_buffer_length_and_empty_size() {
         let err = RgbImage::new(2, 2, vec![0; 11]).unwrap_err().to_string();
-        assert!(
-            err.contains("12 bytes") && err.contains("11 bytes"),
-            "{err}"
-        );
+        assert!(err.contains("12 bytes") && err.contains("11 bytes"), "{err}");
         assert!(RgbImage::new(0, 5, vec![]).is_err());
         assert!(RgbImage::new(2, 2, vec![0; 12]).is_ok());
     }
 
     #[test]
     fn png_round_trip_keeps_every_pixel() {
-        let img =
-            RgbImage::from_fn(7, 5, |x, y| [x as u8 * 30, y as u8 * 40, (x * y) as u8]).unwrap();
+        let img = RgbImage::from_fn(7, 5, |x, y| [x as u8 * 30, y as u8 * 40, (x * y) as u8]).unwrap();
         let path = std::env::temp_dir().join(format!("roep-vision-rt-{}.png", std::process::id()));
         img.save_png(&path).unwrap();
         let back = RgbImage::load(&path).unwrap();
@@ -175,9 +146,7 @@ mod tests {
 
     #[test]
     fn loading_a_missing_or_non_image_file_is_an_error_naming_the_path() {
-        let err = RgbImage::load("/nonexistent/view.png")
-            .unwrap_err()
-            .to_string();
+        let err = RgbImage::load("/nonexistent/view.png").unwrap_err().to_string();
         assert!(err.contains("/nonexistent/view.png"), "{err}");
         let path = std::env::temp_dir().join(format!("roep-vision-bad-{}.png", std::process::id()));
         std::fs::write(&path, b"not a png").unwrap();

@@ -17,38 +17,16 @@ use crate::error::VisionError;
 /// Environment variable that names the ONNX Runtime shared library explicitly.
 pub const ORT_DYLIB_ENV: &str = "ORT_DYLIB_PATH";
 
-/// Directories to look in for a repository-relative path: the working directory, the
-/// executable's directory and all their ancestors (so `cargo test` in `vision/` and
-/// `target/release/roep` both find the repository root's `.venv`).
+/// Directories that may hold a repository-relative path (see [`roep_locate::roots`]: the
+/// executable's directory and its ancestors, never the working directory).
 pub fn search_roots() -> Vec<PathBuf> {
-    let mut roots = Vec::new();
-    let mut push_ancestors = |start: PathBuf| {
-        for a in start.ancestors() {
-            if !roots.iter().any(|r: &PathBuf| r == a) {
-                roots.push(a.to_path_buf());
-            }
-        }
-    };
-    if let Ok(cwd) = std::env::current_dir() {
-        push_ancestors(cwd);
-    }
-    if let Some(dir) = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(Path::to_path_buf))
-    {
-        push_ancestors(dir);
-    }
-    roots
+    roep_locate::roots()
 }
 
 /// A directory named by the environment variable `env`, else the first `rel` under
 /// [`search_roots`] that holds `marker`. `Err` lists the places tried, first the nearest.
 pub fn locate_dir(env: &str, rel: &Path, marker: &str) -> Result<PathBuf, Vec<PathBuf>> {
-    if let Some(p) = std::env::var_os(env).filter(|p| !p.is_empty()) {
-        return Ok(PathBuf::from(p));
-    }
-    let tried: Vec<PathBuf> = search_roots().into_iter().map(|r| r.join(rel)).collect();
-    tried.iter().find(|d| d.join(marker).is_file()).cloned().ok_or(tried)
+    roep_locate::find_dir(env, rel, marker)
 }
 
 /// Candidate library files under `root/.venv/lib/python3*/site-packages/onnxruntime/capi/`,
@@ -62,11 +40,7 @@ fn venv_candidates(root: &Path) -> Vec<PathBuf> {
         if !py.file_name().to_string_lossy().starts_with("python3") {
             continue;
         }
-        let capi = py
-            .path()
-            .join("site-packages")
-            .join("onnxruntime")
-            .join("capi");
+        let capi = py.path().join("site-packages").join("onnxruntime").join("capi");
         let Ok(files) = std::fs::read_dir(&capi) else {
             continue;
         };
@@ -80,55 +54,39 @@ fn venv_candidates(root: &Path) -> Vec<PathBuf> {
     }
     // `libonnxruntime.so.1.32.0` sorts after `libonnxruntime.so.1.31.1`; compare versions numerically.
     found.sort_by_key(|p| {
-        let name = p
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        std::cmp::Reverse(
-            name.split('.')
-                .filter_map(|s| s.parse::<u32>().ok())
-                .collect::<Vec<_>>(),
-        )
+        let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        std::cmp::Reverse(name.split('.').filter_map(|s| s.parse::<u32>().ok()).collect::<Vec<_>>())
     });
     found
 }
 
-/// The ONNX Runtime shared library: `$ORT_DYLIB_PATH` if set, else the repository venv's
-/// onnxruntime wheel. Errors name every path tried.
+/// The ONNX Runtime shared library: `$ORT_DYLIB_PATH` if set, else the onnxruntime wheel in
+/// the `.venv` of the repository found from the executable's own location (never from the
+/// working directory: a `.venv` planted above it would run its code inside roep). Either way
+/// the file must pass [`roep_locate::check_trusted`]. Errors name every path tried.
 pub fn locate_library() -> Result<PathBuf, VisionError> {
+    let trusted = |p: &Path| roep_locate::check_trusted(p).map_err(|e| VisionError::RuntimeUntrusted { reason: e.to_string() });
     if let Some(p) = std::env::var_os(ORT_DYLIB_ENV).filter(|p| !p.is_empty()) {
         let p = PathBuf::from(p);
         return if p.is_file() {
-            // Absolute, so ort never has to resolve it against the executable's directory.
-            Ok(std::fs::canonicalize(&p).unwrap_or(p))
+            // Canonical, so ort never has to resolve it against the executable's directory.
+            trusted(&p)
         } else {
-            Err(VisionError::RuntimeNotFound {
-                tried: format!("{}={} (not a file)", ORT_DYLIB_ENV, p.display()),
-            })
+            Err(VisionError::RuntimeNotFound { tried: format!("{}={} (not a file)", ORT_DYLIB_ENV, p.display()) })
         };
     }
-    let roots = search_roots();
+    let roots = roep_locate::executable_roots();
     for root in &roots {
         if let Some(p) = venv_candidates(root).into_iter().find(|p| p.is_file()) {
-            return Ok(p);
+            return trusted(&p);
         }
     }
-    let tried: Vec<String> = roots
-        .iter()
-        .map(|r| {
-            format!(
-                "{}/.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so*",
-                r.display()
-            )
-        })
-        .collect();
-    Err(VisionError::RuntimeNotFound {
-        tried: format!("${ORT_DYLIB_ENV} unset; {}", tried.join(", ")),
-    })
+    let tried: Vec<String> =
+        roots.iter().map(|r| format!("{}/.venv/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so*", r.display())).collect();
+    Err(VisionError::RuntimeNotFound { tried: format!("${ORT_DYLIB_ENV} unset; {}", tried.join(", ")) })
 }
 
-static ENVIRONMENT: OnceLock<Result<(ort::environment::Environment, PathBuf), VisionError>> =
-    OnceLock::new();
+static ENVIRONMENT: OnceLock<Result<(ort::environment::Environment, PathBuf), VisionError>> = OnceLock::new();
 
 /// Loads ONNX Runtime once per process and returns the library path it came from.
 pub fn init() -> Result<&'static Path, VisionError> {
@@ -138,18 +96,9 @@ pub fn init() -> Result<&'static Path, VisionError> {
 fn environment() -> Result<&'static (ort::environment::Environment, PathBuf), VisionError> {
     let r = ENVIRONMENT.get_or_init(|| {
         let path = locate_library()?;
-        let builder = ort::init_from(&path).map_err(|e| VisionError::RuntimeLoad {
-            path: path.clone(),
-            reason: e.to_string(),
-        })?;
+        let builder = ort::init_from(&path).map_err(|e| VisionError::RuntimeLoad { path: path.clone(), reason: e.to_string() })?;
         let env =
-            builder
-                .with_name("roep-vision")
-                .build()
-                .map_err(|e| VisionError::RuntimeLoad {
-                    path: path.clone(),
-                    reason: e.to_string(),
-                })?;
+            builder.with_name("roep-vision").build().map_err(|e| VisionError::RuntimeLoad { path: path.clone(), reason: e.to_string() })?;
         tracing::info!(library = %path.display(), "ONNX Runtime loaded");
         Ok((env, path))
     });
@@ -174,18 +123,10 @@ impl Default for RuntimeOptions {
 pub fn session(path: &Path, options: RuntimeOptions) -> Result<Session, VisionError> {
     let fix = "export the model with `optimum-cli export onnx` (see vision/README.md) or pass the right --model-dir";
     if !path.exists() {
-        return Err(VisionError::ModelFile {
-            path: path.into(),
-            reason: "no such file".into(),
-            fix: fix.into(),
-        });
+        return Err(VisionError::ModelFile { path: path.into(), reason: "no such file".into(), fix: fix.into() });
     }
     if !path.is_file() {
-        return Err(VisionError::ModelFile {
-            path: path.into(),
-            reason: "not a regular file".into(),
-            fix: fix.into(),
-        });
+        return Err(VisionError::ModelFile { path: path.into(), reason: "not a regular file".into(), fix: fix.into() });
     }
     let bytes = std::fs::read(path).map_err(|e| VisionError::ModelFile {
         path: path.into(),
@@ -196,11 +137,9 @@ pub fn session(path: &Path, options: RuntimeOptions) -> Result<Session, VisionEr
     let model_err = |reason: String| VisionError::ModelFile {
         path: path.into(),
         reason,
-        fix: "is it an ONNX model? re-export it with `optimum-cli export onnx` (vision/README.md)"
-            .into(),
+        fix: "is it an ONNX model? re-export it with `optimum-cli export onnx` (vision/README.md)".into(),
     };
-    let builder =
-        Session::builder(env).map_err(|e| model_err(format!("cannot create a session: {e}")))?;
+    let builder = Session::builder(env).map_err(|e| model_err(format!("cannot create a session: {e}")))?;
     let configure = |e: ort::Error<_>| model_err(format!("cannot configure the session: {e}"));
     let mut builder = builder
         .with_optimization_level(GraphOptimizationLevel::Level3)
@@ -209,9 +148,7 @@ pub fn session(path: &Path, options: RuntimeOptions) -> Result<Session, VisionEr
         .map_err(configure)?
         .with_inter_threads(1)
         .map_err(configure)?;
-    builder
-        .commit_from_memory(&bytes)
-        .map_err(|e| model_err(format!("ONNX Runtime rejected it: {e}")))
+    builder.commit_from_memory(&bytes).map_err(|e| model_err(format!("ONNX Runtime rejected it: {e}")))
 }
 
 /// The element type and shape an input or output must have; `None` dims accept anything.
@@ -224,24 +161,11 @@ pub struct TensorSpec {
 
 impl TensorSpec {
     pub fn new(name: &'static str, elem: TensorElementType, dims: &[Option<i64>]) -> Self {
-        TensorSpec {
-            name,
-            elem,
-            dims: dims.to_vec(),
-        }
+        TensorSpec { name, elem, dims: dims.to_vec() }
     }
     fn describe(&self) -> String {
-        let dims: Vec<String> = self
-            .dims
-            .iter()
-            .map(|d| d.map_or("?".into(), |d| d.to_string()))
-            .collect();
-        format!(
-            "`{}` {} [{}]",
-            self.name,
-            elem_name(self.elem),
-            dims.join(",")
-        )
+        let dims: Vec<String> = self.dims.iter().map(|d| d.map_or("?".into(), |d| d.to_string())).collect();
+        format!("`{}` {} [{}]", self.name, elem_name(self.elem), dims.join(","))
     }
 }
 
@@ -260,10 +184,7 @@ pub fn describe_outlets(outlets: &[ort::value::Outlet]) -> String {
         .iter()
         .map(|o| match o.dtype() {
             ValueType::Tensor { ty, shape, .. } => {
-                let dims: Vec<String> = shape
-                    .iter()
-                    .map(|d| if *d < 0 { "?".into() } else { d.to_string() })
-                    .collect();
+                let dims: Vec<String> = shape.iter().map(|d| if *d < 0 { "?".into() } else { d.to_string() }).collect();
                 format!("`{}` {} [{}]", o.name(), elem_name(*ty), dims.join(","))
             }
             other => format!("`{}` {other:?}", o.name()),
@@ -295,10 +216,7 @@ pub fn check_outlets(
             fix: fix.into(),
         };
         let Some(o) = outlets.iter().find(|o| o.name() == spec.name) else {
-            return Err(mismatch(format!(
-                "no such {kind}; the model's {kind}s are {}",
-                describe_outlets(outlets)
-            )));
+            return Err(mismatch(format!("no such {kind}; the model's {kind}s are {}", describe_outlets(outlets))));
         };
         let ValueType::Tensor { ty, shape, .. } = o.dtype() else {
             return Err(mismatch(format!("{:?}", o.dtype())));
@@ -328,59 +246,32 @@ mod tests {
         let root = std::env::temp_dir().join(format!("roep-vision-venv-{}", std::process::id()));
         let capi = root.join(".venv/lib/python3.11/site-packages/onnxruntime/capi");
         std::fs::create_dir_all(&capi).unwrap();
-        for v in [
-            "libonnxruntime.so.1.9.0",
-            "libonnxruntime.so.1.32.0",
-            "libonnxruntime.so.1.31.1",
-            "other.so",
-        ] {
+        for v in ["libonnxruntime.so.1.9.0", "libonnxruntime.so.1.32.0", "libonnxruntime.so.1.31.1", "other.so"] {
             std::fs::write(capi.join(v), b"").unwrap();
         }
         let c = venv_candidates(&root);
         std::fs::remove_dir_all(&root).ok();
-        let names: Vec<String> = c
-            .iter()
-            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
-            .collect();
-        assert_eq!(
-            names,
-            [
-                "libonnxruntime.so.1.32.0",
-                "libonnxruntime.so.1.31.1",
-                "libonnxruntime.so.1.9.0"
-            ]
-        );
+        let names: Vec<String> = c.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+        assert_eq!(names, ["libonnxruntime.so.1.32.0", "libonnxruntime.so.1.31.1", "libonnxruntime.so.1.9.0"]);
     }
 
     #[test]
     fn the_repository_venv_library_is_found_and_loads() {
         // Needs scripts/setup.sh to have run; it is the library every ONNX test uses.
         let path = init().expect("ONNX Runtime should load from the repo venv");
-        assert!(
-            path.to_string_lossy().contains("libonnxruntime.so"),
-            "{}",
-            path.display()
-        );
+        assert!(path.to_string_lossy().contains("libonnxruntime.so"), "{}", path.display());
     }
 
     #[test]
     fn a_missing_model_file_is_an_error_naming_it() {
-        let err = session(
-            Path::new("/nonexistent/owlvit/model.onnx"),
-            RuntimeOptions::default(),
-        )
-        .unwrap_err();
+        let err = session(Path::new("/nonexistent/owlvit/model.onnx"), RuntimeOptions::default()).unwrap_err();
         let msg = err.to_string();
-        assert!(
-            msg.contains("/nonexistent/owlvit/model.onnx") && msg.contains("no such file"),
-            "{msg}"
-        );
+        assert!(msg.contains("/nonexistent/owlvit/model.onnx") && msg.contains("no such file"), "{msg}");
     }
 
     #[test]
     fn a_file_that_is_not_onnx_is_an_error_not_a_panic() {
-        let path =
-            std::env::temp_dir().join(format!("roep-vision-garbage-{}.onnx", std::process::id()));
+        let path = std::env::temp_dir().join(format!("roep-vision-garbage-{}.onnx", std::process::id()));
         std::fs::write(&path, b"this is not a protobuf").unwrap();
         let err = session(&path, RuntimeOptions::default()).unwrap_err();
         std::fs::remove_file(&path).ok();

@@ -13,7 +13,7 @@ use roep_sim::catalog::{Catalog, ObjectId};
 use serde::Deserialize;
 
 use crate::detection::{BBox, Detection};
-use crate::detector::{check_queries, Detector, Query};
+use crate::detector::{check_queries, Detected, Detector, Needs, Query, View};
 use crate::error::VisionError;
 use crate::image::RgbImage;
 use crate::runtime::{self, check_outlets, RuntimeOptions, TensorSpec};
@@ -66,12 +66,13 @@ pub struct TrainedDetector<'c> {
 }
 
 impl<'c> TrainedDetector<'c> {
-    /// `$ROEP_DETECTOR`, else the shipped model under the working directory, the executable's
-    /// directory or one of their ancestors.
+    /// `$ROEP_DETECTOR`, else the shipped model in the repository found from the executable
+    /// ([`roep_locate::roots`]).
     pub fn locate() -> Result<PathBuf, VisionError> {
         runtime::locate_dir(DETECTOR_ENV, Path::new(SHIPPED_DIR), "model.onnx").map_err(|_| VisionError::DetectorConfig {
             path: PathBuf::from(SHIPPED_DIR),
-            reason: "not found under the working directory or its parents; run roep from the repository (the model is committed there) or set ROEP_DETECTOR".into(),
+            reason: "not found in the repository this roep runs from (the model is committed there); set ROEP_DETECTOR to its directory"
+                .into(),
         })
     }
 
@@ -79,7 +80,8 @@ impl<'c> TrainedDetector<'c> {
     pub fn load(dir: &Path, catalog: &'c Catalog, options: RuntimeOptions) -> Result<Self, VisionError> {
         let cfg_path = dir.join("config.json");
         let bad = |reason: String| VisionError::DetectorConfig { path: cfg_path.clone(), reason };
-        let text = std::fs::read_to_string(&cfg_path).map_err(|e| bad(format!("cannot read it: {e} (a detector directory holds model.onnx and config.json)")))?;
+        let text = std::fs::read_to_string(&cfg_path)
+            .map_err(|e| bad(format!("cannot read it: {e} (a detector directory holds model.onnx and config.json)")))?;
         let cfg: ConfigFile = serde_json::from_str(&text).map_err(|e| bad(format!("line {}: {e}", e.line())))?;
         if cfg.format != FORMAT {
             return Err(bad(format!("format `{}`, expected `{FORMAT}`", cfg.format)));
@@ -91,26 +93,47 @@ impl<'c> TrainedDetector<'c> {
             .collect::<Result<Vec<_>, _>>()?;
         let [_, channels, h, w] = cfg.input.shape;
         if channels != 3 || h != w || h <= 0 || cfg.stride == 0 || h % cfg.stride as i64 != 0 {
-            return Err(bad(format!("input shape {:?} with stride {}: expected [1,3,S,S] with S a multiple of the stride", cfg.input.shape, cfg.stride)));
+            return Err(bad(format!(
+                "input shape {:?} with stride {}: expected [1,3,S,S] with S a multiple of the stride",
+                cfg.input.shape, cfg.stride
+            )));
         }
         let path = dir.join("model.onnx");
         let session = runtime::session(&path, options)?;
         let (s, c, cells) = (h, classes.len() as i64, h / cfg.stride as i64);
         let fix = "re-export it with vision/train/train.py";
-        check_outlets(&path, "input", session.inputs(), &[TensorSpec::new("image", TensorElementType::Float32, &[Some(1), Some(3), Some(s), Some(s)])], fix)?;
-        let out = check_outlets(&path, "output", session.outputs(), &[
-            TensorSpec::new("peaks", TensorElementType::Float32, &[Some(1), Some(c), Some(cells), Some(cells)]),
-            TensorSpec::new("size", TensorElementType::Float32, &[Some(1), Some(2), Some(cells), Some(cells)]),
-            TensorSpec::new("offset", TensorElementType::Float32, &[Some(1), Some(2), Some(cells), Some(cells)]),
-            TensorSpec::new("features", TensorElementType::Float32, &[Some(1), None, None, None]),
-        ], fix)?;
+        check_outlets(
+            &path,
+            "input",
+            session.inputs(),
+            &[TensorSpec::new("image", TensorElementType::Float32, &[Some(1), Some(3), Some(s), Some(s)])],
+            fix,
+        )?;
+        let out = check_outlets(
+            &path,
+            "output",
+            session.outputs(),
+            &[
+                TensorSpec::new("peaks", TensorElementType::Float32, &[Some(1), Some(c), Some(cells), Some(cells)]),
+                TensorSpec::new("size", TensorElementType::Float32, &[Some(1), Some(2), Some(cells), Some(cells)]),
+                TensorSpec::new("offset", TensorElementType::Float32, &[Some(1), Some(2), Some(cells), Some(cells)]),
+                TensorSpec::new("features", TensorElementType::Float32, &[Some(1), None, None, None]),
+            ],
+            fix,
+        )?;
         let dims = &out[3][1..];
         if dims.iter().any(|&d| d <= 0) {
-            return Err(VisionError::DetectorConfig { path: path.clone(), reason: format!("output `features` has shape {:?}: it needs fixed sizes ({fix})", out[3]) });
+            return Err(VisionError::DetectorConfig {
+                path: path.clone(),
+                reason: format!("output `features` has shape {:?}: it needs fixed sizes ({fix})", out[3]),
+            });
         }
         let feature_shape = [dims[0] as usize, dims[1] as usize, dims[2] as usize];
         if let Some(n) = cfg.class_thresholds.keys().find(|n| !cfg.classes.contains(n)) {
-            return Err(VisionError::DetectorConfig { path: dir.join("config.json"), reason: format!("class_thresholds names `{n}`, which is not in classes") });
+            return Err(VisionError::DetectorConfig {
+                path: dir.join("config.json"),
+                reason: format!("class_thresholds names `{n}`, which is not in classes"),
+            });
         }
         let thresholds = cfg.classes.iter().map(|n| cfg.class_thresholds.get(n).copied().unwrap_or(cfg.score_threshold)).collect();
         Ok(TrainedDetector { catalog, session, path, classes, stride: cfg.stride, size: s as u32, thresholds, feature_shape })
@@ -159,7 +182,10 @@ impl<'c> TrainedDetector<'c> {
 
     /// Found objects as detections labelled with catalog names.
     fn labelled(&self, found: Vec<Found>) -> Vec<Detection> {
-        found.into_iter().map(|f| Detection { label: self.catalog.get(f.object).name.clone(), score: f.score, bbox: Some(f.bbox) }).collect()
+        found
+            .into_iter()
+            .map(|f| Detection { label: self.catalog.get(f.object).name.clone(), score: f.score, bbox: Some(f.bbox) })
+            .collect()
     }
 
     /// Length of [`Self::features`]' vector.
@@ -217,7 +243,6 @@ impl<'c> TrainedDetector<'c> {
         Ok((decode(&peaks, &size, &offset, &self.classes, self.stride, min_score), feats))
     }
 
-
     /// Everything the detector sees at its own threshold, labelled with catalog names.
     pub fn detect_all(&mut self, image: &RgbImage) -> Result<Vec<Detection>, VisionError> {
         let found = self.confident(image)?;
@@ -261,10 +286,10 @@ fn decode(peaks: &[f32], size: &[f32], offset: &[f32], classes: &[ObjectId], str
     kept
 }
 
-impl Detector for TrainedDetector<'_> {
+impl TrainedDetector<'_> {
     /// Detections of the queried classes; a query's label must be a catalog object the model
     /// knows (map free words first with [`crate::text::Vocabulary`]).
-    fn detect(&mut self, image: &RgbImage, queries: &[Query]) -> Result<Vec<Detection>, VisionError> {
+    pub fn detect_image(&mut self, image: &RgbImage, queries: &[Query]) -> Result<Vec<Detection>, VisionError> {
         check_queries(queries)?;
         let mut wanted = Vec::with_capacity(queries.len());
         for q in queries {
@@ -279,8 +304,30 @@ impl Detector for TrainedDetector<'_> {
         Ok(self
             .confident(image)?
             .into_iter()
-            .filter_map(|f| wanted.iter().find(|(id, _)| *id == f.object).map(|(_, label)| Detection { label: label.clone(), score: f.score, bbox: Some(f.bbox) }))
+            .filter_map(|f| {
+                wanted.iter().find(|(id, _)| *id == f.object).map(|(_, label)| Detection {
+                    label: label.clone(),
+                    score: f.score,
+                    bbox: Some(f.bbox),
+                })
+            })
             .collect())
+    }
+}
+
+impl Detector for TrainedDetector<'_> {
+    fn needs(&self) -> Needs {
+        Needs { image: true, visibility: None }
+    }
+
+    /// Every class at its calibrated threshold, and the pooled class score maps.
+    fn detect(&mut self, view: &View<'_>) -> Result<Detected, VisionError> {
+        let (detections, features) = self.detect_with_features(view.require_image("trained")?)?;
+        Ok(Detected { detections, features: Some(features) })
+    }
+
+    fn feature_shape(&self) -> Option<[usize; 3]> {
+        Some(self.feature_shape)
     }
 }
 
@@ -289,66 +336,9 @@ impl Detector for TrainedDetector<'_> {
 pub fn model_checksum(dir: &Path) -> Result<String, VisionError> {
     use sha2::{Digest, Sha256};
     let path = dir.join("model.onnx");
-    let bytes = std::fs::read(&path).map_err(|e| VisionError::DetectorConfig { path: path.clone(), reason: format!("cannot read it: {e}") })?;
+    let bytes =
+        std::fs::read(&path).map_err(|e| VisionError::DetectorConfig { path: path.clone(), reason: format!("cannot read it: {e}") })?;
     Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
-}
-
-/// Detectors for worker threads: an ONNX Runtime session runs one image at a time, so each
-/// thread borrows its own for a whole episode.
-pub struct DetectorPool<'c> {
-    catalog: &'c Catalog,
-    dir: PathBuf,
-    options: RuntimeOptions,
-    free: std::sync::Mutex<Vec<TrainedDetector<'c>>>,
-}
-
-impl<'c> DetectorPool<'c> {
-    /// Loads the first detector at once, so a bad model directory is reported here.
-    pub fn new(dir: &Path, catalog: &'c Catalog, options: RuntimeOptions) -> Result<Self, VisionError> {
-        let first = TrainedDetector::load(dir, catalog, options)?;
-        Ok(DetectorPool { catalog, dir: dir.to_path_buf(), options, free: std::sync::Mutex::new(vec![first]) })
-    }
-
-    pub fn dir(&self) -> &Path {
-        &self.dir
-    }
-
-    /// A free detector, or a new one when all are in use.
-    pub fn take(&self) -> Result<DetectorLease<'_, 'c>, VisionError> {
-        let free = self.free.lock().unwrap_or_else(|p| p.into_inner()).pop();
-        let detector = match free {
-            Some(d) => d,
-            None => TrainedDetector::load(&self.dir, self.catalog, self.options)?,
-        };
-        Ok(DetectorLease { pool: self, detector: Some(detector) })
-    }
-}
-
-/// A borrowed detector; it goes back to its pool on drop.
-pub struct DetectorLease<'p, 'c> {
-    pool: &'p DetectorPool<'c>,
-    detector: Option<TrainedDetector<'c>>,
-}
-
-impl<'c> std::ops::Deref for DetectorLease<'_, 'c> {
-    type Target = TrainedDetector<'c>;
-    fn deref(&self) -> &TrainedDetector<'c> {
-        self.detector.as_ref().expect("present until drop")
-    }
-}
-
-impl<'c> std::ops::DerefMut for DetectorLease<'_, 'c> {
-    fn deref_mut(&mut self) -> &mut TrainedDetector<'c> {
-        self.detector.as_mut().expect("present until drop")
-    }
-}
-
-impl Drop for DetectorLease<'_, '_> {
-    fn drop(&mut self) {
-        if let Some(d) = self.detector.take() {
-            self.pool.free.lock().unwrap_or_else(|p| p.into_inner()).push(d);
-        }
-    }
 }
 
 #[cfg(test)]
@@ -396,7 +386,11 @@ mod tests {
         let err = |dir: &Path| TrainedDetector::load(dir, c, opts).err().expect("must fail").to_string();
         let missing = err(Path::new("/nonexistent/roep-det"));
         assert!(missing.contains("/nonexistent/roep-det/config.json") && missing.contains("cannot read"), "{missing}");
-        let cfg = |classes: &str, format: &str| format!(r#"{{"format": "{format}", "classes": [{classes}], "stride": 4, "score_threshold": 0.3, "input": {{"shape": [1, 3, 256, 256]}}}}"#);
+        let cfg = |classes: &str, format: &str| {
+            format!(
+                r#"{{"format": "{format}", "classes": [{classes}], "stride": 4, "score_threshold": 0.3, "input": {{"shape": [1, 3, 256, 256]}}}}"#
+            )
+        };
         let d = model_dir("format", &cfg(r#""mug""#, "yolo-9"));
         assert!(err(&d).contains("expected `roep-centernet-1`"));
         let d = model_dir("class", &cfg(r#""mug", "unicorn""#, FORMAT));
@@ -423,7 +417,7 @@ mod tests {
         assert_eq!(feats, d.features(&grey).unwrap(), "one run gives the same features");
         let small = RgbImage::filled(64, 64, [0, 0, 0]).unwrap();
         assert!(d.detect_all(&small).unwrap_err().to_string().contains("256x256"));
-        let err = d.detect(&grey, &[Query::new("giraffe")]).unwrap_err().to_string();
+        let err = d.detect_image(&grey, &[Query::new("giraffe")]).unwrap_err().to_string();
         assert!(err.contains("`giraffe` is not one of the detector's classes"), "{err}");
     }
 }

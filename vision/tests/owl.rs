@@ -6,12 +6,10 @@ use std::path::{Path, PathBuf};
 
 use roep_vision::owl::{OwlConfig, OwlDetector};
 use roep_vision::runtime::RuntimeOptions;
-use roep_vision::{Detector, Query, RgbImage, VisionError};
+use roep_vision::{Query, RgbImage, VisionError};
 
 fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tests/fixtures")
-        .join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
 }
 
 fn config(name: &str) -> OwlConfig {
@@ -22,14 +20,7 @@ fn config(name: &str) -> OwlConfig {
 
 /// The 768x768 pattern make_owl_fixture.py's `test_image` draws.
 fn test_image() -> RgbImage {
-    RgbImage::from_fn(768, 768, |x, y| {
-        [
-            ((7 * x + 3 * y) % 256) as u8,
-            ((5 * x + 11 * y) % 256) as u8,
-            ((x * y) % 256) as u8,
-        ]
-    })
-    .unwrap()
+    RgbImage::from_fn(768, 768, |x, y| [((7 * x + 3 * y) % 256) as u8, ((5 * x + 11 * y) % 256) as u8, ((x * y) % 256) as u8]).unwrap()
 }
 
 struct Expected {
@@ -43,36 +34,15 @@ fn expected() -> Expected {
     let text = std::fs::read_to_string(fixture("owl_tiny_expected.json")).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     let mat_f = |k: &str| -> Vec<Vec<f32>> {
-        v[k].as_array()
-            .unwrap()
-            .iter()
-            .map(|r| {
-                r.as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|x| x.as_f64().unwrap() as f32)
-                    .collect()
-            })
-            .collect()
+        v[k].as_array().unwrap().iter().map(|r| r.as_array().unwrap().iter().map(|x| x.as_f64().unwrap() as f32).collect()).collect()
     };
     Expected {
-        queries: v["queries"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|q| q.as_str().unwrap().to_string())
-            .collect(),
+        queries: v["queries"].as_array().unwrap().iter().map(|q| q.as_str().unwrap().to_string()).collect(),
         input_ids: v["input_ids"]
             .as_array()
             .unwrap()
             .iter()
-            .map(|r| {
-                r.as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|x| x.as_i64().unwrap())
-                    .collect()
-            })
+            .map(|r| r.as_array().unwrap().iter().map(|x| x.as_i64().unwrap()).collect())
             .collect(),
         logits: mat_f("logits"),
         pred_boxes: mat_f("pred_boxes"),
@@ -98,10 +68,7 @@ fn outputs_match_onnxruntime_in_python_for_the_same_image_and_queries() {
     for i in 0..16 {
         for j in 0..2 {
             let (got, want) = (raw.logits[i * 2 + j], exp.logits[i][j]);
-            assert!(
-                (got - want).abs() < 1e-4,
-                "logit [{i},{j}]: {got} vs {want}"
-            );
+            assert!((got - want).abs() < 1e-4, "logit [{i},{j}]: {got} vs {want}");
         }
         for k in 0..4 {
             let (got, want) = (raw.pred_boxes[i * 4 + k], exp.pred_boxes[i][k]);
@@ -118,28 +85,22 @@ fn detect_returns_labelled_boxes_inside_the_image_above_the_threshold() {
     let mut det = OwlDetector::new(c).unwrap();
     let img = RgbImage::from_fn(320, 200, |x, y| [(x % 256) as u8, (y % 256) as u8, 90]).unwrap();
     let queries = [Query::new("mug"), Query::new("bank_card")];
-    let all = det.detect(&img, &queries).unwrap();
+    let all = det.detect_image(&img, &queries).unwrap();
     assert_eq!(all.len(), 16);
     for d in &all {
         assert!(d.label == "mug" || d.label == "bank_card", "{}", d.label);
         assert!(d.score > 0.0 && d.score < 1.0);
         let b = d.bbox.unwrap();
-        assert!(
-            b.x0 >= 0.0 && b.x1 <= 320.0 && b.y0 >= 0.0 && b.y1 <= 200.0 && b.x0 <= b.x1,
-            "{b:?}"
-        );
+        assert!(b.x0 >= 0.0 && b.x1 <= 320.0 && b.y0 >= 0.0 && b.y1 <= 200.0 && b.x0 <= b.x1, "{b:?}");
     }
-    assert!(
-        all.windows(2).all(|w| w[0].score >= w[1].score),
-        "best first"
-    );
+    assert!(all.windows(2).all(|w| w[0].score >= w[1].score), "best first");
     // A threshold between the scores keeps exactly the ones above it.
     let mid = all[all.len() / 2].score;
     let mut c = config("owl_tiny.onnx");
     c.score_threshold = mid;
     c.nms_iou = 1.0;
     let mut det = OwlDetector::new(c).unwrap();
-    let kept = det.detect(&img, &queries).unwrap();
+    let kept = det.detect_image(&img, &queries).unwrap();
     assert_eq!(kept.len(), all.iter().filter(|d| d.score >= mid).count());
     // Default NMS removes overlapping boxes of the same label.
     let mut det = OwlDetector::new({
@@ -148,7 +109,7 @@ fn detect_returns_labelled_boxes_inside_the_image_above_the_threshold() {
         c
     })
     .unwrap();
-    let suppressed = det.detect(&img, &queries).unwrap();
+    let suppressed = det.detect_image(&img, &queries).unwrap();
     assert!(suppressed.len() < all.len());
     for (i, a) in suppressed.iter().enumerate() {
         for b in &suppressed[i + 1..] {
@@ -165,10 +126,7 @@ fn a_model_with_a_fixed_query_count_runs_any_number_of_queries() {
     let mut fixed = OwlDetector::new(config("owl_tiny_q2.onnx")).unwrap();
     let mut free = OwlDetector::new(config("owl_tiny.onnx")).unwrap();
     let img = test_image();
-    let queries: Vec<Query> = ["mug", "bank_card", "laptop"]
-        .iter()
-        .map(|q| Query::new(*q))
-        .collect();
+    let queries: Vec<Query> = ["mug", "bank_card", "laptop"].iter().map(|q| Query::new(*q)).collect();
     // Three queries through a graph fixed to two: two runs, stitched.
     let a = fixed.raw(&img, &queries).unwrap();
     let b = free.raw(&img, &queries).unwrap();
@@ -183,46 +141,28 @@ fn a_model_with_a_fixed_query_count_runs_any_number_of_queries() {
 
 #[test]
 fn wrong_input_names_are_rejected_at_load_naming_what_the_model_has() {
-    let err = OwlDetector::new(config("owl_wrong_names.onnx"))
-        .err()
-        .expect("must fail");
+    let err = OwlDetector::new(config("owl_wrong_names.onnx")).err().expect("must fail");
     let msg = err.to_string();
     assert!(matches!(err, VisionError::ModelSignature { .. }), "{msg}");
-    assert!(
-        msg.contains("`pixel_values`") && msg.contains("`image` float32 [1,3,768,768]"),
-        "{msg}"
-    );
+    assert!(msg.contains("`pixel_values`") && msg.contains("`image` float32 [1,3,768,768]"), "{msg}");
     assert!(msg.contains("optimum-cli export onnx"), "{msg}");
 }
 
 #[test]
 fn wrong_output_shapes_are_rejected_at_load() {
-    let err = OwlDetector::new(config("owl_wrong_shape.onnx"))
-        .err()
-        .expect("must fail");
+    let err = OwlDetector::new(config("owl_wrong_shape.onnx")).err().expect("must fail");
     let msg = err.to_string();
-    assert!(
-        msg.contains("`pred_boxes`") && msg.contains("[1,16,5]") && msg.contains("[1,?,4]"),
-        "{msg}"
-    );
+    assert!(msg.contains("`pred_boxes`") && msg.contains("[1,16,5]") && msg.contains("[1,?,4]"), "{msg}");
 }
 
 #[test]
 fn a_missing_model_and_an_empty_query_list_are_errors() {
-    let err = OwlDetector::new(config("does_not_exist.onnx"))
-        .err()
-        .expect("must fail");
+    let err = OwlDetector::new(config("does_not_exist.onnx")).err().expect("must fail");
     assert!(err.to_string().contains("does_not_exist.onnx"), "{err}");
     let mut det = OwlDetector::new(config("owl_tiny.onnx")).unwrap();
     let img = RgbImage::filled(32, 32, [0, 0, 0]).unwrap();
-    assert!(matches!(
-        det.detect(&img, &[]),
-        Err(VisionError::EmptyQueries)
-    ));
-    assert!(matches!(
-        det.detect(&img, &[Query::new("")]),
-        Err(VisionError::EmptyQuery { index: 0 })
-    ));
+    assert!(matches!(det.detect_image(&img, &[]), Err(VisionError::EmptyQueries)));
+    assert!(matches!(det.detect_image(&img, &[Query::new("")]), Err(VisionError::EmptyQuery { index: 0 })));
 }
 
 fn split(text: &str) -> OwlConfig {
@@ -273,7 +213,7 @@ fn each_query_is_encoded_once_and_cached_embeddings_change_nothing() {
             assert!((x - y).abs() < 1e-4, "{x} vs {y}");
         }
     }
-    assert_eq!(det.detect(&image, &second).unwrap(), joint.detect(&image, &second).unwrap());
+    assert_eq!(det.detect_image(&image, &second).unwrap(), joint.detect_image(&image, &second).unwrap());
 }
 
 #[test]

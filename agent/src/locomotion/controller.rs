@@ -379,13 +379,9 @@ impl LocomotionController {
     fn limited(&mut self, mut c: [f64; 3]) -> Twist {
         let l = self.cfg.limits;
         let margin = 0.98;
-        let scale = [
-            1.0,
-            margin * l.max_linear / c[0].hypot(c[1]).max(1e-12),
-            margin * l.max_angular / c[2].abs().max(1e-12),
-        ]
-        .into_iter()
-        .fold(f64::INFINITY, f64::min);
+        let scale = [1.0, margin * l.max_linear / c[0].hypot(c[1]).max(1e-12), margin * l.max_angular / c[2].abs().max(1e-12)]
+            .into_iter()
+            .fold(f64::INFINITY, f64::min);
         for v in &mut c {
             *v *= scale;
         }
@@ -395,11 +391,8 @@ impl LocomotionController {
         let max_dl = margin * l.max_linear_accel * dt;
         let k = if dl > max_dl { max_dl / dl } else { 1.0 };
         let max_dw = margin * l.max_angular_accel * dt;
-        let out = [
-            self.last_cmd[0] + dx * k,
-            self.last_cmd[1] + dy * k,
-            self.last_cmd[2] + (c[2] - self.last_cmd[2]).clamp(-max_dw, max_dw),
-        ];
+        let out =
+            [self.last_cmd[0] + dx * k, self.last_cmd[1] + dy * k, self.last_cmd[2] + (c[2] - self.last_cmd[2]).clamp(-max_dw, max_dw)];
         self.last_cmd = out;
         Twist::planar(out[0], out[1], out[2])
     }

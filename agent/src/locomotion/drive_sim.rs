@@ -245,7 +245,7 @@ impl DriveSim {
     /// One control tick: odometry (and a scan when due) in, a command out, physics on.
     fn tick(&mut self) -> (Twist, Status) {
         self.controller.on_odometry(&self.base.odometry());
-        if self.tick % self.ticks_per_scan == 0 && self.tick > 0 {
+        if self.tick.is_multiple_of(self.ticks_per_scan) && self.tick > 0 {
             if let Some(scan) = self.take_scan() {
                 self.controller.on_scan(&scan);
             }

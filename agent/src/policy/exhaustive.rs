@@ -3,7 +3,7 @@
 use roep_sim::world::Direction;
 use roep_sim::Catalog;
 
-use super::{answer_from_sightings, target_of, Decision, EpisodeView, Policy, PolicyError, PolicyOutput};
+use super::{answer_from_sightings, target_of, Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec};
 
 pub struct Exhaustive<'c> {
     catalog: &'c Catalog,
@@ -19,14 +19,17 @@ impl Policy for Exhaustive<'_> {
     fn name(&self) -> &str {
         "exhaustive"
     }
+    fn spec(&self) -> PolicySpec {
+        PolicySpec::rule("exhaustive")
+    }
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
         let target = target_of(self.catalog, view)?;
         if view.moves_left == 0 {
             return Ok(answer_from_sightings(view, target));
         }
-        Ok(PolicyOutput { calls: Vec::new(),
-            decision: Decision::Rotate(Direction::Left),
-            reasoning: format!("I look from every side before answering: move {} of 6.", view.moves + 1),
-        })
+        Ok(PolicyOutput::new(
+            Decision::Rotate(Direction::Left),
+            format!("I look from every side before answering: move {} of 6.", view.moves + 1),
+        ))
     }
 }

@@ -6,13 +6,19 @@
 
 mod exhaustive;
 mod ideal;
+pub mod llm;
 mod passive;
 mod random;
+pub mod rules;
+pub mod spec;
+pub mod table52;
 
 pub use exhaustive::Exhaustive;
 pub use ideal::Ideal;
 pub use passive::Passive;
 pub use random::RandomPolicy;
+pub use rules::{Rule, RuleOptions, Rules};
+pub use spec::{BuildContext, PolicyMaker, PolicySpec, SpecError};
 
 use roep_sim::world::Direction;
 use roep_sim::{Catalog, ObjectSpec};
@@ -109,7 +115,7 @@ pub struct PolicyOutput {
     pub reasoning: String,
     /// Every model call behind this decision, prompt and output, for traces and replay.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
-    pub calls: Vec<crate::llm::ModelCall>,
+    pub calls: Vec<roep_llm::ModelCall>,
 }
 
 impl PolicyOutput {
@@ -122,20 +128,31 @@ impl PolicyOutput {
 pub enum PolicyError {
     #[error("the question names no object I know: \"{0}\"")]
     UnknownTarget(String),
-    #[error("{0}")]
-    Backend(String),
+    #[error("the LLM backend failed")]
+    Backend(#[source] roep_llm::LlmError),
+    #[error("this policy has no LLM backend, and this step needs one")]
+    NoBackend,
+    #[error("the backend returned {scores} scores for {choices} choices")]
+    ScoreCount { scores: usize, choices: usize },
+    #[error("the RL model failed: {0}")]
+    Model(String),
 }
 
 /// A decision maker. `reset` starts a new episode with its own seed, so stochastic policies
 /// are reproducible per episode.
 pub trait Policy {
+    /// The name in reports and traces, e.g. `ideal` or `llm-paper`.
     fn name(&self) -> &str;
-    /// The settings that, with the name, rebuild this policy (for traces and `roep replay`).
-    fn config(&self) -> serde_json::Value {
-        serde_json::Value::Null
-    }
+    /// How to build this policy again (written into traces; `roep replay` builds from it).
+    fn spec(&self) -> PolicySpec;
     fn reset(&mut self, _seed: u64) {}
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError>;
+    /// [`Policy::decide`], passing the text a model writes to `text` as it is generated. Only
+    /// policies that generate text override it.
+    fn decide_streaming(&mut self, view: &EpisodeView, text: &mut dyn FnMut(&str)) -> Result<PolicyOutput, PolicyError> {
+        let _ = text;
+        self.decide(view)
+    }
 }
 
 /// Watches a policy's decisions as they are made, for callers that show or publish them (the
@@ -143,6 +160,8 @@ pub trait Policy {
 pub trait DecisionObserver {
     /// Before the policy is asked.
     fn before(&mut self, _view: &EpisodeView) {}
+    /// A piece of the reasoning as the model writes it (generating policies only).
+    fn text(&mut self, _piece: &str) {}
     /// After it decided.
     fn after(&mut self, view: &EpisodeView, out: &PolicyOutput);
 }
@@ -157,15 +176,16 @@ impl<P: Policy + ?Sized, O: DecisionObserver> Policy for Observed<'_, P, O> {
     fn name(&self) -> &str {
         self.inner.name()
     }
-    fn config(&self) -> serde_json::Value {
-        self.inner.config()
+    fn spec(&self) -> PolicySpec {
+        self.inner.spec()
     }
     fn reset(&mut self, seed: u64) {
         self.inner.reset(seed)
     }
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
         self.observer.before(view);
-        let out = self.inner.decide(view)?;
+        let observer = &mut self.observer;
+        let out = self.inner.decide_streaming(view, &mut |piece| observer.text(piece))?;
         self.observer.after(view, &out);
         Ok(out)
     }
@@ -179,25 +199,11 @@ pub(crate) fn answer_from_sightings(view: &EpisodeView, target: &ObjectSpec) -> 
     } else {
         format!("I have not seen {}, so the answer is no.", target.phrase)
     };
-    PolicyOutput { calls: Vec::new(), decision: Decision::Answer(seen), reasoning }
+    PolicyOutput::new(Decision::Answer(seen), reasoning)
 }
 
 pub(crate) fn target_of<'c>(catalog: &'c Catalog, view: &EpisodeView) -> Result<&'c ObjectSpec, PolicyError> {
     view.question.target(catalog).ok_or_else(|| PolicyError::UnknownTarget(view.question.text.clone()))
-}
-
-/// The names `roep eval --policy` accepts for rule baselines.
-pub const BASELINES: [&str; 4] = ["passive", "random", "exhaustive", "ideal"];
-
-/// A rule baseline by name.
-pub fn baseline<'c>(name: &str, catalog: &'c Catalog, max_objects: Option<usize>) -> Option<Box<dyn Policy + Send + 'c>> {
-    Some(match name {
-        "passive" => Box::new(Passive::new(catalog)),
-        "random" => Box::new(RandomPolicy::new(catalog)),
-        "exhaustive" => Box::new(Exhaustive::new(catalog)),
-        "ideal" => Box::new(Ideal::new(catalog, max_objects)),
-        _ => return None,
-    })
 }
 
 #[cfg(test)]

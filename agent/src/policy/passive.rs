@@ -2,7 +2,7 @@
 
 use roep_sim::Catalog;
 
-use super::{answer_from_sightings, target_of, EpisodeView, Policy, PolicyError, PolicyOutput};
+use super::{answer_from_sightings, target_of, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec};
 
 pub struct Passive<'c> {
     catalog: &'c Catalog,
@@ -17,6 +17,9 @@ impl<'c> Passive<'c> {
 impl Policy for Passive<'_> {
     fn name(&self) -> &str {
         "passive"
+    }
+    fn spec(&self) -> PolicySpec {
+        PolicySpec::rule("passive")
     }
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
         Ok(answer_from_sightings(view, target_of(self.catalog, view)?))

@@ -6,7 +6,7 @@ use rand_chacha::ChaCha8Rng;
 use roep_sim::world::Direction;
 use roep_sim::Catalog;
 
-use super::{answer_from_sightings, target_of, Decision, EpisodeView, Policy, PolicyError, PolicyOutput};
+use super::{answer_from_sightings, target_of, Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec};
 
 pub struct RandomPolicy<'c> {
     catalog: &'c Catalog,
@@ -23,6 +23,9 @@ impl Policy for RandomPolicy<'_> {
     fn name(&self) -> &str {
         "random"
     }
+    fn spec(&self) -> PolicySpec {
+        PolicySpec::rule("random")
+    }
     fn reset(&mut self, seed: u64) {
         self.rng = ChaCha8Rng::seed_from_u64(seed);
     }
@@ -33,6 +36,6 @@ impl Policy for RandomPolicy<'_> {
             return Ok(answer_from_sightings(view, target));
         }
         let d = if pick == 0 { Direction::Left } else { Direction::Right };
-        Ok(PolicyOutput { calls: Vec::new(), decision: Decision::Rotate(d), reasoning: format!("I pick {} at random.", d.action_name()) })
+        Ok(PolicyOutput::new(Decision::Rotate(d), format!("I pick {} at random.", d.action_name())))
     }
 }

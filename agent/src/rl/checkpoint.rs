@@ -92,14 +92,18 @@ pub fn save(dir: &Path, model: &RlModel, config: &CheckpointConfig) -> Result<()
 pub fn load(dir: &Path, catalog: &Catalog) -> Result<(RlModel, CheckpointConfig), RlError> {
     let p = dir.join(CONFIG_FILE);
     let text = std::fs::read_to_string(&p).map_err(|e| RlError::Io(p.display().to_string(), e))?;
-    let config: CheckpointConfig =
-        serde_json::from_str(&text).map_err(|e| RlError::Config(format!("{}: {e}", p.display())))?;
+    let config: CheckpointConfig = serde_json::from_str(&text).map_err(|e| RlError::Config(format!("{}: {e}", p.display())))?;
     let encoded = match config.model.encoding {
         Encoding::Detections { .. } => ObsKind::Detections,
         Encoding::Pixels { .. } => ObsKind::Pixels,
     };
     if config.obs != encoded {
-        return Err(RlError::Config(format!("{}: `obs` is {:?} but the model's encoding is {:?}", p.display(), config.obs, config.model.encoding)));
+        return Err(RlError::Config(format!(
+            "{}: `obs` is {:?} but the model's encoding is {:?}",
+            p.display(),
+            config.obs,
+            config.model.encoding
+        )));
     }
     if config.obs == ObsKind::Pixels && config.detector.is_none() {
         return Err(RlError::Config(format!("{}: a pixels checkpoint must name its detector (`detector`: dir and sha256)", p.display())));
@@ -129,7 +133,17 @@ mod tests {
         let catalog = Catalog::embedded();
         let model = RlModel::new(ModelConfig::thesis(encoding, catalog.len()), 1).unwrap();
         let classes = catalog.objects().iter().map(|o| o.name.clone()).collect();
-        (model, CheckpointConfig { obs, model: ModelConfig::thesis(encoding, catalog.len()), train: TrainConfig::default(), classes, episodes: 0, detector })
+        (
+            model,
+            CheckpointConfig {
+                obs,
+                model: ModelConfig::thesis(encoding, catalog.len()),
+                train: TrainConfig::default(),
+                classes,
+                episodes: 0,
+                detector,
+            },
+        )
     }
 
     #[test]

@@ -10,12 +10,12 @@ use rand::seq::SliceRandom;
 use rand::Rng;
 use rayon::prelude::*;
 use roep_sim::generator::{Generator, Level, SceneType};
-use roep_sim::world::{Direction, CameraModel, N_POSES};
+use roep_sim::world::{CameraModel, Direction, N_POSES};
 use roep_sim::Catalog;
 use roep_vision::Detection;
 use std::sync::Arc;
 
-use crate::perception::Sensing;
+use crate::perception::Perception;
 use crate::robot::{Observation, Robot, RobotError};
 use crate::sim_robot::SimRobot;
 
@@ -207,14 +207,28 @@ pub struct ScenePool {
 
 impl ScenePool {
     /// Samples `0..n` of `level` under `seed`, each observed from all 12 poses through
-    /// `sensing`, on all cores.
-    pub fn generate<'c>(generator: &Generator<'c>, enc: Encoding, level: Level, seed: u64, n: usize, sensing: Sensing<'c>) -> Result<Self, RobotError> {
-        Ok(ScenePool { level, scenes: Self::scenes(generator, enc, level, seed, 0..n, sensing)? })
+    /// `perception`, on all cores.
+    pub fn generate<'c>(
+        generator: &Generator<'c>,
+        enc: Encoding,
+        level: Level,
+        seed: u64,
+        n: usize,
+        perception: &Perception<'c>,
+    ) -> Result<Self, RobotError> {
+        Ok(ScenePool { level, scenes: Self::scenes(generator, enc, level, seed, 0..n, perception)? })
     }
 
     /// Scenes `range` of `level` under `seed` (the same scene for an index whatever the range,
     /// so a pool can be made in parts).
-    pub fn scenes<'c>(generator: &Generator<'c>, enc: Encoding, level: Level, seed: u64, range: std::ops::Range<usize>, sensing: Sensing<'c>) -> Result<Vec<CachedScene>, RobotError> {
+    pub fn scenes<'c>(
+        generator: &Generator<'c>,
+        enc: Encoding,
+        level: Level,
+        seed: u64,
+        range: std::ops::Range<usize>,
+        perception: &Perception<'c>,
+    ) -> Result<Vec<CachedScene>, RobotError> {
         let catalog = generator.catalog();
         let (pv, k) = (enc.per_view(), enc.slots());
         range
@@ -222,7 +236,7 @@ impl ScenePool {
             .map(|index| {
                 let sample = generator.sample(seed, level, index as u64);
                 let objects = sample.scene.objects.iter().map(|o| o.id.index() as u32).collect();
-                let mut robot = SimRobot::with_sensing(catalog, sample.scene, sensing)?;
+                let mut robot = SimRobot::new(catalog, sample.scene, perception)?;
                 let mut feats = vec![0.0; N_POSES as usize * pv];
                 let mut mask = vec![0.0; N_POSES as usize * k];
                 for p in 0..N_POSES as usize {
@@ -256,12 +270,12 @@ impl ScenePool {
 mod tests {
     use super::*;
     use rand::SeedableRng;
-    use roep_vision::{BBox, RayCastPerception};
+    use roep_vision::BBox;
 
     /// `n` scenes of `level` under `seed`, observed through ray-cast ground truth.
     fn ray_cast_pool(generator: &Generator, level: Level, seed: u64, n: usize) -> ScenePool {
         let enc = Encoding::detections(generator.catalog());
-        ScenePool::generate(generator, enc, level, seed, n, Sensing::ray_cast(RayCastPerception::default())).unwrap()
+        ScenePool::generate(generator, enc, level, seed, n, &Perception::ray_cast_default(generator.catalog(), Default::default())).unwrap()
     }
 
     #[test]
@@ -345,7 +359,7 @@ mod tests {
         let pool = ray_cast_pool(&generator, Level::L3, 7, 4);
         assert_eq!(pool.len(), 4);
         let s = generator.sample(7, Level::L3, 2);
-        let mut robot = SimRobot::new(catalog, s.scene, RayCastPerception::default());
+        let mut robot = SimRobot::ray_cast_default(catalog, s.scene);
         robot.execute(Direction::Left).unwrap();
         let obs = robot.observe().unwrap();
         let (mut f, mut m) = (vec![0.0; enc.per_view()], vec![0.0; MAX_DETECTIONS]);

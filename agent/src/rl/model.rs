@@ -241,7 +241,15 @@ mod tests {
     use candle_core::Device;
 
     fn tiny() -> ModelConfig {
-        ModelConfig { encoding: Encoding::Detections { classes: 3 }, vocab: 3, det_hidden: 4, visual: 6, word: 2, memory: 5, action_hidden: 4 }
+        ModelConfig {
+            encoding: Encoding::Detections { classes: 3 },
+            vocab: 3,
+            det_hidden: 4,
+            visual: 6,
+            word: 2,
+            memory: 5,
+            action_hidden: 4,
+        }
     }
 
     fn input(b: usize) -> StepInput {

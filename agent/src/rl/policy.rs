@@ -3,27 +3,30 @@
 use candle_core::{Device, Tensor};
 use roep_sim::world::Direction;
 use roep_sim::Catalog;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use super::features::{move_between, move_features, MOVE_FEATURES};
 use super::model::{RlModel, StepInput, ROTATE_LEFT, ROTATE_RIGHT, STOP};
 use super::RlError;
-use crate::policy::{Decision, EpisodeView, Policy, PolicyError, PolicyOutput};
+use crate::policy::{Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec};
 
 pub struct RlPolicy<'c> {
     catalog: &'c Catalog,
     model: RlModel,
+    /// The checkpoint directory the model came from (its spec).
+    checkpoint: PathBuf,
 }
 
 impl<'c> RlPolicy<'c> {
-    pub fn new(catalog: &'c Catalog, model: RlModel) -> Self {
-        RlPolicy { catalog, model }
+    /// `model`, loaded from (or to be saved in) `checkpoint`.
+    pub fn new(catalog: &'c Catalog, model: RlModel, checkpoint: impl Into<PathBuf>) -> Self {
+        RlPolicy { catalog, model, checkpoint: checkpoint.into() }
     }
 
     /// Loads a checkpoint directory (see [`super::checkpoint`]).
     pub fn load(catalog: &'c Catalog, dir: &Path) -> Result<Self, RlError> {
         let (model, _) = super::checkpoint::load(dir, catalog)?;
-        Ok(RlPolicy::new(catalog, model))
+        Ok(RlPolicy::new(catalog, model, dir))
     }
 
     /// Action probabilities and p(yes) after the observations so far.
@@ -33,10 +36,10 @@ impl<'c> RlPolicy<'c> {
         let mut views = Vec::with_capacity(view.observations.len());
         for obs in view.observations {
             let (mut f, mut m) = (vec![0f32; enc.per_view()], vec![0f32; enc.slots()]);
-            enc.encode(self.catalog, obs, &mut f, &mut m).map_err(|e| PolicyError::Backend(format!("rl observation: {e}")))?;
+            enc.encode(self.catalog, obs, &mut f, &mut m).map_err(|e| PolicyError::Model(format!("observation: {e}")))?;
             views.push((f, m));
         }
-        self.run(target.id.index() as u32, view, &views).map_err(|e| PolicyError::Backend(format!("rl model: {e}")))
+        self.run(target.id.index() as u32, view, &views).map_err(|e| PolicyError::Model(e.to_string()))
     }
 
     fn run(&self, query: u32, view: &EpisodeView, views: &[(Vec<f32>, Vec<f32>)]) -> candle_core::Result<([f32; 3], f32)> {
@@ -69,6 +72,10 @@ impl Policy for RlPolicy<'_> {
         "rl"
     }
 
+    fn spec(&self) -> PolicySpec {
+        PolicySpec::Rl { checkpoint: self.checkpoint.clone() }
+    }
+
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
         let (a, p_yes) = self.probabilities(view)?;
         let best = (0..3).fold(0, |b, i| if a[i] > a[b] { i } else { b });
@@ -82,6 +89,6 @@ impl Policy for RlPolicy<'_> {
             ROTATE_RIGHT => Decision::Rotate(Direction::Right),
             _ => Decision::Answer(p_yes > 0.5),
         };
-        Ok(PolicyOutput { calls: Vec::new(), decision, reasoning })
+        Ok(PolicyOutput::new(decision, reasoning))
     }
 }

@@ -30,14 +30,8 @@ pub enum RewardKind {
 }
 
 impl RewardKind {
-    pub const ALL: [RewardKind; 6] = [
-        RewardKind::Ch5,
-        RewardKind::Accuracy,
-        RewardKind::Log,
-        RewardKind::ClippedLog,
-        RewardKind::Linear,
-        RewardKind::ClippedLinear,
-    ];
+    pub const ALL: [RewardKind; 6] =
+        [RewardKind::Ch5, RewardKind::Accuracy, RewardKind::Log, RewardKind::ClippedLog, RewardKind::Linear, RewardKind::ClippedLinear];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -74,9 +68,10 @@ impl fmt::Display for RewardKind {
 impl FromStr for RewardKind {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        RewardKind::ALL.into_iter().find(|r| r.name() == s).ok_or_else(|| {
-            format!("unknown reward `{s}`: expected ch5, accuracy, log, clipped-log, linear or clipped-linear")
-        })
+        RewardKind::ALL
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or_else(|| format!("unknown reward `{s}`: expected ch5, accuracy, log, clipped-log, linear or clipped-linear"))
     }
 }
 

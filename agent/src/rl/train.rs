@@ -17,7 +17,7 @@ use super::model::{RlModel, N_ACTIONS};
 use super::reward::RewardKind;
 use super::rollout::{rollout, stacked, Act, Rollout};
 use super::RlError;
-use crate::perception::Sensing;
+use crate::perception::Perception;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -254,9 +254,16 @@ impl MetricRow {
 /// What the trainer reports while it runs.
 pub enum Progress<'a> {
     /// A scene pool is being generated: `done` of `scenes` so far.
-    Generating { level: Level, scenes: usize, done: usize },
+    Generating {
+        level: Level,
+        scenes: usize,
+        done: usize,
+    },
     /// `done` of `total` training episodes.
-    Episodes { done: usize, total: usize },
+    Episodes {
+        done: usize,
+        total: usize,
+    },
     Row(&'a MetricRow),
 }
 
@@ -336,8 +343,9 @@ struct Masks {
 
 fn masks(r: &Rollout, truth: &[bool]) -> Masks {
     let (b, t) = (r.stop.len(), r.steps());
-    let mut m = Masks { taken: vec![0.0; b * t * N_ACTIONS], acted: vec![0.0; b * t], valid: vec![0.0; b * t], label: vec![0.0; b * t * 2] };
-    for i in 0..b {
+    let mut m =
+        Masks { taken: vec![0.0; b * t * N_ACTIONS], acted: vec![0.0; b * t], valid: vec![0.0; b * t], label: vec![0.0; b * t * 2] };
+    for (i, &yes) in truth.iter().enumerate().take(b) {
         for (s, &a) in r.actions[i].iter().enumerate() {
             m.taken[(i * t + s) * N_ACTIONS + a] = 1.0;
             m.acted[i * t + s] = 1.0;
@@ -345,7 +353,7 @@ fn masks(r: &Rollout, truth: &[bool]) -> Masks {
         for s in 0..=r.stop[i] {
             m.valid[i * t + s] = 1.0;
         }
-        m.label[(i * t + r.stop[i]) * 2 + truth[i] as usize] = 1.0;
+        m.label[(i * t + r.stop[i]) * 2 + yes as usize] = 1.0;
     }
     m
 }
@@ -377,7 +385,7 @@ fn entropy(action_logp: &Tensor, m: &Masks, b: usize, t: usize) -> Result<Tensor
 pub struct Trainer<'g, 'c> {
     pub config: TrainConfig,
     generator: &'g Generator<'c>,
-    sensing: Sensing<'c>,
+    perception: Perception<'c>,
     encoding: Encoding,
 }
 
@@ -388,9 +396,9 @@ const ONE_POOL_STREAM: u64 = 0x7a0;
 
 impl<'g, 'c> Trainer<'g, 'c> {
     /// `generator` draws the training scenes (with the held-out pairs excluded, if any); every
-    /// view is observed through `sensing` and written as `encoding`.
-    pub fn new(config: TrainConfig, generator: &'g Generator<'c>, sensing: Sensing<'c>, encoding: Encoding) -> Self {
-        Trainer { config, generator, sensing, encoding }
+    /// view is observed through `perception` and written as `encoding`.
+    pub fn new(config: TrainConfig, generator: &'g Generator<'c>, perception: Perception<'c>, encoding: Encoding) -> Self {
+        Trainer { config, generator, perception, encoding }
     }
 
     fn pool(&self, level: Level, n: usize, stream: u64, progress: &mut dyn FnMut(Progress)) -> std::result::Result<ScenePool, RlError> {
@@ -399,7 +407,7 @@ impl<'g, 'c> Trainer<'g, 'c> {
         progress(Progress::Generating { level, scenes: n, done: 0 });
         while scenes.len() < n {
             let range = scenes.len()..(scenes.len() + POOL_CHUNK).min(n);
-            let part = ScenePool::scenes(self.generator, self.encoding, level, seed, range, self.sensing)
+            let part = ScenePool::scenes(self.generator, self.encoding, level, seed, range, &self.perception)
                 .map_err(|e| RlError::Perception(format!("caching {level} scenes: {e}")))?;
             scenes.extend(part);
             progress(Progress::Generating { level, scenes: n, done: scenes.len() });
@@ -416,7 +424,10 @@ impl<'g, 'c> Trainer<'g, 'c> {
     pub fn run(&self, model: RlModel, progress: &mut dyn FnMut(Progress)) -> std::result::Result<TrainOutcome, RlError> {
         let cfg = &self.config;
         if model.config.encoding != self.encoding {
-            return Err(RlError::Config(format!("the model reads {:?} but the trainer encodes {:?}", model.config.encoding, self.encoding)));
+            return Err(RlError::Config(format!(
+                "the model reads {:?} but the trainer encodes {:?}",
+                model.config.encoding, self.encoding
+            )));
         }
         let started = Instant::now();
         let val = self.validation_pool(progress)?;
@@ -429,7 +440,14 @@ impl<'g, 'c> Trainer<'g, 'c> {
         let mut next_eval = 0usize;
         let total = cfg.episodes;
         let (mut acc_r, mut acc_c, mut acc_m, mut acc_n, mut acc_l, mut acc_u) = (0.0, 0.0, 0.0, 0usize, Losses::default(), 0usize);
-        let log_row = |model: &RlModel, done: usize, stage: Level, seconds: f64, rows: &mut Vec<MetricRow>, acc: (f64, f64, f64, usize, Losses, usize), progress: &mut dyn FnMut(Progress)| -> Result<()> {
+        let log_row = |model: &RlModel,
+                       done: usize,
+                       stage: Level,
+                       seconds: f64,
+                       rows: &mut Vec<MetricRow>,
+                       acc: (f64, f64, f64, usize, Losses, usize),
+                       progress: &mut dyn FnMut(Progress)|
+         -> Result<()> {
             let v = validate(model, &val)?;
             let (r, c, m, n, l, u) = acc;
             let nf = n.max(1) as f64;
@@ -546,7 +564,14 @@ impl<'g, 'c> Trainer<'g, 'c> {
     }
 
     /// One REINFORCE update: L = L_p + alpha L_a + beta L_b (eq. 5.4-5.6).
-    fn reinforce(&self, model: &RlModel, opt: &mut AdamW, batch: &[&CachedScene], alpha: f64, rng: &mut ChaCha8Rng) -> Result<((f64, f64, f64), Losses)> {
+    fn reinforce(
+        &self,
+        model: &RlModel,
+        opt: &mut AdamW,
+        batch: &[&CachedScene],
+        alpha: f64,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<((f64, f64, f64), Losses)> {
         let r = rollout(model, batch, Act::Sample(rng))?;
         let (b, t) = (batch.len(), r.steps());
         let truth: Vec<bool> = batch.iter().map(|s| s.truth).collect();
@@ -570,7 +595,14 @@ impl<'g, 'c> Trainer<'g, 'c> {
 
     /// One PPO update: a sampled batch, then `epochs` passes of clipped-surrogate minibatch steps
     /// that replay the recorded actions. L_p and L_b are trained alongside, as in REINFORCE.
-    fn ppo(&self, model: &RlModel, opt: &mut AdamW, batch: &[&CachedScene], alpha: f64, rng: &mut ChaCha8Rng) -> Result<((f64, f64, f64), Losses)> {
+    fn ppo(
+        &self,
+        model: &RlModel,
+        opt: &mut AdamW,
+        batch: &[&CachedScene],
+        alpha: f64,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<((f64, f64, f64), Losses)> {
         let pc = self.config.ppo;
         let r = rollout(model, batch, Act::Sample(rng))?;
         let (b, t) = (batch.len(), r.steps());
@@ -635,7 +667,6 @@ mod tests {
     use super::*;
     use crate::rl::model::ModelConfig;
     use roep_sim::Catalog;
-    use roep_vision::RayCastPerception;
 
     fn tiny_run(cfg: TrainConfig) -> std::result::Result<TrainOutcome, RlError> {
         let catalog = Catalog::embedded();
@@ -643,22 +674,34 @@ mod tests {
         let enc = Encoding::detections(catalog);
         let mc = ModelConfig { encoding: enc, vocab: catalog.len(), det_hidden: 8, visual: 8, word: 2, memory: 8, action_hidden: 8 };
         let model = RlModel::new(mc, 1).unwrap();
-        Trainer::new(cfg, &generator, Sensing::ray_cast(RayCastPerception::default()), enc).run(model, &mut |_| {})
+        Trainer::new(cfg, &generator, Perception::ray_cast_default(catalog, Default::default()), enc).run(model, &mut |_| {})
     }
 
     #[test]
     fn one_shared_pool_feeds_every_stage_and_must_hold_each_scene_type() {
-        let cfg = TrainConfig { stage_episodes: Some([32, 32, 32, 32]), batch: 16, pool: 30, val_episodes: 4, eval_every: 64, one_pool: true, requery: true, ..Default::default() };
+        let cfg = TrainConfig {
+            stage_episodes: Some([32, 32, 32, 32]),
+            batch: 16,
+            pool: 30,
+            val_episodes: 4,
+            eval_every: 64,
+            one_pool: true,
+            requery: true,
+            ..Default::default()
+        };
         let out = tiny_run(cfg.clone()).unwrap();
         assert_eq!(out.rows.iter().map(|r| r.stage.as_str()).collect::<Vec<_>>(), vec!["L1-1-vis", "L3-2-occ", "L4-overall"]);
         assert_eq!(out.rows.last().unwrap().episodes, 128);
         let again = tiny_run(cfg.clone()).unwrap();
-        assert_eq!(out.rows.iter().map(|r| r.reward).collect::<Vec<_>>(), again.rows.iter().map(|r| r.reward).collect::<Vec<_>>(), "seeded");
+        assert_eq!(
+            out.rows.iter().map(|r| r.reward).collect::<Vec<_>>(),
+            again.rows.iter().map(|r| r.reward).collect::<Vec<_>>(),
+            "seeded"
+        );
         // One cached scene has one type: at least two of the typed stages find none.
         let e = tiny_run(TrainConfig { pool: 1, ..cfg }).err().expect("a one-scene pool cannot feed L1, L2 and L3").to_string();
         assert!(e.contains("scenes in the shared pool of 1: raise --pool"), "{e}");
     }
-
 
     #[test]
     fn thesis_curriculum_splits_episodes_9_9_4_4_and_lowers_alpha_last() {

@@ -11,8 +11,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 pub fn embedded() -> EmbeddedBackend {
-    EmbeddedBackend::load(&EmbeddedConfig::default())
-        .unwrap_or_else(|e| panic!("embedded model unavailable: {e}"))
+    EmbeddedBackend::load(&EmbeddedConfig::default()).unwrap_or_else(|e| panic!("embedded model unavailable: {e}"))
 }
 
 fn repo_root() -> PathBuf {
@@ -29,9 +28,7 @@ pub struct LlamaServer {
 impl LlamaServer {
     /// Fails the test with the reason (never skips) when the server cannot be started.
     pub fn start() -> Self {
-        let python = std::env::var_os("ROEP_PYTHON")
-            .map(PathBuf::from)
-            .unwrap_or_else(|| repo_root().join(".venv/bin/python"));
+        let python = std::env::var_os("ROEP_PYTHON").map(PathBuf::from).unwrap_or_else(|| repo_root().join(".venv/bin/python"));
         assert!(
             python.is_file(),
             "no Python at {}: run `bash scripts/setup.sh` (it installs xllamacpp, llama.cpp's server, into .venv)",
@@ -39,10 +36,7 @@ impl LlamaServer {
         );
         let model = roep_llm::locate_model().unwrap_or_else(|e| panic!("{e}"));
         // A free port: bind port 0, note it, release it for the server.
-        let port = TcpListener::bind("127.0.0.1:0")
-            .and_then(|l| l.local_addr())
-            .map(|a| a.port())
-            .expect("no free loopback port");
+        let port = TcpListener::bind("127.0.0.1:0").and_then(|l| l.local_addr()).map(|a| a.port()).expect("no free loopback port");
         let script = repo_root().join("llm/tests/support/llama_server.py");
         let mut child = Command::new(&python)
             .arg(&script)
@@ -84,9 +78,7 @@ impl LlamaServer {
                 Ok(line) if line.starts_with("READY") => break,
                 Ok(line) if line == "EXITED" => {
                     let l = log.lock().unwrap_or_else(|p| p.into_inner()).join("\n");
-                    panic!(
-                        "llama.cpp server exited before it was ready (is xllamacpp installed? run `bash scripts/setup.sh`):\n{l}"
-                    );
+                    panic!("llama.cpp server exited before it was ready (is xllamacpp installed? run `bash scripts/setup.sh`):\n{l}");
                 }
                 Ok(_) => {}
                 Err(_) => panic!("llama.cpp server not ready after 90 s"),

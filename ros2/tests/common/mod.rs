@@ -8,7 +8,7 @@ use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use roep_agent::policy::baseline;
+use roep_agent::policy::{BuildContext, PolicySpec};
 use roep_ros2::{AgentNode, Outcome, Ros2Config, SchematicImage, SimNode, SimOptions, SimScene, SimStats};
 use roep_sim::{Catalog, Scenario};
 use roep_vision::RayCastPerception;
@@ -83,13 +83,16 @@ pub fn spawn_sim(cfg: Ros2Config, scene: SimScene, opts: SimOptions) -> Running<
     Running { stop, handle: Some(handle) }
 }
 
+/// Each question with its answer and moves, or why it failed.
+pub type Answers = Vec<(String, Result<(bool, usize), String>)>;
+
 /// The agent with the `ideal` policy; it ends after `questions` questions.
-pub fn spawn_agent(cfg: Ros2Config, questions: u64) -> Running<Vec<(String, Result<(bool, usize), String>)>> {
+pub fn spawn_agent(cfg: Ros2Config, questions: u64) -> Running<Answers> {
     let stop = Arc::new(AtomicBool::new(false));
     let s = stop.clone();
     let handle = std::thread::spawn(move || {
         let c = Catalog::embedded();
-        let policy = baseline("ideal", c, None).expect("ideal is a baseline");
+        let policy = PolicySpec::rule("ideal").prepare(&BuildContext::new(c)).and_then(|m| m.build()).expect("ideal is a baseline");
         let mut agent = AgentNode::new(cfg, policy, c, 0).expect("agent node starts");
         let out: Vec<Outcome> = agent.run(s, Some(questions));
         out.into_iter().map(|o| (o.question, o.result.map(|t| (t.answer, t.moves)))).collect()

@@ -36,7 +36,7 @@ use ort::session::Session;
 use ort::value::{Tensor, TensorElementType, TensorRef};
 
 use crate::detection::Detection;
-use crate::detector::{check_queries, Detector, Query};
+use crate::detector::{check_queries, Query};
 use crate::error::VisionError;
 use crate::image::RgbImage;
 use crate::runtime::{self, RuntimeOptions, TensorSpec};
@@ -52,8 +52,7 @@ pub const IMAGE_MODEL_FILE: &str = "image_model.onnx";
 /// Side of `pixel_values` when the graph leaves it dynamic (OWL-ViT B/32 and B/16).
 pub const DEFAULT_IMAGE_SIZE: u32 = 768;
 
-const EXPORT_FIX: &str =
-    "export OWL-ViT with `optimum-cli export onnx --model google/owlvit-base-patch32 \
+const EXPORT_FIX: &str = "export OWL-ViT with `optimum-cli export onnx --model google/owlvit-base-patch32 \
      --task zero-shot-object-detection DIR` (see vision/README.md)";
 
 /// How to build and run an [`OwlDetector`].
@@ -154,26 +153,12 @@ impl OwlDetector {
             let dim = text.as_ref().map(|t| t.dim as i64);
             TensorSpec::new("text_embeds", TensorElementType::Float32, &[None, dim])
         } else {
-            TensorSpec::new(
-                "input_ids",
-                TensorElementType::Int64,
-                &[None, Some(tokenizer::CONTEXT_LENGTH as i64)],
-            )
+            TensorSpec::new("input_ids", TensorElementType::Int64, &[None, Some(tokenizer::CONTEXT_LENGTH as i64)])
         };
-        let mut input_specs = vec![
-            queries_input,
-            TensorSpec::new(
-                "pixel_values",
-                TensorElementType::Float32,
-                &[Some(1), Some(3), None, None],
-            ),
-        ];
+        let mut input_specs =
+            vec![queries_input, TensorSpec::new("pixel_values", TensorElementType::Float32, &[Some(1), Some(3), None, None])];
         if text.is_none() {
-            input_specs.push(TensorSpec::new(
-                "attention_mask",
-                TensorElementType::Int64,
-                &[None, Some(tokenizer::CONTEXT_LENGTH as i64)],
-            ));
+            input_specs.push(TensorSpec::new("attention_mask", TensorElementType::Int64, &[None, Some(tokenizer::CONTEXT_LENGTH as i64)]));
         }
         let inputs = runtime::check_outlets(path, "input", session.inputs(), &input_specs, EXPORT_FIX)?;
         runtime::check_outlets(
@@ -182,11 +167,7 @@ impl OwlDetector {
             session.outputs(),
             &[
                 TensorSpec::new("logits", TensorElementType::Float32, &[Some(1), None, None]),
-                TensorSpec::new(
-                    "pred_boxes",
-                    TensorElementType::Float32,
-                    &[Some(1), None, Some(4)],
-                ),
+                TensorSpec::new("pred_boxes", TensorElementType::Float32, &[Some(1), None, Some(4)]),
             ],
             EXPORT_FIX,
         )?;
@@ -212,14 +193,7 @@ impl OwlDetector {
         };
         let tokenizer = ClipTokenizer::from_file(&vocab)?;
         tracing::info!(model = %path.display(), image_size, ?text_batch, split = text.is_some(), "OWL-ViT model loaded");
-        Ok(OwlDetector {
-            session,
-            text,
-            tokenizer,
-            config,
-            image_size,
-            text_batch,
-        })
+        Ok(OwlDetector { session, text, tokenizer, config, image_size, text_batch })
     }
 
     /// Side of the square image the model reads.
@@ -278,23 +252,15 @@ impl OwlDetector {
         let mut col = 0;
         for (used, (l, _, n, width)) in &per_chunk {
             if *n != num_boxes {
-                return Err(self.inference_error(format!(
-                    "box count changed between runs ({num_boxes} then {n})"
-                )));
+                return Err(self.inference_error(format!("box count changed between runs ({num_boxes} then {n})")));
             }
             for i in 0..num_boxes {
-                logits[i * q + col..i * q + col + used]
-                    .copy_from_slice(&l[i * width..i * width + used]);
+                logits[i * q + col..i * q + col + used].copy_from_slice(&l[i * width..i * width + used]);
             }
             col += used;
         }
         let pred_boxes = per_chunk.swap_remove(0).1 .1;
-        Ok(RawOutputs {
-            logits,
-            pred_boxes,
-            num_boxes,
-            letterbox,
-        })
+        Ok(RawOutputs { logits, pred_boxes, num_boxes, letterbox })
     }
 
     /// One inference: `part` padded with empty prompts to `width` queries. Returns
@@ -324,10 +290,7 @@ impl OwlDetector {
             (Err(e), _, _) | (_, Err(e), _) | (_, _, Err(e)) => return Err(self.inference_error(e)),
         };
         let path = self.config.model.clone();
-        let fail = |reason: String| VisionError::Inference {
-            path: path.clone(),
-            reason,
-        };
+        let fail = |reason: String| VisionError::Inference { path: path.clone(), reason };
         let outputs = self
             .session
             .run(ort::inputs! {"input_ids" => ids_t, "pixel_values" => px_t, "attention_mask" => mask_t})
@@ -336,7 +299,13 @@ impl OwlDetector {
     }
 
     /// One run of a split export's image graph on `width` text embeddings of width `dim`.
-    fn run_image(&mut self, pixels: &[f32], embeds: Vec<f32>, width: usize, dim: usize) -> Result<(Vec<f32>, Vec<f32>, usize, usize), VisionError> {
+    fn run_image(
+        &mut self,
+        pixels: &[f32],
+        embeds: Vec<f32>,
+        width: usize,
+        dim: usize,
+    ) -> Result<(Vec<f32>, Vec<f32>, usize, usize), VisionError> {
         let s = self.image_size as i64;
         let err = |e: ort::Error| e.to_string();
         let emb_t = Tensor::from_array((vec![width as i64, dim as i64], embeds)).map_err(err);
@@ -354,15 +323,16 @@ impl OwlDetector {
     }
 
     fn inference_error(&self, reason: String) -> VisionError {
-        VisionError::Inference {
-            path: self.config.model.clone(),
-            reason,
-        }
+        VisionError::Inference { path: self.config.model.clone(), reason }
     }
 }
 
 /// `logits` [1, N, width] and `pred_boxes` [1, N, 4] of one run.
-fn read_heads(path: &Path, outputs: &ort::session::SessionOutputs, width: usize) -> Result<(Vec<f32>, Vec<f32>, usize, usize), VisionError> {
+fn read_heads(
+    path: &Path,
+    outputs: &ort::session::SessionOutputs,
+    width: usize,
+) -> Result<(Vec<f32>, Vec<f32>, usize, usize), VisionError> {
     let fail = |reason: String| VisionError::Inference { path: path.to_path_buf(), reason };
     let (lshape, logits) = outputs["logits"].try_extract_tensor::<f32>().map_err(|e| fail(format!("`logits`: {e}")))?;
     let (bshape, boxes) = outputs["pred_boxes"].try_extract_tensor::<f32>().map_err(|e| fail(format!("`pred_boxes`: {e}")))?;
@@ -434,7 +404,8 @@ impl TextGraph {
             }
             let ids_t = Tensor::from_array((vec![width as i64, ctx as i64], ids)).map_err(|e| fail(e.to_string()))?;
             let mask_t = Tensor::from_array((vec![width as i64, ctx as i64], mask)).map_err(|e| fail(e.to_string()))?;
-            let outputs = self.session.run(ort::inputs! {"input_ids" => ids_t, "attention_mask" => mask_t}).map_err(|e| fail(e.to_string()))?;
+            let outputs =
+                self.session.run(ort::inputs! {"input_ids" => ids_t, "attention_mask" => mask_t}).map_err(|e| fail(e.to_string()))?;
             let (shape, emb) = outputs["text_embeds"].try_extract_tensor::<f32>().map_err(|e| fail(format!("`text_embeds`: {e}")))?;
             if **shape != [width as i64, self.dim as i64] {
                 return Err(fail(format!("`text_embeds` has shape {:?}; expected [{width}, {}]", &**shape, self.dim)));
@@ -448,20 +419,27 @@ impl TextGraph {
     }
 }
 
-impl Detector for OwlDetector {
-    fn detect(
-        &mut self,
-        image: &RgbImage,
-        queries: &[Query],
-    ) -> Result<Vec<Detection>, VisionError> {
+impl OwlDetector {
+    /// Boxes for `queries` in `image`, best first per query.
+    pub fn detect_image(&mut self, image: &RgbImage, queries: &[Query]) -> Result<Vec<Detection>, VisionError> {
         let raw = self.raw(image, queries)?;
-        Ok(postprocess::decode(
-            &raw.logits,
-            &raw.pred_boxes,
-            queries,
-            &raw.letterbox,
-            self.config.score_threshold,
-            self.config.nms_iou,
-        ))
+        Ok(postprocess::decode(&raw.logits, &raw.pred_boxes, queries, &raw.letterbox, self.config.score_threshold, self.config.nms_iou))
+    }
+}
+
+/// OWL-ViT as the robot's detector: every catalog object is a query.
+pub struct OwlCatalogDetector {
+    pub detector: OwlDetector,
+    pub queries: Vec<Query>,
+}
+
+impl crate::detector::Detector for OwlCatalogDetector {
+    fn needs(&self) -> crate::detector::Needs {
+        crate::detector::Needs { image: true, visibility: None }
+    }
+    fn detect(&mut self, view: &crate::detector::View<'_>) -> Result<crate::detector::Detected, VisionError> {
+        let mut detections = self.detector.detect_image(view.require_image("owl")?, &self.queries)?;
+        crate::ground_truth::sort_left_to_right(&mut detections);
+        Ok(crate::detector::Detected { detections, features: None })
     }
 }

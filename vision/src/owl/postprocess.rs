@@ -15,14 +15,7 @@ pub fn sigmoid(x: f32) -> f32 {
 /// Detections from one image's outputs: `logits` is [N, Q] row-major, `boxes` is [N, 4] of
 /// (cx, cy, w, h) fractions of the padded square. Boxes scoring below `threshold` are dropped;
 /// the rest are suppressed per label at `nms_iou` and returned best first.
-pub fn decode(
-    logits: &[f32],
-    boxes: &[f32],
-    queries: &[Query],
-    letterbox: &Letterbox,
-    threshold: f32,
-    nms_iou: f32,
-) -> Vec<Detection> {
+pub fn decode(logits: &[f32], boxes: &[f32], queries: &[Query], letterbox: &Letterbox, threshold: f32, nms_iou: f32) -> Vec<Detection> {
     let q = queries.len();
     if q == 0 {
         return Vec::new();
@@ -31,12 +24,7 @@ pub fn decode(
     let mut dets = Vec::new();
     for i in 0..n {
         let row = &logits[i * q..(i + 1) * q];
-        let Some((best, &logit)) = row
-            .iter()
-            .enumerate()
-            .filter(|(_, l)| l.is_finite())
-            .max_by(|a, b| a.1.total_cmp(b.1))
-        else {
+        let Some((best, &logit)) = row.iter().enumerate().filter(|(_, l)| l.is_finite()).max_by(|a, b| a.1.total_cmp(b.1)) else {
             continue;
         };
         let score = sigmoid(logit);
@@ -48,11 +36,7 @@ pub fn decode(
             continue;
         }
         let bbox = letterbox.to_pixels(b[0], b[1], b[2], b[3]);
-        dets.push(Detection {
-            label: queries[best].label.clone(),
-            score,
-            bbox: Some(bbox),
-        });
+        dets.push(Detection { label: queries[best].label.clone(), score, bbox: Some(bbox) });
     }
     nms(dets, nms_iou)
 }
@@ -60,11 +44,7 @@ pub fn decode(
 /// Per-label non-maximum suppression: within each label, a box overlapping a better one by
 /// more than `iou` is dropped. Output is sorted by score, best first (ties by label).
 pub fn nms(mut dets: Vec<Detection>, iou: f32) -> Vec<Detection> {
-    dets.sort_by(|a, b| {
-        b.score
-            .total_cmp(&a.score)
-            .then_with(|| a.label.cmp(&b.label))
-    });
+    dets.sort_by(|a, b| b.score.total_cmp(&a.score).then_with(|| a.label.cmp(&b.label)));
     let mut kept: Vec<Detection> = Vec::with_capacity(dets.len());
     for d in dets {
         let suppressed = kept.iter().any(|k| {
@@ -91,24 +71,12 @@ mod tests {
     }
 
     fn d(label: &str, score: f32, x0: f32) -> Detection {
-        Detection {
-            label: label.into(),
-            score,
-            bbox: Some(BBox::from_corners(x0, 0.0, x0 + 10.0, 10.0)),
-        }
+        Detection { label: label.into(), score, bbox: Some(BBox::from_corners(x0, 0.0, x0 + 10.0, 10.0)) }
     }
 
     #[test]
     fn nms_suppresses_overlaps_within_a_label_only() {
-        let out = nms(
-            vec![
-                d("mug", 0.6, 1.0),
-                d("mug", 0.9, 0.0),
-                d("cup", 0.5, 0.0),
-                d("mug", 0.7, 50.0),
-            ],
-            0.5,
-        );
+        let out = nms(vec![d("mug", 0.6, 1.0), d("mug", 0.9, 0.0), d("cup", 0.5, 0.0), d("mug", 0.7, 50.0)], 0.5);
         let got: Vec<(&str, f32)> = out.iter().map(|x| (x.label.as_str(), x.score)).collect();
         assert_eq!(got, [("mug", 0.9), ("mug", 0.7), ("cup", 0.5)]);
     }
@@ -125,23 +93,15 @@ mod tests {
             logit(0.2),
             logit(0.25), // box 2: below the threshold
         ];
-        let boxes = [
-            0.25, 0.25, 0.125, 0.125, 0.75, 0.25, 0.25, 0.25, 0.5, 0.5, 0.125, 0.125,
-        ];
+        let boxes = [0.25, 0.25, 0.125, 0.125, 0.75, 0.25, 0.25, 0.25, 0.5, 0.5, 0.125, 0.125];
         let lb = Letterbox::new(200, 100);
         let out = decode(&logits, &boxes, &queries, &lb, 0.3, 0.5);
         assert_eq!(out.len(), 2);
         assert_eq!(out[0].label, "mug");
         assert!((out[0].score - 0.9).abs() < 1e-5);
-        assert_eq!(
-            out[0].bbox,
-            Some(BBox::from_corners(37.5, 37.5, 62.5, 62.5))
-        );
+        assert_eq!(out[0].bbox, Some(BBox::from_corners(37.5, 37.5, 62.5, 62.5)));
         assert_eq!(out[1].label, "laptop");
-        assert_eq!(
-            out[1].bbox,
-            Some(BBox::from_corners(125.0, 25.0, 175.0, 75.0))
-        );
+        assert_eq!(out[1].bbox, Some(BBox::from_corners(125.0, 25.0, 175.0, 75.0)));
         // A lower threshold lets the third box in; a higher one keeps only the mug.
         assert_eq!(decode(&logits, &boxes, &queries, &lb, 0.24, 0.5).len(), 3);
         assert_eq!(decode(&logits, &boxes, &queries, &lb, 0.7, 0.5).len(), 1);
@@ -152,14 +112,7 @@ mod tests {
         let queries = [Query::new("mug")];
         let logits = [logit(0.8), logit(0.7), f32::NAN];
         let boxes = [0.5, 0.5, 0.2, 0.2, 0.51, 0.5, 0.2, 0.2, 0.5, 0.5, 0.2, 0.2];
-        let out = decode(
-            &logits,
-            &boxes,
-            &queries,
-            &Letterbox::new(100, 100),
-            0.1,
-            0.5,
-        );
+        let out = decode(&logits, &boxes, &queries, &Letterbox::new(100, 100), 0.1, 0.5);
         assert_eq!(out.len(), 1);
         assert!((out[0].score - 0.8).abs() < 1e-5);
     }

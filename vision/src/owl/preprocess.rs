@@ -24,11 +24,7 @@ pub struct Letterbox {
 
 impl Letterbox {
     pub fn new(width: u32, height: u32) -> Self {
-        Letterbox {
-            width,
-            height,
-            side: width.max(height),
-        }
+        Letterbox { width, height, side: width.max(height) }
     }
 
     /// A box predicted as (cx, cy, w, h) in fractions of the model input -> pixel corners in the

@@ -35,10 +35,7 @@ pub struct ClipTokenizer {
 
 /// GPT-2's reversible byte -> printable-unicode table, in its insertion order.
 fn bytes_to_unicode() -> Vec<(u8, char)> {
-    let mut bs: Vec<u32> = (b'!' as u32..=b'~' as u32)
-        .chain(0xA1..=0xAC)
-        .chain(0xAE..=0xFF)
-        .collect();
+    let mut bs: Vec<u32> = (b'!' as u32..=b'~' as u32).chain(0xA1..=0xAC).chain(0xAE..=0xFF).collect();
     let mut cs = bs.clone();
     let mut n = 0;
     for b in 0..256u32 {
@@ -48,24 +45,16 @@ fn bytes_to_unicode() -> Vec<(u8, char)> {
             n += 1;
         }
     }
-    bs.into_iter()
-        .zip(cs)
-        .map(|(b, c)| (b as u8, char::from_u32(c).unwrap_or('?')))
-        .collect()
+    bs.into_iter().zip(cs).map(|(b, c)| (b as u8, char::from_u32(c).unwrap_or('?'))).collect()
 }
 
 impl ClipTokenizer {
     /// The tokenizer from the gzipped merges file.
     pub fn from_file(path: &Path) -> Result<Self, VisionError> {
-        let err = |reason: String| VisionError::Vocabulary {
-            path: path.into(),
-            reason,
-        };
+        let err = |reason: String| VisionError::Vocabulary { path: path.into(), reason };
         let file = std::fs::File::open(path).map_err(|e| err(format!("cannot open it: {e}")))?;
         let mut text = String::new();
-        flate2::read::GzDecoder::new(file)
-            .read_to_string(&mut text)
-            .map_err(|e| err(format!("not a gzipped UTF-8 text file: {e}")))?;
+        flate2::read::GzDecoder::new(file).read_to_string(&mut text).map_err(|e| err(format!("not a gzipped UTF-8 text file: {e}")))?;
         Self::from_merges(&text).map_err(err)
     }
 
@@ -84,10 +73,7 @@ impl ClipTokenizer {
             })
             .collect::<Result<_, _>>()?;
         if merges.len() != N_MERGES {
-            return Err(format!(
-                "expected {N_MERGES} merges, found {}",
-                merges.len()
-            ));
+            return Err(format!("expected {N_MERGES} merges, found {}", merges.len()));
         }
         let table = bytes_to_unicode();
         let mut byte_encoder = ['\0'; 256];
@@ -99,26 +85,11 @@ impl ClipTokenizer {
         vocab.extend(merges.iter().map(|(a, b)| format!("{a}{b}")));
         vocab.push("<start_of_text>".into());
         vocab.push("<end_of_text>".into());
-        let encoder: HashMap<String, i64> = vocab
-            .into_iter()
-            .enumerate()
-            .map(|(i, t)| (t, i as i64))
-            .collect();
-        let ranks = merges
-            .into_iter()
-            .enumerate()
-            .map(|(i, m)| (m, i))
-            .collect();
-        let pattern = Regex::new(
-            r"(?i)<start_of_text>|<end_of_text>|'s|'t|'re|'ve|'m|'ll|'d|[\p{L}]+|[\p{N}]|[^\s\p{L}\p{N}]+",
-        )
-        .map_err(|e| format!("internal regex error: {e}"))?;
-        Ok(ClipTokenizer {
-            encoder,
-            ranks,
-            byte_encoder,
-            pattern,
-        })
+        let encoder: HashMap<String, i64> = vocab.into_iter().enumerate().map(|(i, t)| (t, i as i64)).collect();
+        let ranks = merges.into_iter().enumerate().map(|(i, m)| (m, i)).collect();
+        let pattern = Regex::new(r"(?i)<start_of_text>|<end_of_text>|'s|'t|'re|'ve|'m|'ll|'d|[\p{L}]+|[\p{N}]|[^\s\p{L}\p{N}]+")
+            .map_err(|e| format!("internal regex error: {e}"))?;
+        Ok(ClipTokenizer { encoder, ranks, byte_encoder, pattern })
     }
 
     /// The vocabulary file: `$ROEP_CLIP_VOCAB`, else `DIR/bpe_simple_vocab_16e6.txt.gz` for the
@@ -131,52 +102,28 @@ impl ClipTokenizer {
         if let Some(d) = model_dir {
             tried.push(d.join(VOCAB_FILE));
         }
-        tried.extend(
-            crate::runtime::search_roots()
-                .into_iter()
-                .map(|r| r.join(".cache").join("clip").join(VOCAB_FILE)),
-        );
+        tried.extend(crate::runtime::search_roots().into_iter().map(|r| r.join(".cache").join("clip").join(VOCAB_FILE)));
         if let Some(p) = tried.iter().find(|p| p.is_file()) {
             return Ok(p.clone());
         }
         Err(VisionError::Vocabulary {
-            path: tried
-                .first()
-                .cloned()
-                .unwrap_or_else(|| PathBuf::from(VOCAB_FILE)),
-            reason: format!(
-                "not found (tried {})",
-                tried
-                    .iter()
-                    .map(|p| p.display().to_string())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ),
+            path: tried.first().cloned().unwrap_or_else(|| PathBuf::from(VOCAB_FILE)),
+            reason: format!("not found (tried {})", tried.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")),
         })
     }
 
     /// BPE token ids of `text`, without start/end tokens. Text is lower-cased and its
     /// whitespace collapsed, as open_clip's default `lower` cleaning does.
     pub fn encode(&self, text: &str) -> Vec<i64> {
-        let clean = unescape_html(text)
-            .split_whitespace()
-            .collect::<Vec<_>>()
-            .join(" ")
-            .to_lowercase();
+        let clean = unescape_html(text).split_whitespace().collect::<Vec<_>>().join(" ").to_lowercase();
         let mut ids = Vec::new();
         for m in self.pattern.find_iter(&clean) {
             let piece = m.as_str();
-            if let Some(&id) = (piece == "<start_of_text>" || piece == "<end_of_text>")
-                .then(|| self.encoder.get(piece))
-                .flatten()
-            {
+            if let Some(&id) = (piece == "<start_of_text>" || piece == "<end_of_text>").then(|| self.encoder.get(piece)).flatten() {
                 ids.push(id);
                 continue;
             }
-            let mapped: String = piece
-                .bytes()
-                .map(|b| self.byte_encoder[b as usize])
-                .collect();
+            let mapped: String = piece.bytes().map(|b| self.byte_encoder[b as usize]).collect();
             for tok in self.bpe(&mapped) {
                 // Every BPE output is in the vocabulary by construction (bytes and merges are).
                 if let Some(&id) = self.encoder.get(&tok) {
@@ -214,15 +161,8 @@ impl ClipTokenizer {
         let mut word: Vec<String> = init.iter().map(|c| c.to_string()).collect();
         word.push(format!("{last}</w>"));
         while word.len() > 1 {
-            let best = word
-                .windows(2)
-                .enumerate()
-                .filter_map(|(i, w)| {
-                    self.ranks
-                        .get(&(w[0].clone(), w[1].clone()))
-                        .map(|r| (*r, i))
-                })
-                .min();
+            let best =
+                word.windows(2).enumerate().filter_map(|(i, w)| self.ranks.get(&(w[0].clone(), w[1].clone())).map(|r| (*r, i))).min();
             let Some((_, i)) = best else { break };
             let (first, second) = (word[i].clone(), word[i + 1].clone());
             let mut merged = Vec::with_capacity(word.len());
@@ -244,11 +184,7 @@ impl ClipTokenizer {
 
 /// The few HTML entities open_clip's `html.unescape` would turn up in object names.
 fn unescape_html(text: &str) -> String {
-    text.replace("&quot;", "\"")
-        .replace("&#39;", "'")
-        .replace("&lt;", "<")
-        .replace("&gt;", ">")
-        .replace("&amp;", "&")
+    text.replace("&quot;", "\"").replace("&#39;", "'").replace("&lt;", "<").replace("&gt;", ">").replace("&amp;", "&")
 }
 
 #[cfg(test)]
@@ -280,42 +216,15 @@ mod tests {
     /// Reference ids from open_clip 4.3.0's `SimpleTokenizer().encode(text, add_special_tokens=True)`
     /// (Python, with the wheel's own bpe_simple_vocab_16e6.txt.gz; ftfy 6.3.1, regex 2026.12.10).
     const REFERENCE: &[(&str, &[i64])] = &[
-        (
-            "a photo of a mug",
-            &[49406, 320, 1125, 539, 320, 9722, 49407],
-        ),
-        (
-            "a photo of a bank card",
-            &[49406, 320, 1125, 539, 320, 2723, 2601, 49407],
-        ),
-        (
-            "a photo of a Rubik's cube",
-            &[49406, 320, 1125, 539, 320, 27856, 330, 568, 11353, 49407],
-        ),
-        (
-            "a photo of a USB stick",
-            &[49406, 320, 1125, 539, 320, 10281, 4987, 49407],
-        ),
-        (
-            "a photo of an 8-ball",
-            &[49406, 320, 1125, 539, 550, 279, 268, 1069, 49407],
-        ),
-        (
-            "  A   photo of  a toothbrush!! ",
-            &[49406, 320, 1125, 539, 320, 36841, 748, 49407],
-        ),
-        (
-            "a photo of a café",
-            &[49406, 320, 1125, 539, 320, 15304, 49407],
-        ),
-        (
-            "a photo of a hairdryer",
-            &[49406, 320, 1125, 539, 320, 4658, 24425, 49407],
-        ),
-        (
-            "a photo of a 3.5mm jack",
-            &[49406, 320, 1125, 539, 320, 274, 269, 276, 2848, 3267, 49407],
-        ),
+        ("a photo of a mug", &[49406, 320, 1125, 539, 320, 9722, 49407]),
+        ("a photo of a bank card", &[49406, 320, 1125, 539, 320, 2723, 2601, 49407]),
+        ("a photo of a Rubik's cube", &[49406, 320, 1125, 539, 320, 27856, 330, 568, 11353, 49407]),
+        ("a photo of a USB stick", &[49406, 320, 1125, 539, 320, 10281, 4987, 49407]),
+        ("a photo of an 8-ball", &[49406, 320, 1125, 539, 550, 279, 268, 1069, 49407]),
+        ("  A   photo of  a toothbrush!! ", &[49406, 320, 1125, 539, 320, 36841, 748, 49407]),
+        ("a photo of a café", &[49406, 320, 1125, 539, 320, 15304, 49407]),
+        ("a photo of a hairdryer", &[49406, 320, 1125, 539, 320, 4658, 24425, 49407]),
+        ("a photo of a 3.5mm jack", &[49406, 320, 1125, 539, 320, 274, 269, 276, 2848, 3267, 49407]),
     ];
 
     #[test]
@@ -324,10 +233,7 @@ mod tests {
         for (text, want) in REFERENCE {
             let (ids, mask) = t.tokenize(text, CONTEXT_LENGTH);
             assert_eq!(&ids[..want.len()], *want, "{text:?}");
-            assert!(
-                ids[want.len()..].iter().all(|&i| i == 0),
-                "{text:?} pads with 0"
-            );
+            assert!(ids[want.len()..].iter().all(|&i| i == 0), "{text:?} pads with 0");
             assert_eq!(mask.iter().sum::<i64>() as usize, want.len(), "{text:?}");
             assert_eq!(ids.len(), CONTEXT_LENGTH);
         }
@@ -338,28 +244,17 @@ mod tests {
         // open_clip's ids for this text are 19 long; `tokenize(.., context_length=16)` keeps the
         // first 16 and sets the last to <end_of_text>.
         let t = tokenizer();
-        let (ids, mask) = t.tokenize(
-            "a photo of a very small red and white striped ceramic coffee mug with a chipped handle",
-            CONTEXT_LENGTH,
-        );
-        let want = [
-            49406, 320, 1125, 539, 320, 1070, 2442, 736, 537, 1579, 22192, 15112, 2453, 9722, 593,
-            49407,
-        ];
+        let (ids, mask) =
+            t.tokenize("a photo of a very small red and white striped ceramic coffee mug with a chipped handle", CONTEXT_LENGTH);
+        let want = [49406, 320, 1125, 539, 320, 1070, 2442, 736, 537, 1579, 22192, 15112, 2453, 9722, 593, 49407];
         assert_eq!(ids, want);
         assert!(mask.iter().all(|&m| m == 1));
     }
 
     #[test]
     fn a_missing_or_corrupt_vocabulary_is_a_clear_error() {
-        let err = ClipTokenizer::from_file(Path::new("/nonexistent/bpe.txt.gz"))
-            .err()
-            .expect("error");
-        assert!(
-            err.to_string().contains("/nonexistent/bpe.txt.gz")
-                && err.to_string().contains("setup.sh"),
-            "{err}"
-        );
+        let err = ClipTokenizer::from_file(Path::new("/nonexistent/bpe.txt.gz")).err().expect("error");
+        assert!(err.to_string().contains("/nonexistent/bpe.txt.gz") && err.to_string().contains("setup.sh"), "{err}");
         assert!(ClipTokenizer::from_merges("header\na b\n").is_err());
     }
 }

@@ -41,11 +41,23 @@ impl TextEmbedder {
         let session = runtime::session(&path, options)?;
         let fix = "re-run vision/scripts/export_minilm.py (scripts/setup.sh does)";
         let tokens = [Some(-1), Some(-1)];
-        check_outlets(&path, "input", session.inputs(), &[
-            TensorSpec::new("input_ids", TensorElementType::Int64, &tokens),
-            TensorSpec::new("attention_mask", TensorElementType::Int64, &tokens),
-        ], fix)?;
-        let out = check_outlets(&path, "output", session.outputs(), &[TensorSpec::new("embeddings", TensorElementType::Float32, &[None, None])], fix)?;
+        check_outlets(
+            &path,
+            "input",
+            session.inputs(),
+            &[
+                TensorSpec::new("input_ids", TensorElementType::Int64, &tokens),
+                TensorSpec::new("attention_mask", TensorElementType::Int64, &tokens),
+            ],
+            fix,
+        )?;
+        let out = check_outlets(
+            &path,
+            "output",
+            session.outputs(),
+            &[TensorSpec::new("embeddings", TensorElementType::Float32, &[None, None])],
+            fix,
+        )?;
         let dim = out[0][1];
         if dim <= 0 {
             return Err(VisionError::TextModel { path, reason: "the embedding width is not fixed".into() });
@@ -70,8 +82,8 @@ impl TextEmbedder {
         let t = encoded.iter().map(Vec::len).max().unwrap_or(2);
         let (mut ids, mut mask): (Vec<i64>, Vec<i64>) = (Vec::with_capacity(t * texts.len()), Vec::with_capacity(t * texts.len()));
         for e in &encoded {
-            ids.extend(e.iter().copied().chain(std::iter::repeat(0).take(t - e.len())));
-            mask.extend(std::iter::repeat(1).take(e.len()).chain(std::iter::repeat(0).take(t - e.len())));
+            ids.extend(e.iter().copied().chain(std::iter::repeat_n(0, t - e.len())));
+            mask.extend(std::iter::repeat_n(1, e.len()).chain(std::iter::repeat_n(0, t - e.len())));
         }
         let fail = |reason: String| VisionError::Inference { path: self.path.clone(), reason };
         let shape = vec![texts.len() as i64, t as i64];
@@ -86,7 +98,10 @@ impl TextEmbedder {
             .try_extract_tensor::<f32>()
             .map_err(|e| VisionError::Inference { path: path.clone(), reason: format!("`embeddings`: {e}") })?;
         if **shape != [texts.len() as i64, self.dim as i64] {
-            return Err(VisionError::Inference { path, reason: format!("`embeddings` has shape {:?}, expected [{}, {}]", &**shape, texts.len(), self.dim) });
+            return Err(VisionError::Inference {
+                path,
+                reason: format!("`embeddings` has shape {:?}, expected [{}, {}]", &**shape, texts.len(), self.dim),
+            });
         }
         Ok(data.chunks(self.dim).map(<[f32]>::to_vec).collect())
     }

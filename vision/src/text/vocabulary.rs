@@ -97,12 +97,7 @@ impl<'c> Vocabulary<'c> {
             self.embedded = embedder.embed(&words)?;
         }
         let q = embedder.embed(&[text])?.remove(0);
-        let best = self
-            .embedded
-            .iter()
-            .enumerate()
-            .map(|(i, e)| (i, similarity(&q, e)))
-            .max_by(|a, b| a.1.total_cmp(&b.1));
+        let best = self.embedded.iter().enumerate().map(|(i, e)| (i, similarity(&q, e))).max_by(|a, b| a.1.total_cmp(&b.1));
         let Some((i, s)) = best else {
             return Ok(Resolution::Unknown { closest: None });
         };
@@ -139,7 +134,8 @@ mod tests {
         let c = Catalog::embedded();
         let dir = TextEmbedder::locate().expect("setup exports MiniLM");
         let mut v = Vocabulary::new(c, Some(TextEmbedder::new(&dir, RuntimeOptions { threads: 1 }).unwrap()));
-        for (word, object) in [("toy bear", "teddy_bear"), ("tennis ball", "baseball"), ("glass of wine", "wine"), ("apple fruit", "apple")] {
+        for (word, object) in [("toy bear", "teddy_bear"), ("tennis ball", "baseball"), ("glass of wine", "wine"), ("apple fruit", "apple")]
+        {
             let r = v.resolve(word).unwrap();
             assert!(matches!(r, Resolution::Similar { .. }), "{word}: {r:?}");
             assert_eq!(name(c, &r).as_deref(), Some(object), "{word}");

@@ -11,13 +11,13 @@ pub const PROMPTS_ENV: &str = "ROEP_PROMPTS_DIR";
 
 /// The template files, by name, with the copies compiled into the binary.
 const EMBEDDED: [(&str, &str); 7] = [
-    ("task.txt", include_str!("../../../prompts/task.txt")),
-    ("actions.txt", include_str!("../../../prompts/actions.txt")),
-    ("examples.txt", include_str!("../../../prompts/examples.txt")),
-    ("constraints.txt", include_str!("../../../prompts/constraints.txt")),
-    ("correction.txt", include_str!("../../../prompts/correction.txt")),
-    ("structured_target.txt", include_str!("../../../prompts/structured_target.txt")),
-    ("structured_size.txt", include_str!("../../../prompts/structured_size.txt")),
+    ("task.txt", include_str!("../../../../prompts/task.txt")),
+    ("actions.txt", include_str!("../../../../prompts/actions.txt")),
+    ("examples.txt", include_str!("../../../../prompts/examples.txt")),
+    ("constraints.txt", include_str!("../../../../prompts/constraints.txt")),
+    ("correction.txt", include_str!("../../../../prompts/correction.txt")),
+    ("structured_target.txt", include_str!("../../../../prompts/structured_target.txt")),
+    ("structured_size.txt", include_str!("../../../../prompts/structured_size.txt")),
 ];
 
 /// Stop sequences that keep the model from writing the user's turns itself.
@@ -92,10 +92,7 @@ impl PromptSet {
     /// The conversation that opens an episode: the system prompt, then the user's question with
     /// the first scene description.
     pub fn initial_prompt(&self, question: &str, first_observation: &str) -> Vec<Message> {
-        vec![
-            Message::system(self.system()),
-            Message::user(format!("Question: {question}\nObservation: {first_observation}")),
-        ]
+        vec![Message::system(self.system()), Message::user(format!("Question: {question}\nObservation: {first_observation}"))]
     }
 
     /// The user turn that reports what the robot sees after a move.
@@ -113,20 +110,10 @@ fn embedded(name: &str) -> &'static str {
     EMBEDDED.iter().find(|(n, _)| *n == name).map(|(_, t)| *t).unwrap_or("")
 }
 
-/// The prompts directory: `$ROEP_PROMPTS_DIR`, else a `prompts/` holding `task.txt` in the
-/// working directory or one of its ancestors, else beside the executable or its ancestors.
+/// The prompts directory: `$ROEP_PROMPTS_DIR`, else the `prompts/` holding `task.txt` of the
+/// repository found from the executable ([`roep_locate::roots`]; never the working directory).
 pub fn find_dir() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os(PROMPTS_ENV).filter(|p| !p.is_empty()) {
-        return Some(PathBuf::from(p));
-    }
-    let mut roots: Vec<PathBuf> = Vec::new();
-    if let Ok(cwd) = std::env::current_dir() {
-        roots.extend(cwd.ancestors().map(Path::to_path_buf));
-    }
-    if let Ok(exe) = std::env::current_exe() {
-        roots.extend(exe.ancestors().skip(1).map(Path::to_path_buf));
-    }
-    roots.into_iter().map(|r| r.join("prompts")).find(|d| d.join("task.txt").is_file())
+    roep_locate::find_dir(PROMPTS_ENV, Path::new("prompts"), "task.txt").ok()
 }
 
 /// Replaces each `{key}` with its value; unknown placeholders stay as written.

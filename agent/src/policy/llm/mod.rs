@@ -2,23 +2,21 @@
 //! action per turn) and the `structured` chain for small models (the target and each size
 //! comparison chosen by log-probability, then table 5.2's rule).
 
+mod paper;
 pub mod parse;
 pub mod prompts;
-pub mod record;
-mod paper;
 mod structured;
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 
-use roep_llm::{Completion, CompletionRequest, LlmBackend, Message, Prompt};
+use roep_llm::{BackendSpec, Completion, CompletionRequest, LlmBackend, Message, ModelCall, Prompt};
 use roep_sim::Catalog;
 use serde::{Deserialize, Serialize};
 
-use crate::policy::{EpisodeView, Policy, PolicyError, PolicyOutput};
+use crate::policy::{EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec};
 pub use parse::{parse_action, ParseError};
 pub use prompts::PromptSet;
-pub use record::{ModelCall, ReplayBackend};
 pub use structured::{Relation, SizeJudgement};
 
 /// Which prompt chain decides.
@@ -73,15 +71,24 @@ impl LlmConfig {
         self
     }
 
+    /// Whether the chain needs a model at all: the structured chain with catalog sizes asks one
+    /// only about questions that name no catalog object.
+    pub fn needs_model(&self) -> bool {
+        !(self.chain == Chain::Structured && self.sizes == Sizes::Catalog)
+    }
+
     /// The name of a policy with this config in reports and traces, e.g. `llm-structured-hint`.
     pub fn policy_name(&self) -> String {
         match self.chain {
             Chain::Paper => "llm-paper".to_string(),
-            Chain::Structured => format!("llm-structured-{}", match self.sizes {
-                Sizes::Ask => "ask",
-                Sizes::Hint => "hint",
-                Sizes::Catalog => "catalog",
-            }),
+            Chain::Structured => format!(
+                "llm-structured-{}",
+                match self.sizes {
+                    Sizes::Ask => "ask",
+                    Sizes::Hint => "hint",
+                    Sizes::Catalog => "catalog",
+                }
+            ),
         }
     }
 }
@@ -116,6 +123,24 @@ pub struct LlmStatsSnapshot {
     pub prompt_tokens: u64,
     pub completion_tokens: u64,
     pub model_micros: u64,
+}
+
+impl std::ops::Sub for LlmStatsSnapshot {
+    type Output = LlmStatsSnapshot;
+    /// The counts of `self` since `before` (saturating, so a reset never underflows).
+    fn sub(self, before: LlmStatsSnapshot) -> LlmStatsSnapshot {
+        LlmStatsSnapshot {
+            decisions: self.decisions.saturating_sub(before.decisions),
+            completions: self.completions.saturating_sub(before.completions),
+            scorings: self.scorings.saturating_sub(before.scorings),
+            invalid_replies: self.invalid_replies.saturating_sub(before.invalid_replies),
+            fallbacks: self.fallbacks.saturating_sub(before.fallbacks),
+            model_targets: self.model_targets.saturating_sub(before.model_targets),
+            prompt_tokens: self.prompt_tokens.saturating_sub(before.prompt_tokens),
+            completion_tokens: self.completion_tokens.saturating_sub(before.completion_tokens),
+            model_micros: self.model_micros.saturating_sub(before.model_micros),
+        }
+    }
 }
 
 impl LlmStatsSnapshot {
@@ -160,6 +185,8 @@ impl LlmStats {
 pub struct LlmPolicy<'c> {
     catalog: &'c Catalog,
     backend: Option<Box<dyn LlmBackend + 'c>>,
+    /// How the backend was built, for [`Policy::spec`].
+    backend_spec: BackendSpec,
     prompts: PromptSet,
     config: LlmConfig,
     stats: Arc<LlmStats>,
@@ -174,16 +201,16 @@ pub struct LlmPolicy<'c> {
     calls: Vec<ModelCall>,
     /// The current episode's seed.
     seed: u64,
-    /// Sees the paper chain's replies as they stream (for `roep chat`).
-    on_token: Option<Box<dyn FnMut(&str) + Send + 'c>>,
 }
 
 impl<'c> LlmPolicy<'c> {
     pub fn new(catalog: &'c Catalog, backend: Option<Box<dyn LlmBackend + 'c>>, config: LlmConfig) -> Self {
         let name = config.policy_name();
+        let backend_spec = backend.as_ref().map(|b| b.spec()).unwrap_or_default();
         LlmPolicy {
             catalog,
             backend,
+            backend_spec,
             prompts: PromptSet::load(),
             config,
             stats: Arc::new(LlmStats::default()),
@@ -192,14 +219,14 @@ impl<'c> LlmPolicy<'c> {
             reported: 0,
             memory: structured::Memory::default(),
             calls: Vec::new(),
-            on_token: None,
             seed: 0,
         }
     }
 
-    /// Streams every generated piece of text to `sink` as it arrives.
-    pub fn with_token_sink(mut self, sink: impl FnMut(&str) + Send + 'c) -> Self {
-        self.on_token = Some(Box::new(sink));
+    /// Records `spec` as the backend's in [`Policy::spec`] (for a policy built without a
+    /// backend, or with one standing in for the recorded one).
+    pub fn with_backend_spec(mut self, spec: BackendSpec) -> Self {
+        self.backend_spec = spec;
         self
     }
 
@@ -229,14 +256,12 @@ impl<'c> LlmPolicy<'c> {
     }
 
     fn backend(&mut self) -> Result<&mut (dyn LlmBackend + 'c), PolicyError> {
-        self.backend
-            .as_deref_mut()
-            .ok_or_else(|| PolicyError::Backend("this policy has no LLM backend, and this step needs one".into()))
+        self.backend.as_deref_mut().ok_or(PolicyError::NoBackend)
     }
 
     /// A completion, counted and recorded; `on_token` sees the text as it streams.
     fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, PolicyError> {
-        let c = self.backend()?.complete(req, on_token).map_err(|e| PolicyError::Backend(e.to_string()))?;
+        let c = self.backend()?.complete(req, on_token).map_err(PolicyError::Backend)?;
         LlmStats::bump(&self.stats.completions);
         self.stats.prompt_tokens.fetch_add(c.prompt_tokens as u64, Ordering::Relaxed);
         self.stats.completion_tokens.fetch_add(c.completion_tokens as u64, Ordering::Relaxed);
@@ -256,14 +281,19 @@ impl<'c> LlmPolicy<'c> {
     /// Log-probabilities of `choices`, counted and recorded.
     fn score(&mut self, prompt: &Prompt, choices: &[String]) -> Result<Vec<f64>, PolicyError> {
         let t = std::time::Instant::now();
-        let s = self.backend()?.score_choices(prompt, choices).map_err(|e| PolicyError::Backend(e.to_string()))?;
+        let s = self.backend()?.score_choices(prompt, choices).map_err(PolicyError::Backend)?;
         let elapsed = t.elapsed();
         LlmStats::bump(&self.stats.scorings);
         self.stats.model_micros.fetch_add(elapsed.as_micros() as u64, Ordering::Relaxed);
         if s.len() != choices.len() {
-            return Err(PolicyError::Backend(format!("{} scores for {} choices", s.len(), choices.len())));
+            return Err(PolicyError::ScoreCount { scores: s.len(), choices: choices.len() });
         }
-        self.calls.push(ModelCall::Score { prompt: prompt.clone(), choices: choices.to_vec(), scores: s.clone(), ms: elapsed.as_secs_f64() * 1e3 });
+        self.calls.push(ModelCall::Score {
+            prompt: prompt.clone(),
+            choices: choices.to_vec(),
+            scores: s.clone(),
+            ms: elapsed.as_secs_f64() * 1e3,
+        });
         Ok(s)
     }
 }
@@ -273,8 +303,8 @@ impl Policy for LlmPolicy<'_> {
         &self.name
     }
 
-    fn config(&self) -> serde_json::Value {
-        serde_json::to_value(&self.config).unwrap_or_default()
+    fn spec(&self) -> PolicySpec {
+        PolicySpec::Llm { config: self.config.clone(), backend: self.backend_spec.clone() }
     }
 
     fn reset(&mut self, seed: u64) {
@@ -286,10 +316,14 @@ impl Policy for LlmPolicy<'_> {
     }
 
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
+        self.decide_streaming(view, &mut |_| {})
+    }
+
+    fn decide_streaming(&mut self, view: &EpisodeView, text: &mut dyn FnMut(&str)) -> Result<PolicyOutput, PolicyError> {
         LlmStats::bump(&self.stats.decisions);
         self.calls.clear();
         let mut out = match self.config.chain {
-            Chain::Paper => self.decide_paper(view),
+            Chain::Paper => self.decide_paper(view, text),
             Chain::Structured => self.decide_structured(view),
         }?;
         out.calls = std::mem::take(&mut self.calls);

@@ -10,15 +10,15 @@
 use std::collections::HashMap;
 
 use roep_llm::{Message, Prompt};
-use roep_sim::world::Direction;
 use roep_sim::ObjectSpec;
 use roep_vision::Detection;
 use serde::Serialize;
 
 use super::prompts::fill;
 use super::{LlmPolicy, LlmStats, Sizes};
+use crate::policy::ideal::capitalise;
+use crate::policy::table52::{next_step, Step};
 use crate::policy::{answer_from_sightings, Decision, EpisodeView, PolicyError, PolicyOutput};
-
 
 /// How an observed object compares in size with the target.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -88,7 +88,10 @@ impl<'c> LlmPolicy<'c> {
                 object.category.name()
             ),
         };
-        let text = fill(&self.prompts.structured_size, &[("hint", hint.as_str()), ("target", target.phrase.as_str()), ("object", object.phrase.as_str())]);
+        let text = fill(
+            &self.prompts.structured_size,
+            &[("hint", hint.as_str()), ("target", target.phrase.as_str()), ("object", object.phrase.as_str())],
+        );
         let prompt = Prompt::Chat(vec![Message::user(text.trim_end())]);
         let choices: Vec<String> = Relation::ALL.iter().map(|r| r.word().to_string()).collect();
         let s = self.score(&prompt, &choices)?;
@@ -126,15 +129,14 @@ impl<'c> LlmPolicy<'c> {
         let target = self.structured_target(view)?;
         let mut chain: Vec<String> = self.memory.target_note.iter().cloned().collect();
         chain.push(format!("The question asks about {}.", target.phrase));
-        if view.seen(&target.name) || view.moves_left == 0 {
-            let out = answer_from_sightings(view, target);
-            chain.push(out.reasoning);
-            return Ok(PolicyOutput { calls: Vec::new(), decision: out.decision, reasoning: chain.join(" ") });
+        let seen = view.seen(&target.name);
+        if seen || view.moves_left == 0 {
+            chain.push(answer_from_sightings(view, target).reasoning);
+            return Ok(PolicyOutput::new(Decision::Answer(seen), chain.join(" ")));
         }
         chain.push(format!("I have not seen {}.", target.phrase));
         // Table 5.2 reads the first view: what could hide the target from where we started.
-        let first: Vec<&Detection> =
-            view.observations[0].detections.iter().filter(|d| self.catalog.by_name(&d.label).is_some()).collect();
+        let first: Vec<&Detection> = view.observations[0].detections.iter().filter(|d| self.catalog.by_name(&d.label).is_some()).collect();
         let mut judged: Vec<(&Detection, SizeJudgement)> = Vec::new();
         for d in &first {
             let j = match self.memory.sizes.get(&d.label) {
@@ -159,45 +161,52 @@ impl<'c> LlmPolicy<'c> {
             }
             chain.push(format!("Compared with {}: {}.", target.phrase, parts.join(", ")));
         }
-        let sizes = self.config.sizes;
-        let catalog = self.catalog;
-        let larger = judged.iter().filter(|(_, j)| j.relation == Relation::Larger);
+        let (sizes, catalog) = (self.config.sizes, self.catalog);
         // Which larger object to look behind: the largest by catalog category when sizes come
         // from the catalog (exactly the ideal's choice), else the model's most confident one.
-        let occluder = match sizes {
-            Sizes::Catalog => larger.max_by_key(|(d, _)| catalog.by_name(&d.label).map(|o| o.category)),
-            _ => larger.max_by(|a, b| score_larger(&a.1).total_cmp(&score_larger(&b.1))),
+        let sizes_of = &self.memory.sizes;
+        let could_hide = |d: &Detection| {
+            let j = sizes_of.get(&d.label).filter(|j| j.relation == Relation::Larger)?;
+            Some(match sizes {
+                Sizes::Catalog => catalog.by_name(&d.label).map_or(0.0, |o| o.category as u8 as f64),
+                _ => score_larger(j),
+            })
         };
-        let Some((occluder, _)) = occluder else {
-            let what = if first.is_empty() { "nothing" } else { "nothing larger than it" };
-            chain.push(format!("I see {what} that could hide {}, so the answer is no.", target.phrase));
-            return Ok(PolicyOutput { calls: Vec::new(), decision: Decision::Answer(false), reasoning: chain.join(" ") });
+        let step = next_step(view, seen, could_hide, self.config.max_objects, self.config.reveal_moves);
+        let occluder_phrase = |d: &Detection| &catalog.by_name(&d.label).expect("judged objects are catalog objects").phrase;
+        let decision = match step {
+            Step::Answer { seen } => Decision::Answer(seen),
+            Step::NothingCouldHide { .. } => {
+                let what = if first.is_empty() { "nothing" } else { "nothing larger than it" };
+                chain.push(format!("I see {what} that could hide {}, so the answer is no.", target.phrase));
+                Decision::Answer(false)
+            }
+            Step::TableFull { count } => {
+                chain.push(format!("I see {count} objects, as many as the table holds, so the answer is no."));
+                Decision::Answer(false)
+            }
+            Step::LookedBehind { occluder } => {
+                chain.push(format!(
+                    "I have looked behind {} and {} is not there, so the answer is no.",
+                    occluder_phrase(occluder),
+                    target.phrase
+                ));
+                Decision::Answer(false)
+            }
+            Step::LookBehind { occluder, side } => {
+                chain.push(format!(
+                    "{} could hide {}, so I {} to look behind it.",
+                    capitalise(occluder_phrase(occluder)),
+                    target.phrase,
+                    side.action_name()
+                ));
+                Decision::Rotate(side)
+            }
         };
-        let occ = catalog.by_name(&occluder.label).expect("known");
-        let current = view.current().detections.len();
-        if self.config.max_objects.is_some_and(|m| current >= m) {
-            chain.push(format!("I see {current} objects, as many as the table holds, so the answer is no."));
-            return Ok(PolicyOutput { calls: Vec::new(), decision: Decision::Answer(false), reasoning: chain.join(" ") });
-        }
-        if view.moves >= self.config.reveal_moves {
-            chain.push(format!("I have looked behind {} and {} is not there, so the answer is no.", occ.phrase, target.phrase));
-            return Ok(PolicyOutput { calls: Vec::new(), decision: Decision::Answer(false), reasoning: chain.join(" ") });
-        }
-        let side = view
-            .observations
-            .windows(2)
-            .find_map(|w| (w[0].pose != w[1].pose).then(|| if w[1].pose == w[0].pose.after(Direction::Left) { Direction::Left } else { Direction::Right }))
-            .unwrap_or_else(|| crate::policy::Ideal::side_for(occluder));
-        chain.push(format!("{} could hide {}, so I {} to look behind it.", capitalise(&occ.phrase), target.phrase, side.action_name()));
-        Ok(PolicyOutput { calls: Vec::new(), decision: Decision::Rotate(side), reasoning: chain.join(" ") })
+        Ok(PolicyOutput::new(decision, chain.join(" ")))
     }
 }
 
 fn score_larger(j: &SizeJudgement) -> f64 {
     j.scores.map(|s| s[0]).unwrap_or(0.0)
-}
-
-fn capitalise(s: &str) -> String {
-    let mut c = s.chars();
-    c.next().map(|f| f.to_uppercase().collect::<String>() + c.as_str()).unwrap_or_default()
 }

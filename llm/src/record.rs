@@ -4,7 +4,7 @@
 use std::collections::VecDeque;
 use std::time::Duration;
 
-use roep_llm::{BackendId, Completion, CompletionRequest, FinishReason, LlmBackend, LlmError, Prompt};
+use crate::{BackendId, BackendSpec, Completion, CompletionRequest, FinishReason, LlmBackend, LlmError, Prompt};
 use serde::{Deserialize, Serialize};
 
 /// One call to the model.
@@ -41,13 +41,19 @@ impl ModelCall {
 /// silently different episode.
 pub struct ReplayBackend {
     id: BackendId,
+    spec: BackendSpec,
     calls: VecDeque<ModelCall>,
     served: usize,
 }
 
 impl ReplayBackend {
-    pub fn new(model: impl Into<String>, calls: impl IntoIterator<Item = ModelCall>) -> Self {
-        ReplayBackend { id: BackendId { kind: "replay".into(), model: model.into() }, calls: calls.into_iter().collect(), served: 0 }
+    /// Answers as the backend `spec` recorded in `calls` did.
+    pub fn new(spec: BackendSpec, calls: impl IntoIterator<Item = ModelCall>) -> Self {
+        let model = match &spec {
+            BackendSpec::Embedded { model, .. } => model.as_ref().map_or("default".into(), |m| m.display().to_string()),
+            BackendSpec::Http { model, .. } => model.clone(),
+        };
+        ReplayBackend { id: BackendId { kind: "replay".into(), model }, spec, calls: calls.into_iter().collect(), served: 0 }
     }
 
     /// Recorded calls not asked for (a replay that used all of them has 0).
@@ -58,7 +64,10 @@ impl ReplayBackend {
     fn next(&mut self, what: &str) -> Result<ModelCall, LlmError> {
         self.served += 1;
         self.calls.pop_front().ok_or_else(|| {
-            LlmError::InvalidRequest(format!("replay: call {} ({what}) is not in the trace: the policy asked the model more often than recorded", self.served))
+            LlmError::InvalidRequest(format!(
+                "replay: call {} ({what}) is not in the trace: the policy asked the model more often than recorded",
+                self.served
+            ))
         })
     }
 }
@@ -74,6 +83,9 @@ impl LlmBackend for ReplayBackend {
     fn id(&self) -> BackendId {
         self.id.clone()
     }
+    fn spec(&self) -> BackendSpec {
+        self.spec.clone()
+    }
 
     fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, LlmError> {
         let n = self.served + 1;
@@ -86,7 +98,9 @@ impl LlmBackend for ReplayBackend {
                 on_token(&text);
                 Ok(Completion { text, prompt_tokens, completion_tokens, finish, elapsed: Duration::ZERO, cached: true })
             }
-            ModelCall::Score { .. } => Err(LlmError::InvalidRequest(format!("replay: call {n} was a scoring in the trace, now a completion"))),
+            ModelCall::Score { .. } => {
+                Err(LlmError::InvalidRequest(format!("replay: call {n} was a scoring in the trace, now a completion")))
+            }
         }
     }
 
@@ -95,12 +109,17 @@ impl LlmBackend for ReplayBackend {
         match self.next("scoring")? {
             ModelCall::Score { prompt: p, choices: c, scores, .. } => {
                 if &p != prompt || c != choices {
-                    let (a, b) = (serde_json::to_string(&(&p, &c)).unwrap_or_default(), serde_json::to_string(&(prompt, choices)).unwrap_or_default());
+                    let (a, b) = (
+                        serde_json::to_string(&(&p, &c)).unwrap_or_default(),
+                        serde_json::to_string(&(prompt, choices)).unwrap_or_default(),
+                    );
                     return Err(LlmError::InvalidRequest(format!("replay: call {n} differs from the trace {}", first_difference(&a, &b))));
                 }
                 Ok(scores)
             }
-            ModelCall::Complete { .. } => Err(LlmError::InvalidRequest(format!("replay: call {n} was a completion in the trace, now a scoring"))),
+            ModelCall::Complete { .. } => {
+                Err(LlmError::InvalidRequest(format!("replay: call {n} was a completion in the trace, now a scoring")))
+            }
         }
     }
 }
@@ -108,7 +127,7 @@ impl LlmBackend for ReplayBackend {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use roep_llm::Message;
+    use crate::Message;
 
     fn call(text: &str) -> ModelCall {
         ModelCall::Complete {
@@ -124,7 +143,7 @@ mod tests {
 
     #[test]
     fn replays_in_order_and_refuses_a_different_prompt() {
-        let mut b = ReplayBackend::new("m", [call("one"), call("two")]);
+        let mut b = ReplayBackend::new(BackendSpec::default(), [call("one"), call("two")]);
         let req = CompletionRequest::new(Prompt::Chat(vec![Message::user("hi")]));
         assert_eq!(b.complete(&req, &mut |_| {}).unwrap().text, "one");
         let other = CompletionRequest::new(Prompt::Chat(vec![Message::user("ho")]));

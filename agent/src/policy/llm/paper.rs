@@ -10,7 +10,7 @@ use super::{LlmPolicy, LlmStats};
 use crate::policy::{Decision, EpisodeView, PolicyError, PolicyOutput};
 
 impl LlmPolicy<'_> {
-    pub(super) fn decide_paper(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
+    pub(super) fn decide_paper(&mut self, view: &EpisodeView, text: &mut dyn FnMut(&str)) -> Result<PolicyOutput, PolicyError> {
         self.report_observations(view);
         let mut attempt = self.messages.clone();
         let mut notes = Vec::new();
@@ -22,14 +22,7 @@ impl LlmPolicy<'_> {
                 // across episodes with the same prompt.
                 .seed(if self.config.temperature > 0.0 { self.seed.wrapping_add(tries as u64) } else { 0 })
                 .stop(STOP_SEQUENCES);
-            let mut sink = self.on_token.take();
-            let completion = self.complete(&req, &mut |t: &str| {
-                if let Some(s) = sink.as_mut() {
-                    s(t)
-                }
-            });
-            self.on_token = sink;
-            let completion = completion?;
+            let completion = self.complete(&req, text)?;
             let reply = completion.text.trim().to_string();
             match parse_action(&reply) {
                 Ok(decision) => {
@@ -40,13 +33,11 @@ impl LlmPolicy<'_> {
                     if !notes.is_empty() {
                         reasoning = format!("{reasoning} [{} invalid replies before this one: {}]", tries, notes.join("; "));
                     }
-                    return Ok(PolicyOutput { calls: Vec::new(), decision, reasoning });
+                    return Ok(PolicyOutput::new(decision, reasoning));
                 }
                 Err(problem) => {
                     LlmStats::bump(&self.stats.invalid_replies);
-                    if let Some(sink) = self.on_token.as_mut() {
-                        sink(&format!("\n  [no readable action ({problem}); asking again]\n"));
-                    }
+                    text(&format!("\n  [no readable action ({problem}); asking again]\n"));
                     notes.push(format!("{problem}: \"{}\"", clip(&reply, 80)));
                     attempt.push(Message::assistant(reply));
                     attempt.push(self.prompts.correction(&problem.to_string()));
@@ -58,15 +49,15 @@ impl LlmPolicy<'_> {
         let decision = Decision::Answer(seen);
         let reply = format!("Action: stop_and_predict => Answer: {}", if seen { "yes" } else { "no" });
         self.messages.push(Message::assistant(reply));
-        Ok(PolicyOutput { calls: Vec::new(),
+        Ok(PolicyOutput::new(
             decision,
-            reasoning: format!(
+            format!(
                 "Fallback after {} unreadable replies ({}): answering from what I saw, {}.",
                 notes.len(),
                 notes.join("; "),
                 if seen { "yes" } else { "no" }
             ),
-        })
+        ))
     }
 
     /// Opens the conversation on the first decision and appends every observation it lacks.

@@ -1,0 +1,77 @@
+//! Table 5.2's rule, stated once: given what the robot saw and which objects in its first view
+//! could hide the target, what to do next. The `ideal` policy feeds it the catalog's sizes; the
+//! structured LLM chain feeds it the model's size judgements. Each words the reason its own way.
+
+use roep_sim::world::Direction;
+use roep_vision::Detection;
+
+use super::EpisodeView;
+
+/// Image width the rule assumes for box centres when a detection has no box.
+const IMAGE_CENTRE: f32 = 128.0;
+
+/// The rule's next step and the reason for it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Step<'a> {
+    /// The target has been seen, or no moves are left: answer from the sightings.
+    Answer { seen: bool },
+    /// Nothing in the first view could hide the target: no. `empty` when the view held nothing.
+    NothingCouldHide { empty: bool },
+    /// The view holds as many objects as the table can: no hidden one is left to find.
+    TableFull { count: usize },
+    /// The space behind `occluder` has been looked into and the target is not there: no.
+    LookedBehind { occluder: &'a Detection },
+    /// Circle the table towards `side` to look behind `occluder`.
+    LookBehind { occluder: &'a Detection, side: Direction },
+}
+
+/// The rule itself. `could_hide` ranks the first view's detections that could hide the target
+/// (`None`: it cannot); the highest rank is looked behind (the last of equals, as
+/// `Iterator::max_by` picks). `max_objects` is the table's capacity when the task states one,
+/// `reveal_moves` how many moves look into the hidden space.
+pub fn next_step<'a>(
+    view: &EpisodeView<'a>,
+    target_seen: bool,
+    could_hide: impl Fn(&Detection) -> Option<f64>,
+    max_objects: Option<usize>,
+    reveal_moves: usize,
+) -> Step<'a> {
+    if target_seen || view.moves_left == 0 {
+        return Step::Answer { seen: target_seen };
+    }
+    let first = &view.observations[0].detections;
+    let occluder = first.iter().filter_map(|d| could_hide(d).map(|rank| (d, rank))).max_by(|a, b| a.1.total_cmp(&b.1));
+    let Some((occluder, _)) = occluder else {
+        return Step::NothingCouldHide { empty: first.is_empty() };
+    };
+    let count = view.current().detections.len();
+    if max_objects.is_some_and(|m| count >= m) {
+        return Step::TableFull { count };
+    }
+    if view.moves >= reveal_moves {
+        return Step::LookedBehind { occluder };
+    }
+    // Keep circling the way we started.
+    let side = view
+        .observations
+        .windows(2)
+        .find_map(|w| {
+            (w[0].pose != w[1].pose).then(|| if w[1].pose == w[0].pose.after(Direction::Left) { Direction::Left } else { Direction::Right })
+        })
+        .unwrap_or_else(|| side_for(occluder));
+    Step::LookBehind { occluder, side }
+}
+
+/// The side to circle towards: the side of the picture the occluder stands on. Measured with
+/// `cargo run --release -p roep-sim --example reveal`, the two sides are nearly equal (which
+/// side hides the object depends on where behind the occluder it lies, which no observation
+/// tells), so the rule only has to be consistent; it is not the thesis RL model's fixed
+/// `circle_left`.
+pub fn side_for(occluder: &Detection) -> Direction {
+    let u = occluder.bbox.map(|b| b.center().0).unwrap_or(IMAGE_CENTRE);
+    if u < IMAGE_CENTRE {
+        Direction::Left
+    } else {
+        Direction::Right
+    }
+}
