@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Bumped when the entry format or the meaning of a key changes, so old entries miss.
-const FORMAT_VERSION: u32 = 1;
+const FORMAT_VERSION: u32 = 2;
 
 /// `$ROEP_CACHE_DIR/llm`, else `.cache/llm` in the repository (found from this crate's
 /// manifest directory), else `.cache/llm` under the current directory.

@@ -16,8 +16,11 @@ pub enum LlmError {
     #[error("model {path} is not a usable GGUF model: {reason}")]
     ModelFormat { path: PathBuf, reason: String },
 
-    #[error("tokenizer: {0}")]
-    Tokenizer(String),
+    #[error("cannot read the adapter {path}: {source}")]
+    AdapterIo { path: PathBuf, source: std::io::Error },
+
+    #[error("adapter {path} cannot be used: {reason}; `--adapter none` runs the base model")]
+    AdapterFormat { path: PathBuf, reason: String },
 
     #[error("chat template: {0}")]
     Template(String),
@@ -37,7 +40,7 @@ pub enum LlmError {
     #[error("HTTP request to {url} failed: {reason}; is the server running and the base URL right?")]
     Http { url: String, reason: String },
 
-    #[error("HTTP request to {url} timed out after {secs:.1} s; raise the timeout or check the server")]
+    #[error("HTTP request to {url} timed out after {secs:.1} s; raise it with --llm-timeout SECS or check the server")]
     Timeout { url: String, secs: f64 },
 
     #[error("server at {url} answered {status}: {body}")]

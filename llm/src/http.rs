@@ -67,6 +67,90 @@ impl RetryPolicy {
     }
 }
 
+/// How a request's [`crate::ReplyGrammar`] is enforced by the server.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Constrain {
+    /// Probe once which of `grammar` and `json-schema` the server honours; else `none`.
+    #[default]
+    Auto,
+    /// llama.cpp's `grammar` field (GBNF).
+    Grammar,
+    /// `response_format` with a strict JSON schema (OpenAI-style structured outputs; llama.cpp
+    /// and vLLM accept it too).
+    JsonSchema,
+    /// Free text; only the strict parser guards the reply.
+    None,
+}
+
+impl std::str::FromStr for Constrain {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.trim() {
+            "auto" => Ok(Constrain::Auto),
+            "grammar" => Ok(Constrain::Grammar),
+            "json-schema" => Ok(Constrain::JsonSchema),
+            "none" => Ok(Constrain::None),
+            o => Err(format!("`{o}`: expected auto, grammar, json-schema or none")),
+        }
+    }
+}
+
+impl Constrain {
+    /// The name `--constrain` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Constrain::Auto => "auto",
+            Constrain::Grammar => "grammar",
+            Constrain::JsonSchema => "json-schema",
+            Constrain::None => "none",
+        }
+    }
+}
+
+/// Bytes of an error response read at most (the rest is dropped).
+pub const MAX_ERROR_BODY: usize = 64 << 10;
+/// Characters of a server's error message kept in an error.
+pub const MAX_ERROR_TEXT: usize = 500;
+/// Bytes of one streamed line at most.
+pub const MAX_SSE_LINE: usize = 1 << 20;
+/// Bytes of reply text per requested token at most: a server that ignores `max_tokens` is cut off
+/// (a token of SmolLM2's vocabulary is at most a few dozen bytes).
+pub const MAX_BYTES_PER_TOKEN: usize = 64;
+
+/// Text as it may be shown or kept: control characters other than newline and tab removed (a
+/// server's reply must not move the terminal's cursor or change its colours).
+pub fn sanitize(text: &str) -> String {
+    text.chars().filter(|c| !c.is_control() || *c == '\n' || *c == '\t').collect()
+}
+
+/// `text` cut to `n` characters, with an ellipsis when cut, and sanitized.
+fn clip(text: &str, n: usize) -> String {
+    let s = sanitize(text);
+    if s.chars().count() <= n {
+        s
+    } else {
+        s.chars().take(n).collect::<String>() + "..."
+    }
+}
+
+/// `url` with any `user:password@` removed, for messages and cache keys.
+pub fn redact_url(url: &str) -> String {
+    match reqwest::Url::parse(url) {
+        Ok(mut u) if !u.username().is_empty() || u.password().is_some() => {
+            let _ = u.set_username("");
+            let _ = u.set_password(None);
+            u.to_string()
+        }
+        Ok(_) => url.to_string(),
+        // Not a URL: still drop anything that looks like credentials before an `@`.
+        Err(_) => match url.rsplit_once('@') {
+            Some((_, host)) => format!("<credentials removed>@{host}"),
+            None => url.to_string(),
+        },
+    }
+}
+
 /// Where the server is and how to talk to it. The CLI fills it from flags or
 /// [`HttpConfig::from_env`].
 #[derive(Clone, Debug)]
@@ -82,6 +166,8 @@ pub struct HttpConfig {
     /// Whole request, including the streamed body.
     pub request_timeout: Duration,
     pub retry: RetryPolicy,
+    /// How grammars are sent.
+    pub constrain: Constrain,
 }
 
 impl HttpConfig {
@@ -94,6 +180,7 @@ impl HttpConfig {
             connect_timeout: Duration::from_secs(5),
             request_timeout: Duration::from_secs(120),
             retry: RetryPolicy::default(),
+            constrain: Constrain::Auto,
         }
     }
 
@@ -124,6 +211,9 @@ pub struct HttpBackend {
     client: reqwest::Client,
     runtime: tokio::runtime::Runtime,
     last_server_time: Option<Duration>,
+    last_timing: Option<ServerTiming>,
+    /// What `Constrain::Auto` found the server to honour (probed once, on first need).
+    probed: Option<Constrain>,
 }
 
 impl fmt::Debug for HttpBackend {
@@ -159,6 +249,21 @@ pub(crate) struct ChunkDelta {
     pub completion_tokens: Option<usize>,
     /// llama.cpp's `timings`: prompt plus generation time on the server, in ms.
     pub server_ms: Option<f64>,
+    /// llama.cpp's `timings` in full, when it sends them.
+    pub timing: Option<ServerTiming>,
+}
+
+/// What llama.cpp's server reports of one completion's compute.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ServerTiming {
+    /// Prompt tokens the server read (those its cache did not hold).
+    pub prompt_n: usize,
+    /// Time reading them, ms.
+    pub prompt_ms: f64,
+    /// Tokens generated.
+    pub predicted_n: usize,
+    /// Time generating them, ms.
+    pub predicted_ms: f64,
 }
 
 /// Parses one `data:` payload of a chat or text completion stream.
@@ -182,6 +287,8 @@ pub(crate) fn parse_chunk(data: &str, url: &str) -> Result<ChunkDelta, LlmError>
         let ms = |k: &str| t.get(k).and_then(Value::as_f64);
         if let (Some(p), Some(g)) = (ms("prompt_ms"), ms("predicted_ms")) {
             d.server_ms = Some(p + g);
+            let n = |k: &str| t.get(k).and_then(Value::as_u64).unwrap_or(0) as usize;
+            d.timing = Some(ServerTiming { prompt_n: n("prompt_n"), prompt_ms: p, predicted_n: n("predicted_n"), predicted_ms: g });
         }
     }
     Ok(d)
@@ -199,7 +306,7 @@ impl HttpBackend {
             .enable_all()
             .build()
             .map_err(|e| LlmError::Http { url, reason: format!("starting the tokio runtime: {e}") })?;
-        Ok(Self { config, client, runtime, last_server_time: None })
+        Ok(Self { config, client, runtime, last_server_time: None, last_timing: None, probed: None })
     }
 
     pub fn config(&self) -> &HttpConfig {
@@ -212,11 +319,18 @@ impl HttpBackend {
         self.last_server_time
     }
 
+    /// The server's own timings of the last completion (llama.cpp only).
+    pub fn last_timing(&self) -> Option<ServerTiming> {
+        self.last_timing
+    }
+
     fn map_reqwest(&self, e: reqwest::Error, url: &str) -> LlmError {
+        // reqwest's messages name the URL, credentials and all: drop it, name the redacted one.
+        let url = redact_url(url);
         if e.is_timeout() {
-            LlmError::Timeout { url: url.into(), secs: self.config.request_timeout.as_secs_f64() }
+            LlmError::Timeout { url, secs: self.config.request_timeout.as_secs_f64() }
         } else {
-            LlmError::Http { url: url.into(), reason: e.to_string() }
+            LlmError::Http { url, reason: e.without_url().to_string() }
         }
     }
 
@@ -232,21 +346,29 @@ impl HttpBackend {
             }
             let outcome = match rb.send().await {
                 Ok(resp) if resp.status().is_success() => return Ok(resp),
-                Ok(resp) => {
+                Ok(mut resp) => {
                     let status = resp.status();
                     let retry_after = parse_retry_after(&resp);
-                    let text = resp.text().await.unwrap_or_default();
-                    let message = serde_json::from_str::<Value>(&text)
-                        .ok()
-                        .and_then(|v| error_message(&v))
-                        .unwrap_or_else(|| text.chars().take(500).collect());
+                    // At most MAX_ERROR_BODY of it: an error page can be any size.
+                    let mut body = Vec::new();
+                    while let Ok(Some(chunk)) = resp.chunk().await {
+                        body.extend_from_slice(&chunk[..chunk.len().min(MAX_ERROR_BODY - body.len())]);
+                        if body.len() >= MAX_ERROR_BODY {
+                            break;
+                        }
+                    }
+                    let text = String::from_utf8_lossy(&body);
+                    let message = clip(
+                        &serde_json::from_str::<Value>(&text).ok().and_then(|v| error_message(&v)).unwrap_or_else(|| text.into_owned()),
+                        MAX_ERROR_TEXT,
+                    );
                     if status.as_u16() == 429 || status.is_server_error() {
                         Attempt::Retry { last: format!("HTTP {status}: {message}"), retry_after }
                     } else {
-                        Attempt::Fail(LlmError::Status { url: url.into(), status: status.as_u16(), body: message })
+                        Attempt::Fail(LlmError::Status { url: redact_url(url), status: status.as_u16(), body: message })
                     }
                 }
-                Err(e) if e.is_connect() => Attempt::Retry { last: e.to_string(), retry_after: None },
+                Err(e) if e.is_connect() => Attempt::Retry { last: e.without_url().to_string(), retry_after: None },
                 Err(e) => Attempt::Fail(self.map_reqwest(e, url)),
             };
             match outcome {
@@ -255,20 +377,46 @@ impl HttpBackend {
                     last = l;
                     if attempt + 1 < attempts {
                         let wait = policy.backoff(attempt, retry_after);
-                        tracing::warn!(url, attempt = attempt + 1, error = %last, wait_ms = wait.as_millis() as u64, "LLM request failed; retrying");
+                        tracing::warn!(url = %redact_url(url), attempt = attempt + 1, error = %last, wait_ms = wait.as_millis() as u64, "LLM request failed; retrying");
                         tokio::time::sleep(wait).await;
                     }
                 }
             }
         }
-        Err(LlmError::RetriesExhausted { url: url.into(), attempts, last })
+        Err(LlmError::RetriesExhausted { url: redact_url(url), attempts, last })
+    }
+
+    /// How grammars go to this server: the configured mode, or what a probe found for `auto`.
+    pub fn constrain_mode(&self) -> Constrain {
+        match self.config.constrain {
+            Constrain::Auto => self.probed.unwrap_or(Constrain::Auto),
+            m => m,
+        }
+    }
+
+    /// Tries `grammar` then `json-schema` on a tiny request whose reply only a working
+    /// constraint can make valid; the first the server honours wins, else `none`.
+    fn probe(&mut self) -> Constrain {
+        let g = crate::ReplyGrammar { max_reasoning: 3, marker: "\nAnswer: ".into(), choices: vec!["zebra-7".into()] };
+        let prompt = Prompt::Chat(vec![crate::Message::user("Write one word.")]);
+        for mode in [Constrain::Grammar, Constrain::JsonSchema] {
+            let req = CompletionRequest::new(prompt.clone()).max_tokens(24).grammar(g.clone());
+            let this = &*self;
+            let ok = this.runtime.block_on(this.stream_completion(&req, mode, &mut |_| {})).ok().is_some_and(|(c, _)| c.parsed.is_some());
+            tracing::info!(server = %redact_url(&self.config.base_url), mode = mode.name(), honoured = ok, "probing structured output");
+            if ok {
+                return mode;
+            }
+        }
+        Constrain::None
     }
 
     async fn stream_completion(
         &self,
         req: &CompletionRequest,
+        mode: Constrain,
         on_token: &mut dyn FnMut(&str),
-    ) -> Result<(Completion, Option<Duration>), LlmError> {
+    ) -> Result<(Completion, Option<ServerTiming>), LlmError> {
         let start = Instant::now();
         let mut body = json!({
             "model": self.config.model,
@@ -278,9 +426,23 @@ impl HttpBackend {
             "stream": true,
             "stream_options": { "include_usage": true },
         });
+        let grammar = req.grammar.as_ref();
         let stops: Vec<&String> = req.stop.iter().filter(|s| !s.is_empty()).collect();
-        if !stops.is_empty() && stops.len() <= 4 {
+        if grammar.is_none() && !stops.is_empty() && stops.len() <= 4 {
             body["stop"] = json!(stops);
+        }
+        if let Some(g) = grammar {
+            // The grammar bounds the reasoning in bytes and a token is at least one: room for
+            // all of it, the answer line and (for JSON) the braces.
+            body["max_tokens"] = json!(g.max_reasoning + 64);
+            match mode {
+                Constrain::Grammar => body["grammar"] = json!(g.gbnf()),
+                Constrain::JsonSchema => {
+                    body["response_format"] =
+                        json!({ "type": "json_schema", "json_schema": { "name": "roep_reply", "strict": true, "schema": g.json_schema() } })
+                }
+                Constrain::Auto | Constrain::None => {}
+            }
         }
         let url = match &req.prompt {
             Prompt::Chat(messages) => {
@@ -293,51 +455,64 @@ impl HttpBackend {
             }
         };
         let mut resp = self.post(&url, &body).await?;
-        let mut parser = SseParser::new();
-        let mut stopper = StopMatcher::new(&req.stop);
+        let shown = redact_url(&url);
+        let mut parser = SseParser::with_limit(MAX_SSE_LINE);
+        let mut stopper = StopMatcher::new(if grammar.is_some() { &[] } else { &req.stop });
         let mut text = String::new();
         let (mut chunks, mut prompt_tokens, mut completion_tokens) = (0usize, None, None);
         let mut finish = None;
-        let mut server_ms = None;
+        let mut timing = None;
         let mut done = false;
+        // The client enforces the token budget too: a server that ignores it is cut off.
+        let budget = body["max_tokens"].as_u64().unwrap_or(req.max_tokens as u64) as usize;
+        let mut cut_off = false;
         while !done {
             let bytes = match resp.chunk().await.map_err(|e| self.map_reqwest(e, &url))? {
                 Some(b) => b,
                 None => break,
             };
-            for ev in parser.push(&bytes) {
+            let events = parser.push(&bytes).map_err(|e| LlmError::BadResponse { url: shown.clone(), reason: e.to_string() })?;
+            for ev in events {
                 if ev.event.as_deref() == Some("error") {
                     let message = serde_json::from_str::<Value>(&ev.data)
                         .ok()
                         .and_then(|v| v.get("message").and_then(Value::as_str).map(str::to_string).or_else(|| error_message(&v)))
                         .unwrap_or(ev.data);
-                    return Err(LlmError::ServerError { url, message });
+                    return Err(LlmError::ServerError { url: shown, message: clip(&message, MAX_ERROR_TEXT) });
                 }
                 if ev.data.trim() == "[DONE]" {
                     done = true;
                     break;
                 }
-                let d = parse_chunk(&ev.data, &url)?;
+                let d = parse_chunk(&ev.data, &shown)?;
                 if !d.text.is_empty() {
                     chunks += 1;
                     if !stopper.stopped() {
-                        let piece = stopper.push(&d.text);
+                        let piece = stopper.push(&sanitize(&d.text));
                         if !piece.is_empty() {
                             on_token(&piece);
                             text.push_str(&piece);
                         }
                     }
+                    if chunks > budget + 8 || text.len() > (budget + 8) * MAX_BYTES_PER_TOKEN {
+                        tracing::warn!(url = %shown, chunks, bytes = text.len(), budget, "the server streamed past max_tokens; cut off");
+                        cut_off = true;
+                        done = true;
+                        break;
+                    }
                 }
                 finish = d.finish.or(finish);
                 prompt_tokens = d.prompt_tokens.or(prompt_tokens);
                 completion_tokens = d.completion_tokens.or(completion_tokens);
-                server_ms = d.server_ms.or(server_ms);
+                timing = d.timing.or(timing);
             }
         }
         if !done && finish.is_none() {
-            return Err(LlmError::BadResponse { url, reason: "stream ended without [DONE] or a finish reason".into() });
+            return Err(LlmError::BadResponse { url: shown, reason: "stream ended without [DONE] or a finish reason".into() });
         }
-        let finish = if stopper.stopped() {
+        let finish = if cut_off {
+            FinishReason::Length
+        } else if stopper.stopped() {
             FinishReason::Stop
         } else {
             let tail = stopper.finish();
@@ -350,6 +525,15 @@ impl HttpBackend {
                 _ => FinishReason::Stop,
             }
         };
+        // A JSON reply is taken apart by the schema and kept in the grammar's text form, so the
+        // conversation reads the same whichever way the server enforced it.
+        let parsed = grammar.and_then(|g| match mode {
+            Constrain::JsonSchema => g.parse_json(&text),
+            _ => g.parse(text.trim_end()),
+        });
+        if let (Some(g), Some(p), Constrain::JsonSchema) = (grammar, &parsed, mode) {
+            text = g.render(p);
+        }
         let completion = Completion {
             text,
             prompt_tokens: prompt_tokens.unwrap_or(0),
@@ -357,9 +541,9 @@ impl HttpBackend {
             finish,
             elapsed: start.elapsed(),
             cached: false,
+            parsed,
         };
-        let server_time = server_ms.filter(|ms| ms.is_finite() && *ms >= 0.0).map(|ms| Duration::from_secs_f64(ms / 1e3));
-        Ok((completion, server_time))
+        Ok((completion, timing))
     }
 
     async fn score(&self, prompt: &str, choice: &str) -> Result<f64, LlmError> {
@@ -407,20 +591,30 @@ impl HttpBackend {
 
 impl LlmBackend for HttpBackend {
     fn id(&self) -> BackendId {
-        BackendId { kind: "http".into(), model: self.config.model.clone() }
+        BackendId { kind: "http".into(), model: self.config.model.clone(), digest: Some(redact_url(&self.config.base_url)) }
     }
     fn spec(&self) -> crate::BackendSpec {
         crate::BackendSpec::Http {
-            base_url: self.config.base_url.clone(),
+            base_url: redact_url(&self.config.base_url),
             model: self.config.model.clone(),
             api_key_env: self.config.api_key_env.clone(),
+            constrain: self.config.constrain,
+            timeout_ms: self.config.request_timeout.as_millis() as u64,
         }
     }
 
     fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, LlmError> {
+        if req.grammar.is_some() && self.config.constrain == Constrain::Auto && self.probed.is_none() {
+            self.probed = Some(self.probe());
+        }
+        let mode = if req.grammar.is_some() { self.constrain_mode() } else { Constrain::None };
         let this = &*self;
-        let (completion, server_time) = this.runtime.block_on(this.stream_completion(req, on_token))?;
-        self.last_server_time = server_time;
+        let (completion, timing) = this.runtime.block_on(this.stream_completion(req, mode, on_token))?;
+        self.last_timing = timing;
+        self.last_server_time = timing
+            .map(|t| t.prompt_ms + t.predicted_ms)
+            .filter(|ms| ms.is_finite() && *ms >= 0.0)
+            .map(|ms| Duration::from_secs_f64(ms / 1e3));
         Ok(completion)
     }
 

@@ -1,8 +1,8 @@
 //! LLM backends behind one trait, for the agent's prompt chains.
 //!
-//! * [`EmbeddedBackend`]: an in-process GGUF model (SmolLM2-135M-Instruct by default) run by
-//!   candle on the CPU. The default: no server, deterministic (about 27 generated tokens/s
-//!   on one thread of a busy 2-core machine, measured by `cargo bench -p roep-llm`).
+//! * [`EmbeddedBackend`]: an in-process GGUF model (SmolLM2-135M-Instruct by default, with
+//!   roep's reasoning adapter) run by llama.cpp on the CPU. The default: no server,
+//!   deterministic, replies constrained by a [`ReplyGrammar`] when asked.
 //! * [`HttpBackend`]: any OpenAI-compatible server (llama.cpp's `llama-server`, Ollama, vLLM,
 //!   OpenAI itself), streaming over server-sent events, with timeouts and bounded retries.
 //! * [`Cached`]: wraps any backend with an on-disk response cache so that re-runs of an
@@ -28,6 +28,8 @@
 mod cache;
 mod embedded;
 mod error;
+pub mod gguf;
+pub mod grammar;
 mod http;
 mod locate;
 mod record;
@@ -38,15 +40,15 @@ mod template;
 mod tokenizer;
 
 pub use cache::{default_cache_dir, CacheStats, Cached};
-pub use embedded::{EmbeddedBackend, EmbeddedConfig, EmbeddedTiming};
+pub use embedded::{EmbeddedBackend, EmbeddedConfig, EmbeddedTiming, Tokenizer};
 pub use error::LlmError;
-pub use http::{ApiKey, HttpBackend, HttpConfig, RetryPolicy};
-pub use locate::{locate_model, MODEL_ENV, MODEL_FILE_NAME};
+pub use grammar::{Parsed, ReplyGrammar};
+pub use http::{redact_url, ApiKey, Constrain, HttpBackend, HttpConfig, RetryPolicy, ServerTiming};
+pub use locate::{locate_adapter, locate_model, ADAPTER_ENV, MODEL_ENV, MODEL_FILE_NAME};
 pub use record::{first_difference, ModelCall, ReplayBackend};
-pub use spec::BackendSpec;
+pub use spec::{Adapter, BackendSpec};
 pub use stop::StopMatcher;
 pub use template::ChatTemplate;
-pub use tokenizer::GgufTokenizer;
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -124,14 +126,17 @@ pub struct CompletionRequest {
     /// Seed of the sampler; with the same seed and request a backend gives the same text.
     pub seed: u64,
     /// Generation stops before the first occurrence of any of these strings, which is not
-    /// part of the returned text.
+    /// part of the returned text (ignored when `grammar` is set: the grammar ends the reply).
     pub stop: Vec<String>,
+    /// The shape the reply must take; `None` is free text.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub grammar: Option<ReplyGrammar>,
 }
 
 impl CompletionRequest {
     /// Greedy, 256 tokens at most, seed 0, no stop sequences.
     pub fn new(prompt: Prompt) -> Self {
-        Self { prompt, max_tokens: 256, temperature: 0.0, seed: 0, stop: Vec::new() }
+        Self { prompt, max_tokens: 256, temperature: 0.0, seed: 0, stop: Vec::new(), grammar: None }
     }
     pub fn max_tokens(mut self, n: usize) -> Self {
         self.max_tokens = n;
@@ -147,6 +152,11 @@ impl CompletionRequest {
     }
     pub fn stop(mut self, stop: impl IntoIterator<Item = impl Into<String>>) -> Self {
         self.stop = stop.into_iter().map(Into::into).collect();
+        self
+    }
+    /// The reply must follow `grammar`.
+    pub fn grammar(mut self, grammar: ReplyGrammar) -> Self {
+        self.grammar = Some(grammar);
         self
     }
 }
@@ -166,6 +176,9 @@ pub struct Completion {
     pub elapsed: Duration,
     /// True when the answer came from a [`Cached`] store rather than the model.
     pub cached: bool,
+    /// With a grammar: the reply taken apart by it (`None` when it did not end complete).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parsed: Option<Parsed>,
 }
 
 /// Which backend and model answered: part of every cache key and every report.
@@ -175,6 +188,10 @@ pub struct BackendId {
     pub kind: String,
     /// Model name: the GGUF file's stem, or the model the server was asked for.
     pub model: String,
+    /// What identifies the weights beyond their name: the SHA-256 of the embedded model file
+    /// (and adapter), or the server's base URL (credentials removed) for HTTP.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub digest: Option<String>,
 }
 
 impl fmt::Display for BackendId {

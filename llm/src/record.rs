@@ -53,7 +53,7 @@ impl ReplayBackend {
             BackendSpec::Embedded { model, .. } => model.as_ref().map_or("default".into(), |m| m.display().to_string()),
             BackendSpec::Http { model, .. } => model.clone(),
         };
-        ReplayBackend { id: BackendId { kind: "replay".into(), model }, spec, calls: calls.into_iter().collect(), served: 0 }
+        ReplayBackend { id: BackendId { kind: "replay".into(), model, digest: None }, spec, calls: calls.into_iter().collect(), served: 0 }
     }
 
     /// Recorded calls not asked for (a replay that used all of them has 0).
@@ -96,7 +96,8 @@ impl LlmBackend for ReplayBackend {
                     return Err(LlmError::InvalidRequest(format!("replay: call {n} differs from the trace {}", first_difference(&a, &b))));
                 }
                 on_token(&text);
-                Ok(Completion { text, prompt_tokens, completion_tokens, finish, elapsed: Duration::ZERO, cached: true })
+                let parsed = request.grammar.as_ref().and_then(|g| g.parse(&text));
+                Ok(Completion { text, prompt_tokens, completion_tokens, finish, elapsed: Duration::ZERO, cached: true, parsed })
             }
             ModelCall::Score { .. } => {
                 Err(LlmError::InvalidRequest(format!("replay: call {n} was a scoring in the trace, now a completion")))

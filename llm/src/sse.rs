@@ -13,21 +13,44 @@ pub struct SseEvent {
 }
 
 /// Buffers partial lines between calls to [`SseParser::push`].
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct SseParser {
     line: Vec<u8>,
     event: Option<String>,
     data: Vec<String>,
+    data_len: usize,
     has_data: bool,
+    limit: usize,
+}
+
+impl Default for SseParser {
+    fn default() -> Self {
+        Self::with_limit(1 << 20)
+    }
+}
+
+/// A stream whose line or event outgrew the parser's limit.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("a streamed line or event longer than {limit} bytes")]
+pub struct SseTooLong {
+    /// The limit, bytes.
+    pub limit: usize,
 }
 
 impl SseParser {
+    /// A parser whose lines and events may be 1 MiB at most.
     pub fn new() -> Self {
         Self::default()
     }
 
+    /// A parser whose lines and events may be `limit` bytes at most: beyond that the stream is
+    /// refused instead of buffered.
+    pub fn with_limit(limit: usize) -> Self {
+        SseParser { line: Vec::new(), event: None, data: Vec::new(), data_len: 0, has_data: false, limit }
+    }
+
     /// Feeds bytes; returns the events completed by them.
-    pub fn push(&mut self, bytes: &[u8]) -> Vec<SseEvent> {
+    pub fn push(&mut self, bytes: &[u8]) -> Result<Vec<SseEvent>, SseTooLong> {
         let mut out = Vec::new();
         for &b in bytes {
             if b == b'\n' {
@@ -36,11 +59,17 @@ impl SseParser {
                     line.pop();
                 }
                 self.line_done(&String::from_utf8_lossy(&line), &mut out);
+                if self.data_len > self.limit {
+                    return Err(SseTooLong { limit: self.limit });
+                }
             } else {
+                if self.line.len() >= self.limit {
+                    return Err(SseTooLong { limit: self.limit });
+                }
                 self.line.push(b);
             }
         }
-        out
+        Ok(out)
     }
 
     /// End of stream: an event not yet closed by a blank line is dispatched.
@@ -60,6 +89,7 @@ impl SseParser {
         }
         self.event = None;
         self.data.clear();
+        self.data_len = 0;
         self.has_data = false;
     }
 
@@ -77,6 +107,7 @@ impl SseParser {
         };
         match field {
             "data" => {
+                self.data_len += value.len() + 1;
                 self.data.push(value.to_string());
                 self.has_data = true;
             }
@@ -97,7 +128,7 @@ mod tests {
 
     fn parse_all(chunks: &[&[u8]]) -> Vec<SseEvent> {
         let mut p = SseParser::new();
-        let mut out: Vec<SseEvent> = chunks.iter().flat_map(|c| p.push(c)).collect();
+        let mut out: Vec<SseEvent> = chunks.iter().flat_map(|c| p.push(c).unwrap()).collect();
         out.extend(p.finish());
         out
     }
@@ -127,9 +158,42 @@ mod tests {
     }
 
     #[test]
+    fn a_line_or_event_past_the_limit_is_refused_without_growing() {
+        let mut p = SseParser::with_limit(64);
+        assert!(p.push(&[b'x'; 64]).is_ok());
+        assert_eq!(p.push(b"x").unwrap_err(), SseTooLong { limit: 64 });
+        let mut p = SseParser::with_limit(64);
+        let many = "data: 0123456789\n".repeat(8);
+        assert!(p.push(many.as_bytes()).is_err(), "one event of many short lines counts whole");
+    }
+
+    #[test]
     fn multibyte_characters_split_across_chunks_survive() {
         let s = "data: café\n\n".as_bytes();
         let (a, b) = s.split_at(10); // inside 'é'
         assert_eq!(parse_all(&[a, b]), vec![data("café")]);
+    }
+
+    proptest::proptest! {
+        /// Arbitrary bytes in arbitrary chunks: events no longer than the limit, an error once
+        /// the limit is passed, never a panic.
+        #[test]
+        fn arbitrary_streams_stay_within_the_limit(chunks in proptest::collection::vec(proptest::collection::vec(proptest::prop_oneof![proptest::num::u8::ANY, proptest::strategy::Just(b'\n'), proptest::strategy::Just(b':')], 0..200), 0..20)) {
+            let mut p = SseParser::with_limit(256);
+            for c in &chunks {
+                match p.push(c) {
+                    Ok(events) => for e in events {
+                        proptest::prop_assert!(e.data.len() <= 256);
+                    },
+                    Err(e) => {
+                        proptest::prop_assert_eq!(e, SseTooLong { limit: 256 });
+                        break;
+                    }
+                }
+            }
+            for e in p.finish() {
+                proptest::prop_assert!(e.data.len() <= 256);
+            }
+        }
     }
 }

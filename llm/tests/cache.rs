@@ -12,10 +12,16 @@ struct Scripted {
 
 impl LlmBackend for Scripted {
     fn id(&self) -> BackendId {
-        BackendId { kind: "scripted".into(), model: self.model.clone() }
+        BackendId { kind: "scripted".into(), model: self.model.clone(), digest: None }
     }
     fn spec(&self) -> roep_llm::BackendSpec {
-        roep_llm::BackendSpec::Http { base_url: "scripted".into(), model: self.model.clone(), api_key_env: None }
+        roep_llm::BackendSpec::Http {
+            base_url: "scripted".into(),
+            model: self.model.clone(),
+            api_key_env: None,
+            constrain: Default::default(),
+            timeout_ms: 1000,
+        }
     }
     fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, LlmError> {
         self.calls += 1;
@@ -31,6 +37,7 @@ impl LlmBackend for Scripted {
             finish: FinishReason::Stop,
             elapsed: Duration::from_millis(5),
             cached: false,
+            parsed: None,
         })
     }
     fn score_choices(&mut self, _p: &Prompt, choices: &[String]) -> Result<Vec<f64>, LlmError> {

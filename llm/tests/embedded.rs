@@ -156,3 +156,44 @@ fn reusing_a_kept_prompt_state_changes_no_number() {
     assert_eq!(s_fresh, s_warm, "log-probabilities must match bit for bit");
     assert_eq!(t_fresh, t_warm);
 }
+
+/// The action grammar of roep's paper chain (kept here as a literal: this crate knows no actions).
+fn action_grammar(max_reasoning: usize) -> roep_llm::ReplyGrammar {
+    roep_llm::ReplyGrammar {
+        max_reasoning,
+        marker: "\nAction: ".into(),
+        choices: ["rotate_left", "rotate_right", "stop_and_predict => Answer: yes", "stop_and_predict => Answer: no"]
+            .map(String::from)
+            .to_vec(),
+    }
+}
+
+mod constrained {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn independent_check(max: usize) -> regex::Regex {
+        regex::Regex::new(&format!(r"^[ -~]{{1,{max}}}\nAction: (rotate_left|rotate_right|stop_and_predict => Answer: (yes|no))$")).unwrap()
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 6, ..ProptestConfig::default() })]
+        /// Whatever the seed and temperature, the base model (which knows nothing of the task)
+        /// can only produce the grammar's strings, and the grammar's parse names the action.
+        #[test]
+        fn the_base_model_under_the_grammar_writes_only_grammar_strings(seed in 0u64..1000, t in 0.0f32..1.5, max in 8usize..60) {
+            let mut b = common::embedded();
+            let q = Prompt::Chat(vec![Message::user("Is there an eraser on the table? I see a pencil, a mug and a laptop.")]);
+            let g = action_grammar(max);
+            let req = CompletionRequest::new(q).grammar(g.clone()).max_tokens(12).temperature(t).seed(seed);
+            let mut streamed = String::new();
+            let out = b.complete(&req, &mut |p| streamed.push_str(p)).unwrap();
+            prop_assert_eq!(&streamed, &out.text);
+            prop_assert!(independent_check(max).is_match(&out.text), "{:?}", out.text);
+            let parsed = out.parsed.clone().expect("a complete reply");
+            prop_assert_eq!(Some(parsed.clone()), g.parse(&out.text));
+            prop_assert!(out.text.ends_with(&g.choices[parsed.choice]));
+            prop_assert_eq!(out.finish, FinishReason::Stop);
+        }
+    }
+}

@@ -5,7 +5,7 @@
 
 mod common;
 
-use roep_llm::{CompletionRequest, FinishReason, HttpBackend, HttpConfig, LlmBackend, LlmError, Message, Prompt};
+use roep_llm::{CompletionRequest, Constrain, FinishReason, HttpBackend, HttpConfig, LlmBackend, LlmError, Message, Prompt, ReplyGrammar};
 use std::sync::{Mutex, OnceLock};
 use std::time::Duration;
 
@@ -76,4 +76,40 @@ fn server_side_errors_surface_as_errors() {
     let long = CompletionRequest::new(Prompt::Raw("word ".repeat(2500))).max_tokens(4);
     let err = http().complete(&long, &mut |_| {}).unwrap_err();
     assert!(matches!(err, LlmError::Status { status: 400, .. } | LlmError::ServerError { .. }), "{err}");
+}
+
+fn actions() -> ReplyGrammar {
+    ReplyGrammar {
+        max_reasoning: 120,
+        marker: "\nAction: ".into(),
+        choices: ["rotate_left", "rotate_right", "stop_and_predict => Answer: yes", "stop_and_predict => Answer: no"]
+            .map(String::from)
+            .to_vec(),
+    }
+}
+
+#[test]
+fn the_server_keeps_replies_to_the_grammar_in_both_request_styles() {
+    let q = Prompt::Chat(vec![Message::user("Is there an eraser on the table? I see a pencil, a mug and a laptop.")]);
+    for mode in [Constrain::Grammar, Constrain::JsonSchema] {
+        let mut c = HttpConfig::new(server_url(), "SmolLM2-135M-Instruct");
+        c.request_timeout = Duration::from_secs(60);
+        c.constrain = mode;
+        let mut b = HttpBackend::new(c).unwrap();
+        for (t, seed) in [(0.0, 0), (0.9, 3), (1.3, 11)] {
+            let req = CompletionRequest::new(q.clone()).grammar(actions()).max_tokens(40).temperature(t).seed(seed);
+            let out = b.complete(&req, &mut |_| {}).unwrap();
+            let parsed = out.parsed.clone().unwrap_or_else(|| panic!("{mode:?} at {t}: {:?}", out.text));
+            // JSON replies come back in the grammar's text form; either way the text parses.
+            assert_eq!(actions().parse(&out.text), Some(parsed), "{mode:?}: {:?}", out.text);
+        }
+    }
+    // `auto` probes once and settles on what llama.cpp honours first: its GBNF grammar.
+    let mut c = HttpConfig::new(server_url(), "SmolLM2-135M-Instruct");
+    c.request_timeout = Duration::from_secs(60);
+    let mut b = HttpBackend::new(c).unwrap();
+    assert_eq!(b.constrain_mode(), Constrain::Auto);
+    let out = b.complete(&CompletionRequest::new(q).grammar(actions()).max_tokens(40), &mut |_| {}).unwrap();
+    assert!(out.parsed.is_some(), "{:?}", out.text);
+    assert_eq!(b.constrain_mode(), Constrain::Grammar);
 }

@@ -28,6 +28,11 @@ pub struct LlamaServer {
 impl LlamaServer {
     /// Fails the test with the reason (never skips) when the server cannot be started.
     pub fn start() -> Self {
+        Self::start_with_threads(2)
+    }
+
+    /// [`LlamaServer::start`] with `threads` compute threads.
+    pub fn start_with_threads(threads: usize) -> Self {
         let python = std::env::var_os("ROEP_PYTHON").map(PathBuf::from).unwrap_or_else(|| repo_root().join(".venv/bin/python"));
         assert!(
             python.is_file(),
@@ -42,7 +47,7 @@ impl LlamaServer {
             .arg(&script)
             .arg(&model)
             .arg(port.to_string())
-            .arg("2")
+            .arg(threads.to_string())
             .stdin(Stdio::piped()) // closing it (our exit) stops the server
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
