@@ -46,10 +46,16 @@ struct Scripted {
 
 impl LlmBackend for Scripted {
     fn id(&self) -> BackendId {
-        BackendId { kind: "scripted".into(), model: "test".into() }
+        BackendId { kind: "scripted".into(), model: "test".into(), digest: None }
     }
     fn spec(&self) -> roep_llm::BackendSpec {
-        roep_llm::BackendSpec::Http { base_url: "scripted".into(), model: "test".into(), api_key_env: None }
+        roep_llm::BackendSpec::Http {
+            base_url: "scripted".into(),
+            model: "test".into(),
+            api_key_env: None,
+            constrain: Default::default(),
+            timeout_ms: 1000,
+        }
     }
     fn complete(&mut self, req: &CompletionRequest, _: &mut dyn FnMut(&str)) -> Result<Completion, LlmError> {
         let mut seen = self.seen.lock().unwrap();
@@ -62,6 +68,7 @@ impl LlmBackend for Scripted {
             finish: FinishReason::Stop,
             elapsed: Default::default(),
             cached: false,
+            parsed: None,
         })
     }
     fn score_choices(&mut self, _: &Prompt, _: &[String]) -> Result<Vec<f64>, LlmError> {

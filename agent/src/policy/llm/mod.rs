@@ -2,10 +2,12 @@
 //! action per turn) and the `structured` chain for small models (the target and each size
 //! comparison chosen by log-probability, then table 5.2's rule).
 
-mod paper;
+pub mod dialogues;
+pub mod paper;
 pub mod parse;
 pub mod prompts;
-mod structured;
+pub mod roep_prompt;
+pub mod structured;
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -25,6 +27,18 @@ pub use structured::{Relation, SizeJudgement};
 pub enum Chain {
     Paper,
     Structured,
+}
+
+/// Which prompt the paper chain opens with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PromptStyle {
+    /// Appendix A's initial prompt (task, actions, three examples, constraints): for capable
+    /// models over HTTP.
+    #[default]
+    AppendixA,
+    /// roep's short format ([`roep_prompt`]), the one its adapter for SmolLM2 was trained on.
+    Roep,
 }
 
 /// Where the structured chain's size comparisons come from.
@@ -56,11 +70,28 @@ pub struct LlmConfig {
     /// samples with its own seed, so seeds give different but reproducible episodes.
     #[serde(default)]
     pub temperature: f32,
+    /// The paper chain's prompt.
+    #[serde(default)]
+    pub prompt: PromptStyle,
+    /// Send the reply grammar (reasoning, then one action line) with every paper-chain request,
+    /// so that replies are valid by construction; the strict parser still checks them.
+    #[serde(default)]
+    pub constrained: bool,
 }
 
 impl LlmConfig {
     pub fn new(chain: Chain) -> Self {
-        LlmConfig { chain, sizes: Sizes::Ask, max_retries: 2, max_tokens: 96, max_objects: None, reveal_moves: 2, temperature: 0.0 }
+        LlmConfig {
+            chain,
+            sizes: Sizes::Ask,
+            max_retries: 2,
+            max_tokens: 96,
+            max_objects: None,
+            reveal_moves: 2,
+            temperature: 0.0,
+            prompt: PromptStyle::AppendixA,
+            constrained: false,
+        }
     }
     pub fn sizes(mut self, sizes: Sizes) -> Self {
         self.sizes = sizes;
@@ -80,15 +111,17 @@ impl LlmConfig {
     /// The name of a policy with this config in reports and traces, e.g. `llm-structured-hint`.
     pub fn policy_name(&self) -> String {
         match self.chain {
-            Chain::Paper => "llm-paper".to_string(),
-            Chain::Structured => format!(
-                "llm-structured-{}",
-                match self.sizes {
-                    Sizes::Ask => "ask",
-                    Sizes::Hint => "hint",
-                    Sizes::Catalog => "catalog",
-                }
-            ),
+            Chain::Paper => match self.prompt {
+                PromptStyle::AppendixA => "llm-paper".to_string(),
+                PromptStyle::Roep => "llm-paper-roep".to_string(),
+            },
+            // With catalog sizes the chain is table 5.2's rule and asks no model about a question
+            // that names a catalog object: its name does not say `llm`.
+            Chain::Structured => match self.sizes {
+                Sizes::Ask => "llm-structured-ask".to_string(),
+                Sizes::Hint => "llm-structured-hint".to_string(),
+                Sizes::Catalog => "structured-catalog".to_string(),
+            },
         }
     }
 }
@@ -105,6 +138,8 @@ pub struct LlmStats {
     pub fallbacks: AtomicU64,
     /// Targets found by asking the model because the catalog lookup found none.
     pub model_targets: AtomicU64,
+    /// Completions answered from the response cache instead of the model.
+    pub cached: AtomicU64,
     pub prompt_tokens: AtomicU64,
     pub completion_tokens: AtomicU64,
     /// Time spent in the backend, microseconds.
@@ -120,6 +155,8 @@ pub struct LlmStatsSnapshot {
     pub invalid_replies: u64,
     pub fallbacks: u64,
     pub model_targets: u64,
+    /// Completions answered from the response cache.
+    pub cached: u64,
     pub prompt_tokens: u64,
     pub completion_tokens: u64,
     pub model_micros: u64,
@@ -136,6 +173,7 @@ impl std::ops::Sub for LlmStatsSnapshot {
             invalid_replies: self.invalid_replies.saturating_sub(before.invalid_replies),
             fallbacks: self.fallbacks.saturating_sub(before.fallbacks),
             model_targets: self.model_targets.saturating_sub(before.model_targets),
+            cached: self.cached.saturating_sub(before.cached),
             prompt_tokens: self.prompt_tokens.saturating_sub(before.prompt_tokens),
             completion_tokens: self.completion_tokens.saturating_sub(before.completion_tokens),
             model_micros: self.model_micros.saturating_sub(before.model_micros),
@@ -169,6 +207,7 @@ impl LlmStats {
             invalid_replies: g(&self.invalid_replies),
             fallbacks: g(&self.fallbacks),
             model_targets: g(&self.model_targets),
+            cached: g(&self.cached),
             prompt_tokens: g(&self.prompt_tokens),
             completion_tokens: g(&self.completion_tokens),
             model_micros: g(&self.model_micros),
@@ -263,6 +302,9 @@ impl<'c> LlmPolicy<'c> {
     fn complete(&mut self, req: &CompletionRequest, on_token: &mut dyn FnMut(&str)) -> Result<Completion, PolicyError> {
         let c = self.backend()?.complete(req, on_token).map_err(PolicyError::Backend)?;
         LlmStats::bump(&self.stats.completions);
+        if c.cached {
+            LlmStats::bump(&self.stats.cached);
+        }
         self.stats.prompt_tokens.fetch_add(c.prompt_tokens as u64, Ordering::Relaxed);
         self.stats.completion_tokens.fetch_add(c.completion_tokens as u64, Ordering::Relaxed);
         self.stats.model_micros.fetch_add(c.elapsed.as_micros() as u64, Ordering::Relaxed);

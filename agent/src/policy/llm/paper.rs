@@ -1,30 +1,66 @@
 //! Appendix A's loop: the initial prompt and the question, then one reply per decision, each
-//! new scene description appended as the next Observation.
+//! new scene description appended as the next Observation. The prompt is appendix A's own or
+//! roep's short one ([`super::PromptStyle`]); with `constrained` every reply is generated under
+//! a grammar (reasoning, then one action line), and the action is read from the grammar's
+//! parse, with the strict parser as the last guard.
 
-use roep_llm::{CompletionRequest, Message, Prompt};
+use roep_llm::{CompletionRequest, Message, Prompt, ReplyGrammar};
+use roep_sim::world::Direction;
 use roep_vision::describe;
 
 use super::parse::parse_action;
 use super::prompts::STOP_SEQUENCES;
-use super::{LlmPolicy, LlmStats};
+use super::{roep_prompt, LlmPolicy, LlmStats, PromptStyle};
 use crate::policy::{Decision, EpisodeView, PolicyError, PolicyOutput};
+
+/// The four actions a reply may end with, in the grammar's order.
+pub const ACTIONS: [&str; 4] = ["rotate_left", "rotate_right", "stop_and_predict => Answer: yes", "stop_and_predict => Answer: no"];
+
+/// The decision of grammar choice `i` (see [`ACTIONS`]).
+pub fn action_of(i: usize) -> Decision {
+    match i {
+        0 => Decision::Rotate(Direction::Left),
+        1 => Decision::Rotate(Direction::Right),
+        2 => Decision::Answer(true),
+        _ => Decision::Answer(false),
+    }
+}
+
+/// Free reasoning of at most `max_bytes`, then `Action: ` and one of [`ACTIONS`].
+pub fn action_grammar(max_bytes: usize) -> ReplyGrammar {
+    ReplyGrammar { max_reasoning: max_bytes.max(1), marker: "\nAction: ".into(), choices: ACTIONS.iter().map(|s| s.to_string()).collect() }
+}
 
 impl LlmPolicy<'_> {
     pub(super) fn decide_paper(&mut self, view: &EpisodeView, text: &mut dyn FnMut(&str)) -> Result<PolicyOutput, PolicyError> {
         self.report_observations(view);
         let mut attempt = self.messages.clone();
         let mut notes = Vec::new();
+        // About four bytes a token: the reasoning ends where max_tokens would.
+        let grammar = self.config.constrained.then(|| action_grammar(self.config.max_tokens * 4));
         for tries in 0..=self.config.max_retries {
-            let req = CompletionRequest::new(Prompt::Chat(attempt.clone()))
+            let mut req = CompletionRequest::new(Prompt::Chat(attempt.clone()))
                 .max_tokens(self.config.max_tokens)
                 .temperature(self.config.temperature)
                 // Greedy replies do not depend on the seed; leaving it 0 lets the cache hit
                 // across episodes with the same prompt.
-                .seed(if self.config.temperature > 0.0 { self.seed.wrapping_add(tries as u64) } else { 0 })
-                .stop(STOP_SEQUENCES);
+                .seed(if self.config.temperature > 0.0 { self.seed.wrapping_add(tries as u64) } else { 0 });
+            req = match &grammar {
+                Some(g) => req.grammar(g.clone()),
+                None => req.stop(STOP_SEQUENCES),
+            };
             let completion = self.complete(&req, text)?;
             let reply = completion.text.trim().to_string();
-            match parse_action(&reply) {
+            // The grammar's parse decides; the strict parser must agree (the last guard).
+            let decided = match completion.parsed.as_ref() {
+                Some(p) => match parse_action(&reply) {
+                    Ok(d) if d == action_of(p.choice) => Ok(d),
+                    Ok(d) => Err(format!("the grammar read {:?} but the parser {d:?}", action_of(p.choice))),
+                    Err(e) => Err(format!("the grammar read {:?} but the parser found {e}", action_of(p.choice))),
+                },
+                None => parse_action(&reply).map_err(|e| e.to_string()),
+            };
+            match decided {
                 Ok(decision) => {
                     // Failed attempts stay out of the conversation: the next turn sees only
                     // the reply that was acted on.
@@ -40,7 +76,7 @@ impl LlmPolicy<'_> {
                     text(&format!("\n  [no readable action ({problem}); asking again]\n"));
                     notes.push(format!("{problem}: \"{}\"", clip(&reply, 80)));
                     attempt.push(Message::assistant(reply));
-                    attempt.push(self.prompts.correction(&problem.to_string()));
+                    attempt.push(self.prompts.correction(&problem));
                 }
             }
         }
@@ -62,16 +98,33 @@ impl LlmPolicy<'_> {
 
     /// Opens the conversation on the first decision and appends every observation it lacks.
     fn report_observations(&mut self, view: &EpisodeView) {
+        let catalog = self.catalog;
         if self.messages.is_empty() || view.observations.len() < self.reported {
-            let first = describe(&view.observations[0].detections, self.catalog);
-            self.messages = self.prompts.initial_prompt(&view.question.text, &first);
+            let first = &view.observations[0].detections;
+            self.messages = match self.config.prompt {
+                PromptStyle::AppendixA => self.prompts.initial_prompt(&view.question.text, &describe(first, catalog)),
+                PromptStyle::Roep => vec![
+                    Message::system(roep_prompt::SYSTEM),
+                    roep_prompt::first_message(&view.question.text, first, catalog, self.config.max_objects),
+                ],
+            };
             self.reported = 1;
         }
-        for obs in &view.observations[self.reported..] {
-            let m = self.prompts.observation(&describe(&obs.detections, self.catalog));
+        for (k, obs) in view.observations.iter().enumerate().skip(self.reported) {
+            let m = match self.config.prompt {
+                PromptStyle::AppendixA => self.prompts.observation(&describe(&obs.detections, catalog)),
+                PromptStyle::Roep => roep_prompt::later_message(k, &obs.detections, catalog),
+            };
             self.messages.push(m);
         }
         self.reported = view.observations.len();
+    }
+
+    /// The conversation the next paper-chain request would send for `view` (for `roep prompt
+    /// show` and for writing training dialogues).
+    pub fn conversation(&mut self, view: &EpisodeView) -> Vec<Message> {
+        self.report_observations(view);
+        self.messages.clone()
     }
 }
 

@@ -1,0 +1,129 @@
+//! `roep dialogues`: the training dialogues of roep's reasoning adapter (llm/train/).
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+use rayon::prelude::*;
+use roep_agent::policy::llm::dialogues::{episode_dialogue, size_dialogues, Dialogue, DialogueConfig};
+use roep_llm::{EmbeddedBackend, EmbeddedConfig};
+use roep_sim::generator::Holdout;
+use roep_sim::{Catalog, ObjectSet};
+use serde::Serialize;
+
+use super::agent_args::{DetectorArgs, Senses};
+use super::common::parse_seed;
+
+/// Write training dialogues for roep's reasoning adapter: simulated episodes told in roep's
+/// prompt format (the detector's description of each rendered view, the reply table 5.2's rule
+/// writes with the catalog's sizes, the next observation after each move), plus the structured
+/// chain's size questions, as JSON lines of token ids (the embedded model's tokenizer and chat
+/// template) with the tokens to learn marked. Table 5.5's held-out pairs never appear.
+///
+/// Examples:
+///   roep dialogues --episodes 6000 --seed 1 --out target/llm/dialogues.jsonl
+///   roep dialogues --episodes 200 --seed 9 --holdout 42 --out /tmp/d.jsonl --text /tmp/d.txt
+#[derive(clap::Args, Debug)]
+#[command(verbatim_doc_comment)]
+pub struct Args {
+    /// Episodes to write (each one dialogue); the size questions come on top.
+    #[arg(long, default_value_t = 6000)]
+    pub episodes: usize,
+    /// Seed of the scenes, questions and phrasings.
+    #[arg(long, default_value = "1", value_parser = parse_seed)]
+    pub seed: u64,
+    /// Table 5.5's split held out of the dialogues: 21, 42 or 0 (none).
+    #[arg(long, default_value_t = 21)]
+    pub holdout: usize,
+    /// Seed that picks the held-out pairs (as `roep eval --holdout-seed`).
+    #[arg(long, default_value = "0", value_parser = parse_seed)]
+    pub holdout_seed: u64,
+    #[command(flatten)]
+    pub detector: DetectorArgs,
+    /// The JSON-lines file to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also write the first 40 dialogues as readable text here.
+    #[arg(long)]
+    pub text: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Serialize)]
+struct Line<'a> {
+    source: roep_agent::policy::llm::dialogues::Source,
+    ids: &'a [u32],
+    /// 1 where the model should learn the token.
+    train: Vec<u8>,
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let catalog = Catalog::embedded();
+    let holdout = match args.holdout {
+        0 => None,
+        n => Some(Holdout::thesis(catalog, ObjectSet::Thesis, n, args.holdout_seed)?),
+    };
+    let spec = args.detector.spec(roep_vision::Visibility::Masks)?;
+    let senses = Senses::new(&spec, catalog, Default::default(), 1, false)?;
+    let perception = senses.perception(catalog, args.seed)?;
+    let config = DialogueConfig { episodes: args.episodes, seed: args.seed, holdout: holdout.clone() };
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(args.episodes as u64) };
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{bar:40}] {pos}/{len} episodes ({per_sec}, eta {eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    let mut dialogues: Vec<Dialogue> = (0..args.episodes as u64)
+        .into_par_iter()
+        .map(|i| {
+            let d = episode_dialogue(catalog, &config, &perception, i).with_context(|| format!("episode {i}"));
+            bar.inc(1);
+            d
+        })
+        .collect::<anyhow::Result<_>>()?;
+    bar.finish_and_clear();
+    dialogues.extend(size_dialogues(catalog, &holdout));
+    let tokenizer = EmbeddedBackend::load(&EmbeddedConfig::default()).context("loading the base model's tokenizer and chat template")?;
+    if let Some(parent) = args.out.parent() {
+        std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+    }
+    let mut out = std::io::BufWriter::new(std::fs::File::create(&args.out).with_context(|| format!("creating {}", args.out.display()))?);
+    let (mut tokens, mut trained, mut skipped) = (0usize, 0usize, 0usize);
+    for d in &dialogues {
+        let (ids, train) = match tokenizer.training_tokens(&d.messages) {
+            Ok(t) => t,
+            Err(e) => {
+                tracing::warn!("skipping a dialogue: {e}");
+                skipped += 1;
+                continue;
+            }
+        };
+        tokens += ids.len();
+        trained += train.iter().filter(|t| **t).count();
+        serde_json::to_writer(&mut out, &Line { source: d.source, ids: &ids, train: train.iter().map(|&t| t as u8).collect() })?;
+        writeln!(out)?;
+    }
+    out.flush()?;
+    if let Some(path) = &args.text {
+        let mut t = String::new();
+        for d in dialogues.iter().take(40) {
+            t.push_str(&format!("### {:?}\n", d.source));
+            for m in &d.messages {
+                t.push_str(&format!("[{}] {}\n", m.role.as_str(), m.content));
+            }
+            t.push('\n');
+        }
+        std::fs::write(path, t).with_context(|| format!("writing {}", path.display()))?;
+    }
+    println!(
+        "wrote {} dialogues ({} episodes, {} size questions, {skipped} skipped) to {}: {tokens} tokens, {trained} to learn",
+        dialogues.len() - skipped,
+        args.episodes,
+        dialogues.len() - args.episodes,
+        args.out.display()
+    );
+    Ok(())
+}
