@@ -34,6 +34,9 @@ need_apt() { dpkg -s "$1" >/dev/null 2>&1 || apt_pkgs+=("$1"); }
 # render (roep-render): offscreen wgpu on the CPU. Vulkan through Mesa's lavapipe, and
 # EGL + Mesa's GL drivers as the fallback backend.
 for p in mesa-vulkan-drivers libvulkan1 libegl1 libgl1-mesa-dri libgles2; do need_apt "$p"; done
+# llm (roep-llm): llama.cpp is built from source by cargo (llama-cpp-sys-2): cmake, and
+# libclang for its bindings.
+for p in cmake libclang-dev; do need_apt "$p"; done
 if [ ${#apt_pkgs[@]} -gt 0 ]; then
   log "installing system packages: ${apt_pkgs[*]}"
   export DEBIAN_FRONTEND=noninteractive
@@ -110,6 +113,15 @@ det_dir="$root/vision/models/roep-det"
 if [ -f "$det_dir/SHA256SUMS" ]; then
   if ! (cd "$det_dir" && sha256sum --quiet -c SHA256SUMS); then
     log "vision/models/roep-det: checksum mismatch (vision/train/README.md reproduces it)"
+    exit 1
+  fi
+fi
+
+# --- llm: roep's reasoning adapter for SmolLM2 (committed; trained by llm/train/) -----------
+adapter_dir="$root/llm/adapters/roep-smollm2"
+if [ -f "$adapter_dir/SHA256SUMS" ]; then
+  if ! (cd "$adapter_dir" && sha256sum --quiet -c SHA256SUMS); then
+    log "llm/adapters/roep-smollm2: checksum mismatch (llm/train/README.md reproduces it)"
     exit 1
   fi
 fi

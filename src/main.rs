@@ -30,6 +30,8 @@ enum Command {
     Render(cli::render::Args),
     /// Write rendered views with COCO annotations for detector training.
     Dataset(cli::dataset::Args),
+    /// Write training dialogues for roep's reasoning adapter (llm/train/).
+    Dialogues(cli::dialogues::Args),
     /// Run the agent or the simulator as ROS 2 nodes over DDS.
     Ros2(cli::ros2::Args),
     /// Ask one question about a scene; the robot looks around and answers.
@@ -69,6 +71,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(a) => cli::train::run(a),
         Command::Render(a) => cli::render::run(a),
         Command::Dataset(a) => cli::dataset::run(a),
+        Command::Dialogues(a) => cli::dialogues::run(a),
         Command::Ros2(a) => cli::ros2::run(a),
         Command::Ask(a) => cli::ask::run(a),
         Command::Chat(a) => cli::chat::run(a),
@@ -77,9 +80,12 @@ fn main() -> std::process::ExitCode {
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
+        Err(e) => match e.downcast_ref::<cli::common::Exit>() {
+            Some(cli::common::Exit(code)) => std::process::ExitCode::from(*code),
+            None => {
+                eprintln!("error: {e:#}");
+                std::process::ExitCode::FAILURE
+            }
+        },
     }
 }

@@ -8,7 +8,7 @@ use roep_sim::{Catalog, Scene};
 
 use crate::locomotion::{DriveConfig, DriveError, DriveSim, MoveRecord};
 use crate::perception::{Perception, ScenePerception};
-use crate::robot::{MoveReport, Observation, Robot, RobotError};
+use crate::robot::{MoveAccuracy, MoveReport, Observation, Robot, RobotError};
 
 /// A simulated robot that drives. Same seed, same scene, same config: same episode.
 pub struct DriveRobot<'c> {
@@ -66,12 +66,17 @@ impl Robot for DriveRobot<'_> {
     fn execute(&mut self, direction: Direction) -> Result<MoveReport, RobotError> {
         let record = self.sim.run_move(direction);
         let seconds = record.seconds;
+        let accuracy = MoveAccuracy {
+            arc_error_deg: record.arc_error.to_degrees(),
+            radius_error_m: record.radius_error,
+            heading_error_deg: record.heading_error.to_degrees(),
+        };
         let outcome = record.outcome.clone();
         self.moves.push(record);
         match outcome {
             Ok(_) => {
                 self.pose = self.pose.after(direction);
-                Ok(MoveReport { direction, pose: self.pose, seconds })
+                Ok(MoveReport { direction, pose: self.pose, seconds, accuracy: Some(accuracy) })
             }
             Err(e) => Err(RobotError::MoveFailed { direction, reason: e.to_string() }),
         }

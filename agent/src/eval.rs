@@ -3,6 +3,8 @@
 
 use rayon::prelude::*;
 use serde::Serialize;
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use roep_sim::generator::{mix, Generator, Level, SceneType};
 use roep_sim::scene::Scenario;
@@ -23,7 +25,7 @@ pub type PolicyFactory<'f, 'a> = dyn Fn() -> Result<Box<dyn Policy + Send + 'a>,
 pub type RobotFactory<'a> = dyn Fn(Scene) -> Result<Box<dyn Robot + 'a>, RobotError> + Sync + 'a;
 
 /// One scored episode.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct EpisodeRecord {
     pub level: Level,
     pub index: u64,
@@ -96,6 +98,10 @@ pub enum EvalError {
     Records(#[source] std::io::Error),
     #[error("building the policy on a worker thread: {0}")]
     Worker(String),
+    #[error("interrupted: {done} of {planned} episodes finished")]
+    Interrupted { done: u64, planned: u64 },
+    #[error("resuming: {0}")]
+    Resume(String),
 }
 
 /// Runs episodes `0..n` of a level in parallel, one policy per worker thread. `tick` is called
@@ -109,19 +115,53 @@ pub fn run_level<'a>(
     robot: &RobotFactory<'a>,
     tick: &(dyn Fn() + Sync),
 ) -> Result<Vec<EpisodeRecord>, EvalError> {
+    let on_record = |_: &EpisodeRecord| {
+        tick();
+        Ok(())
+    };
+    let stop = AtomicBool::new(false);
+    let control = LevelControl { stop: &stop, done: &HashMap::new(), on_record: &on_record };
+    run_level_with(generator, level, n, seed, policy, robot, &control)
+}
+
+/// How a level run is steered: a stop flag (episodes not yet started are skipped once it is
+/// set), episodes finished by an earlier run (reused, not rerun), and a callback for each newly
+/// finished record (called on the worker thread, as soon as the episode ends).
+pub struct LevelControl<'s> {
+    pub stop: &'s AtomicBool,
+    pub done: &'s HashMap<u64, EpisodeRecord>,
+    pub on_record: &'s (dyn Fn(&EpisodeRecord) -> std::io::Result<()> + Sync),
+}
+
+/// [`run_level`] under `control`. The records come back in episode order; after a stop they
+/// are the finished ones only.
+pub fn run_level_with<'a>(
+    generator: &Generator,
+    level: Level,
+    n: u64,
+    seed: u64,
+    policy: &PolicyFactory<'_, 'a>,
+    robot: &RobotFactory<'a>,
+    control: &LevelControl<'_>,
+) -> Result<Vec<EpisodeRecord>, EvalError> {
     let catalog = generator.catalog();
     // Built once here first, so that a policy that cannot be built is reported as such.
     drop(policy()?);
-    (0..n)
+    let records: Vec<Option<EpisodeRecord>> = (0..n)
         .into_par_iter()
         .map_init(policy, |pol, index| {
+            if let Some(r) = control.done.get(&index) {
+                return Ok(Some(r.clone()));
+            }
+            if control.stop.load(Ordering::Relaxed) {
+                return Ok(None);
+            }
             let pol = pol.as_mut().map_err(|e| EvalError::Worker(e.to_string()))?;
             let sample = generator.sample(seed, level, index);
             let question = Question::about(catalog.get(sample.query));
             let mut bot = robot(sample.scene).map_err(EpisodeError::from)?;
-            let trace = run_episode(bot.as_mut(), pol.as_mut(), &question, catalog, mix(seed ^ 0x5eed, index))?;
-            tick();
-            Ok(EpisodeRecord {
+            let trace = run_episode(bot.as_mut(), pol.as_mut(), &question, catalog, episode_seed(seed, index))?;
+            let record = EpisodeRecord {
                 level,
                 index,
                 scene_type: sample.scene_type,
@@ -129,9 +169,17 @@ pub fn run_level<'a>(
                 truth: sample.truth,
                 correct: trace.answer == sample.truth,
                 trace,
-            })
+            };
+            (control.on_record)(&record).map_err(EvalError::Records)?;
+            Ok(Some(record))
         })
-        .collect()
+        .collect::<Result<_, EvalError>>()?;
+    Ok(records.into_iter().flatten().collect())
+}
+
+/// The seed episode `index` of a run seeded `seed` gives its policy.
+pub fn episode_seed(seed: u64, index: u64) -> u64 {
+    mix(seed ^ 0x5eed, index)
 }
 
 /// A policy factory from a prepared spec.
@@ -148,7 +196,7 @@ pub fn sim_robot<'c>(
 }
 
 /// The result of one hand-written scenario.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct ScenarioResult {
     pub file: String,
     pub title: String,
@@ -209,15 +257,138 @@ pub struct PolicyReport {
     pub scenarios: Vec<ScenarioResult>,
     /// LLM counters per level (and `scenarios`), for LLM policies.
     pub llm: Vec<(String, LlmStatsSnapshot)>,
+    /// How often the reasoning supported the action, per level, for LLM policies on roep's
+    /// prompt (whose replies have a checkable form).
+    pub reasoning: Vec<(String, Consistency)>,
+    /// Median model time per decision, ms, per level (LLM policies).
+    pub decision_ms: Vec<(String, f64)>,
+    /// The structured chain's size judgements against the catalog's categories, per level
+    /// (when the model was asked).
+    pub sizes: Vec<(String, SizeConfusion)>,
+}
+
+/// Size judgements by the model (rows: the catalog's answer, columns: the model's), in the
+/// order larger, similar, smaller.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct SizeConfusion {
+    pub counts: [[usize; 3]; 3],
+}
+
+impl SizeConfusion {
+    /// Judgements that agree with the catalog, per judgement.
+    pub fn agreement(&self) -> f64 {
+        let total: usize = self.counts.iter().flatten().sum();
+        let right: usize = (0..3).map(|i| self.counts[i][i]).sum();
+        right as f64 / total.max(1) as f64
+    }
+    /// All judgements.
+    pub fn total(&self) -> usize {
+        self.counts.iter().flatten().sum()
+    }
+}
+
+/// The structured chain's size questions in `traces` (its scoring calls over Larger, Similar,
+/// Smaller), each judged against the catalog's categories of the two objects it names.
+pub fn size_confusion<'t>(catalog: &Catalog, traces: impl IntoIterator<Item = &'t Trace>) -> SizeConfusion {
+    use crate::policy::llm::structured::Relation;
+    let mut c = SizeConfusion::default();
+    let words: Vec<String> = Relation::ALL.iter().map(|r| r.word().to_string()).collect();
+    for t in traces {
+        for call in t.steps.iter().flat_map(|s| s.output.calls.iter()) {
+            let roep_llm::ModelCall::Score { prompt: roep_llm::Prompt::Chat(m), choices, scores, .. } = call else { continue };
+            if *choices != words || scores.len() != 3 {
+                continue;
+            }
+            // "... Compared with {target}, is {object} larger, similar in size, or smaller? ..."
+            let Some(text) = m.last().map(|m| m.content.as_str()) else { continue };
+            let Some(rest) = text.split("Compared with ").nth(1) else { continue };
+            let Some((target, rest)) = rest.split_once(", is ") else { continue };
+            let Some((object, _)) = rest.split_once(" larger, similar") else { continue };
+            let by_phrase = |p: &str| catalog.objects().iter().find(|o| o.phrase == p);
+            let (Some(t), Some(o)) = (by_phrase(target), by_phrase(object)) else { continue };
+            let truth = match o.category.cmp(&t.category) {
+                std::cmp::Ordering::Greater => 0,
+                std::cmp::Ordering::Equal => 1,
+                std::cmp::Ordering::Less => 2,
+            };
+            let said = (0..3).max_by(|&a, &b| scores[a].total_cmp(&scores[b])).unwrap_or(0);
+            c.counts[truth][said] += 1;
+        }
+    }
+    c
+}
+
+/// The median over decisions of the model time behind each (its calls' time summed).
+pub fn median_decision_ms<'t>(traces: impl IntoIterator<Item = &'t Trace>) -> f64 {
+    let mut v: Vec<f64> = traces
+        .into_iter()
+        .flat_map(|t| t.steps.iter())
+        .filter(|s| !s.output.calls.is_empty())
+        .map(|s| s.output.calls.iter().map(|c| c.ms()).sum())
+        .collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Decisions whose reasoning was checked against their action, and how many it supported.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct Consistency {
+    pub decisions: usize,
+    pub consistent: usize,
+}
+
+impl Consistency {
+    /// Share of decisions whose reasoning supported their action.
+    pub fn rate(&self) -> f64 {
+        self.consistent as f64 / self.decisions.max(1) as f64
+    }
+}
+
+/// Checks every model-written decision of `traces` with [`roep_prompt::check_reasoning`]
+/// (fallback decisions, which the model did not write, are not counted).
+///
+/// [`roep_prompt::check_reasoning`]: crate::policy::llm::roep_prompt::check_reasoning
+pub fn reasoning_consistency<'t>(catalog: &Catalog, traces: impl IntoIterator<Item = &'t Trace>) -> Consistency {
+    use crate::policy::llm::roep_prompt::check_reasoning;
+    let mut c = Consistency::default();
+    for t in traces {
+        let Some(target) = t.question.target(catalog) else { continue };
+        let observations: Vec<_> = t.steps.iter().map(|s| s.observation.clone()).collect();
+        for (k, s) in t.steps.iter().enumerate() {
+            if s.output.calls.is_empty() || s.output.reasoning.starts_with("Fallback") {
+                continue;
+            }
+            let reasoning = s.output.reasoning.split("\nAction:").next().unwrap_or("");
+            let view = crate::policy::EpisodeView {
+                question: &t.question,
+                observations: &observations[..=k],
+                moves: k,
+                moves_left: MAX_MOVES - k,
+            };
+            c.decisions += 1;
+            if check_reasoning(reasoning, s.output.decision, &view, target, catalog).is_ok() {
+                c.consistent += 1;
+            }
+        }
+    }
+    c
 }
 
 /// What an evaluation tells its caller as it goes.
 pub trait Observer: Sync {
     /// A new set of episodes starts (`set`: a level's name or `scenarios`).
     fn set(&self, _policy: &str, _set: &str) {}
-    /// One episode finished.
-    fn episode(&self) {}
-    /// A level finished: its records, in episode order.
+    /// One episode finished: called on its worker thread as soon as it ends, so that a record
+    /// written here survives an interruption of the rest of the level.
+    fn episode(&self, _record: &EpisodeRecord) -> std::io::Result<()> {
+        Ok(())
+    }
+    /// `n` episodes were taken from an earlier run instead of being run.
+    fn reused(&self, _n: u64) {}
+    /// A level finished (or stopped): its records, in episode order.
     fn level(&mut self, _records: &[EpisodeRecord]) -> std::io::Result<()> {
         Ok(())
     }
@@ -227,18 +398,121 @@ pub trait Observer: Sync {
     }
 }
 
+/// One line of a traces file: a generated episode or a scenario's result.
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
+#[serde(untagged)]
+pub enum TraceLine {
+    Episode(EpisodeRecord),
+    Scenario(ScenarioResult),
+}
+
+/// What an earlier, interrupted run of a plan finished, read back from its traces file: the
+/// resumed run reuses these instead of running them again, so it ends with the table an
+/// uninterrupted run gives.
+#[derive(Debug, Default)]
+pub struct Finished {
+    episodes: HashMap<(String, Level), HashMap<u64, EpisodeRecord>>,
+    scenarios: HashMap<(String, String), ScenarioResult>,
+}
+
+/// The longest traces line read back (an LLM episode with every reply is a few tens of KB).
+pub const MAX_TRACE_LINE: usize = 16 << 20;
+
+impl Finished {
+    /// Reads a traces file written by `roep eval --traces`. A last line cut mid-record (the
+    /// process died while writing it) is dropped; the length up to the last whole record is
+    /// returned so the caller can append after it. Any other unreadable line is an error naming
+    /// it.
+    pub fn read(path: &std::path::Path) -> Result<(Finished, u64), EvalError> {
+        use std::io::BufRead;
+        let file = std::fs::File::open(path).map_err(|e| EvalError::Resume(format!("{}: {e}", path.display())))?;
+        let mut reader = std::io::BufReader::new(file);
+        let mut finished = Finished::default();
+        let (mut valid, mut line_no, mut buf) = (0u64, 0usize, Vec::new());
+        loop {
+            buf.clear();
+            let n = std::io::Read::take(&mut reader, MAX_TRACE_LINE as u64 + 1)
+                .read_until(b'\n', &mut buf)
+                .map_err(|e| EvalError::Resume(format!("{}: {e}", path.display())))?;
+            if n == 0 {
+                break;
+            }
+            line_no += 1;
+            let whole = buf.ends_with(b"\n");
+            if n > MAX_TRACE_LINE {
+                return Err(EvalError::Resume(format!("{} line {line_no}: longer than {MAX_TRACE_LINE} bytes", path.display())));
+            }
+            if !whole {
+                // A cut last line: the record being written when the run died. It is run again.
+                break;
+            }
+            let line = serde_json::from_slice::<TraceLine>(&buf)
+                .map_err(|e| EvalError::Resume(format!("{} line {line_no}: not a trace record ({e})", path.display())))?;
+            finished.add(line);
+            valid += n as u64;
+        }
+        Ok((finished, valid))
+    }
+
+    fn add(&mut self, line: TraceLine) {
+        match line {
+            TraceLine::Episode(r) => {
+                self.episodes.entry((r.trace.policy.clone(), r.level)).or_default().insert(r.index, r);
+            }
+            TraceLine::Scenario(r) => {
+                self.scenarios.insert((r.trace.policy.clone(), r.file.clone()), r);
+            }
+        }
+    }
+
+    /// Records read (episodes and scenarios).
+    pub fn len(&self) -> usize {
+        self.episodes.values().map(|m| m.len()).sum::<usize>() + self.scenarios.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// `policy`'s finished episodes of `level` within `0..episodes`, each checked against the
+    /// episode this plan would generate (same query, truth and seed): a traces file from another
+    /// seed or world is refused, not mixed in.
+    fn level(&self, policy: &str, level: Level, generator: &Generator, plan: &Plan) -> Result<HashMap<u64, EpisodeRecord>, EvalError> {
+        let Some(done) = self.episodes.get(&(policy.to_string(), level)) else { return Ok(HashMap::new()) };
+        let mut out = HashMap::new();
+        for (&index, r) in done.iter().filter(|(&i, _)| i < plan.episodes) {
+            let sample = generator.sample(plan.seed, level, index);
+            let query = &generator.catalog().get(sample.query).name;
+            if *query != r.query || sample.truth != r.truth || r.trace.seed != episode_seed(plan.seed, index) {
+                return Err(EvalError::Resume(format!(
+                    "{policy} {} episode {index} in the traces was run with another seed or world (asked about {}, this run asks about {query}); resume with the same flags",
+                    level.name(),
+                    r.query
+                )));
+            }
+            out.insert(index, r.clone());
+        }
+        Ok(out)
+    }
+}
+
 /// Runs `plan` in order. The generated levels hold at most two objects (the task says so, and
 /// the rule and LLM policies use it); scenarios hold any number. A failure ends the run, but
 /// what finished before it is returned with the error, so a long evaluation loses at most the
-/// set it was in.
+/// set it was in. Once `stop` is set, the episodes in flight finish, the rest are skipped, and
+/// the outcome is [`EvalError::Interrupted`] with the partial reports. Episodes in `finished`
+/// are reused.
 pub fn evaluate<'c>(
     plan: &Plan,
     ctx: &BuildContext<'c>,
     generator: &Generator,
     robot: &RobotFactory<'c>,
     observer: &mut dyn Observer,
+    stop: &AtomicBool,
+    finished: &Finished,
 ) -> (Vec<PolicyReport>, Result<(), EvalError>) {
     let mut reports = Vec::new();
+    let mut done = 0u64;
     let outcome = (|| -> Result<(), EvalError> {
         for spec in &plan.policies {
             let name = spec.name();
@@ -250,21 +524,46 @@ pub fn evaluate<'c>(
                 levels: Vec::new(),
                 scenarios: Vec::new(),
                 llm: Vec::new(),
+                reasoning: Vec::new(),
+                decision_ms: Vec::new(),
+                sizes: Vec::new(),
             });
             let report = reports.last_mut().expect("just pushed");
             let is_llm = matches!(spec, PolicySpec::Llm { .. });
+            let checkable = matches!(spec, PolicySpec::Llm { config, .. } if config.chain == crate::policy::llm::Chain::Paper && config.prompt == crate::policy::llm::PromptStyle::Roep);
             if !plan.levels.is_empty() {
                 let maker = spec.clone().with_max_objects(Some(2)).prepare(ctx)?;
                 for &level in &plan.levels {
+                    if stop.load(Ordering::Relaxed) {
+                        return Err(EvalError::Interrupted { done, planned: plan.total() });
+                    }
                     observer.set(&name, level.name());
+                    let reuse = finished.level(&name, level, generator, plan)?;
+                    observer.reused(reuse.len() as u64);
                     let before = ctx.stats.snapshot();
-                    let tick = || observer.episode();
-                    let records = run_level(generator, level, plan.episodes, plan.seed, &factory(&maker), robot, &tick)
+                    let obs: &dyn Observer = &*observer;
+                    let on_record = |r: &EpisodeRecord| obs.episode(r);
+                    let control = LevelControl { stop, done: &reuse, on_record: &on_record };
+                    let records = run_level_with(generator, level, plan.episodes, plan.seed, &factory(&maker), robot, &control)
                         .map_err(|e| within(level.name(), e))?;
+                    done += records.len() as u64;
                     observer.level(&records).map_err(EvalError::Records)?;
                     report.levels.push(LevelResult::from_records(level, &records));
                     if is_llm {
                         report.llm.push((level.name().to_string(), ctx.stats.snapshot() - before));
+                        report.decision_ms.push((level.name().to_string(), median_decision_ms(records.iter().map(|r| &r.trace))));
+                        let sizes = size_confusion(generator.catalog(), records.iter().map(|r| &r.trace));
+                        if sizes.total() > 0 {
+                            report.sizes.push((level.name().to_string(), sizes));
+                        }
+                    }
+                    if checkable {
+                        report
+                            .reasoning
+                            .push((level.name().to_string(), reasoning_consistency(generator.catalog(), records.iter().map(|r| &r.trace))));
+                    }
+                    if (records.len() as u64) < plan.episodes {
+                        return Err(EvalError::Interrupted { done, planned: plan.total() });
                     }
                 }
             }
@@ -272,12 +571,24 @@ pub fn evaluate<'c>(
                 let maker = spec.clone().with_max_objects(None).prepare(ctx)?;
                 let before = ctx.stats.snapshot();
                 for s in &plan.scenarios {
+                    if stop.load(Ordering::Relaxed) {
+                        return Err(EvalError::Interrupted { done, planned: plan.total() });
+                    }
                     observer.set(&name, "scenarios");
-                    let mut pol = maker.build()?;
-                    let r = run_scenario(generator.catalog(), s, pol.as_mut(), robot, plan.seed)
-                        .map_err(|e| within(&format!("scenario {}", s.file), e.into()))?;
-                    observer.episode();
-                    observer.scenario(&r).map_err(EvalError::Records)?;
+                    let r = match finished.scenarios.get(&(name.clone(), s.file.clone())) {
+                        Some(r) => {
+                            observer.reused(1);
+                            r.clone()
+                        }
+                        None => {
+                            let mut pol = maker.build()?;
+                            let r = run_scenario(generator.catalog(), s, pol.as_mut(), robot, plan.seed)
+                                .map_err(|e| within(&format!("scenario {}", s.file), e.into()))?;
+                            observer.scenario(&r).map_err(EvalError::Records)?;
+                            r
+                        }
+                    };
+                    done += 1;
                     report.scenarios.push(r);
                 }
                 if is_llm {

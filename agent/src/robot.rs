@@ -31,10 +31,27 @@ pub struct Observation {
 /// How a move went.
 #[derive(Debug, Clone, Serialize)]
 pub struct MoveReport {
+    /// Which way the robot circled.
     pub direction: Direction,
+    /// The pose it believes it reached.
     pub pose: PoseIndex,
     /// Simulated or wall seconds the move took.
     pub seconds: f64,
+    /// How far the base really ended from where it should be, when the robot knows the truth
+    /// (the driving simulator).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub accuracy: Option<MoveAccuracy>,
+}
+
+/// A driven move against its target: the 30-degree step, the circle's radius, facing the centre.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct MoveAccuracy {
+    /// Arc driven less the commanded step, degrees.
+    pub arc_error_deg: f64,
+    /// Distance to the table centre less the circle's radius, m.
+    pub radius_error_m: f64,
+    /// Heading less the bearing of the table centre, degrees.
+    pub heading_error_deg: f64,
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -69,6 +69,6 @@ impl Robot for SimRobot<'_> {
 
     fn execute(&mut self, direction: Direction) -> Result<MoveReport, RobotError> {
         self.pose = self.pose.after(direction);
-        Ok(MoveReport { direction, pose: self.pose, seconds: 0.0 })
+        Ok(MoveReport { direction, pose: self.pose, seconds: 0.0, accuracy: None })
     }
 }

@@ -76,8 +76,14 @@ pub fn venv_site_packages(root: &Path) -> Vec<PathBuf> {
 /// Why a file may not be loaded as native code.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum Untrusted {
+    /// The file, or a directory above it, fails a check.
     #[error("{path}: {reason}")]
-    Unsafe { path: PathBuf, reason: String },
+    Unsafe {
+        /// The file or directory that failed the check (resolved through symbolic links once it could be).
+        path: PathBuf,
+        /// What is wrong with it, in words (e.g. "writable by group or others (mode 666)").
+        reason: String,
+    },
 }
 
 /// Checks that `path` is a regular file that only its owner (root or this user) can change:

@@ -9,16 +9,20 @@ use serde::{Deserialize, Serialize};
 /// `builtin_interfaces/msg/Time`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Time {
+    /// Whole seconds since the clock's epoch.
     pub sec: i32,
+    /// Nanoseconds past `sec`, 0 to 999 999 999.
     pub nanosec: u32,
 }
 
 impl Time {
+    /// The time `t` seconds after the epoch, negative values clamped to zero.
     pub fn from_secs_f64(t: f64) -> Self {
         let t = t.max(0.0);
         let sec = t.floor();
         Time { sec: sec as i32, nanosec: ((t - sec) * 1e9).round().min(999_999_999.0) as u32 }
     }
+    /// This time in seconds.
     pub fn as_secs_f64(&self) -> f64 {
         self.sec as f64 + self.nanosec as f64 * 1e-9
     }
@@ -27,44 +31,58 @@ impl Time {
 /// `std_msgs/msg/Header`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Header {
+    /// Time stamp of the data (when it was acquired).
     pub stamp: Time,
+    /// Name of the coordinate frame the data is expressed in, e.g. `odom` or `base_laser`.
     pub frame_id: String,
 }
 
 /// `std_msgs/msg/String`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct StringMsg {
+    /// The text carried.
     pub data: String,
 }
 
 /// `std_msgs/msg/Bool`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct BoolMsg {
+    /// The boolean value carried.
     pub data: bool,
 }
 
 /// `geometry_msgs/msg/Vector3`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Vector3 {
+    /// Component along the frame's x axis.
     pub x: f64,
+    /// Component along the frame's y axis.
     pub y: f64,
+    /// Component along the frame's z axis.
     pub z: f64,
 }
 
 /// `geometry_msgs/msg/Point`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Point {
+    /// Position along the frame's x axis, metres.
     pub x: f64,
+    /// Position along the frame's y axis, metres.
     pub y: f64,
+    /// Position along the frame's z axis, metres.
     pub z: f64,
 }
 
 /// `geometry_msgs/msg/Quaternion` (x, y, z, w).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Quaternion {
+    /// x of the vector part: the rotation axis's x times sin(angle / 2).
     pub x: f64,
+    /// y of the vector part: the rotation axis's y times sin(angle / 2).
     pub y: f64,
+    /// z of the vector part: the rotation axis's z times sin(angle / 2).
     pub z: f64,
+    /// Scalar part, cos(angle / 2); 1 (with x, y, z at 0) is no rotation.
     pub w: f64,
 }
 
@@ -91,14 +109,18 @@ impl Quaternion {
 /// `geometry_msgs/msg/Pose`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Pose {
+    /// Position of the pose in the parent frame, metres.
     pub position: Point,
+    /// Orientation of the pose in the parent frame, as a unit quaternion.
     pub orientation: Quaternion,
 }
 
 /// `geometry_msgs/msg/Twist`: linear velocity (m/s) and angular velocity (rad/s) in the base frame.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Twist {
+    /// Linear velocity, m/s: x forward, y left, z up.
     pub linear: Vector3,
+    /// Angular velocity about the x, y and z axes, rad/s (z anticlockwise seen from above).
     pub angular: Vector3,
 }
 
@@ -107,9 +129,11 @@ impl Twist {
     pub fn planar(vx: f64, vy: f64, wz: f64) -> Self {
         Twist { linear: Vector3 { x: vx, y: vy, z: 0.0 }, angular: Vector3 { x: 0.0, y: 0.0, z: wz } }
     }
+    /// A twist with every velocity zero: stand still.
     pub fn zero() -> Self {
         Twist::default()
     }
+    /// Whether every velocity component is exactly zero.
     pub fn is_zero(&self) -> bool {
         *self == Twist::default()
     }
@@ -118,7 +142,9 @@ impl Twist {
 /// `geometry_msgs/msg/PoseWithCovariance`: row-major 6x6 covariance over (x, y, z, roll, pitch, yaw).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PoseWithCovariance {
+    /// The estimated pose.
     pub pose: Pose,
+    /// Row-major 6x6 covariance of the pose over (x, y, z, roll, pitch, yaw); metres and radians.
     #[serde(with = "covariance")]
     pub covariance: [f64; 36],
 }
@@ -132,7 +158,9 @@ impl Default for PoseWithCovariance {
 /// `geometry_msgs/msg/TwistWithCovariance`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TwistWithCovariance {
+    /// The estimated velocity.
     pub twist: Twist,
+    /// Row-major 6x6 covariance of the twist over (vx, vy, vz, wx, wy, wz).
     #[serde(with = "covariance")]
     pub covariance: [f64; 36],
 }
@@ -146,9 +174,13 @@ impl Default for TwistWithCovariance {
 /// `nav_msgs/msg/Odometry`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Odometry {
+    /// Header with the time stamp and the frame of the pose (`odom` for the simulated base).
     pub header: Header,
+    /// Frame the twist is expressed in (`base_link` for the simulated base).
     pub child_frame_id: String,
+    /// Estimated pose of `child_frame_id` in the header's frame, with covariance.
     pub pose: PoseWithCovariance,
+    /// Estimated velocity in `child_frame_id`, with covariance.
     pub twist: TwistWithCovariance,
 }
 
@@ -157,15 +189,25 @@ pub struct Odometry {
 /// "no return", as in ROS.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct LaserScan {
+    /// Header with the acquisition time of the first beam and the scanner's frame id.
     pub header: Header,
+    /// Angle of the first range reading, radians.
     pub angle_min: f32,
+    /// Angle of the last range reading, radians.
     pub angle_max: f32,
+    /// Angle between consecutive range readings, radians.
     pub angle_increment: f32,
+    /// Time between consecutive range readings, seconds (0 for a scan taken at one instant).
     pub time_increment: f32,
+    /// Time between scans, seconds.
     pub scan_time: f32,
+    /// Smallest valid range, metres.
     pub range_min: f32,
+    /// Largest valid range, metres.
     pub range_max: f32,
+    /// Range readings, metres, one per beam from `angle_min` to `angle_max`.
     pub ranges: Vec<f32>,
+    /// Return intensities, one per range in device units; empty when the scanner reports none.
     pub intensities: Vec<f32>,
 }
 
@@ -193,12 +235,19 @@ impl LaserScan {
 /// `sensor_msgs/msg/Image`. `data` holds `height` rows of `step` bytes.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Image {
+    /// Header with the acquisition time and the camera's frame id.
     pub header: Header,
+    /// Image height: the number of rows, pixels.
     pub height: u32,
+    /// Image width: the number of columns, pixels.
     pub width: u32,
+    /// Pixel encoding, as in `sensor_msgs/image_encodings` (e.g. `rgb8`).
     pub encoding: String,
+    /// 1 if multi-byte pixel values are big-endian, else 0.
     pub is_bigendian: u8,
+    /// Length of one row, bytes.
     pub step: u32,
+    /// Pixel bytes, `step * height` of them, row by row from the top.
     #[serde(with = "bytes_as_seq")]
     pub data: Vec<u8>,
 }
@@ -206,52 +255,69 @@ pub struct Image {
 /// `vision_msgs/msg/Point2D`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Point2D {
+    /// x coordinate (in a bounding box: pixels, rightwards).
     pub x: f64,
+    /// y coordinate (in a bounding box: pixels, downwards).
     pub y: f64,
 }
 
 /// `vision_msgs/msg/Pose2D` (vision_msgs 4.x, ROS 2 Humble and later).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Pose2D {
+    /// Position (in a bounding box: the box centre, pixels).
     pub position: Point2D,
+    /// Rotation, radians (0 for an axis-aligned box).
     pub theta: f64,
 }
 
 /// `vision_msgs/msg/BoundingBox2D`: centre and size in pixels.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct BoundingBox2D {
+    /// Centre of the box and its rotation, pixels and radians.
     pub center: Pose2D,
+    /// Width of the box along x, pixels.
     pub size_x: f64,
+    /// Height of the box along y, pixels.
     pub size_y: f64,
 }
 
 /// `vision_msgs/msg/ObjectHypothesis`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ObjectHypothesis {
+    /// Class of the detected object; roep sends the catalog name, e.g. `bank_card`.
     pub class_id: String,
+    /// Confidence that the object belongs to `class_id`, usually 0 to 1.
     pub score: f64,
 }
 
 /// `vision_msgs/msg/ObjectHypothesisWithPose`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct ObjectHypothesisWithPose {
+    /// The class and its score.
     pub hypothesis: ObjectHypothesis,
+    /// Pose of the detected object, with covariance.
     pub pose: PoseWithCovariance,
 }
 
 /// `vision_msgs/msg/Detection2D`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Detection2D {
+    /// Header with the time stamp and frame id of the image the detection came from.
     pub header: Header,
+    /// Class hypotheses for the detected object, each with a score and pose.
     pub results: Vec<ObjectHypothesisWithPose>,
+    /// Box around the detected object in the image, pixels.
     pub bbox: BoundingBox2D,
+    /// Id that tracks the same object across detection messages; may be empty.
     pub id: String,
 }
 
 /// `vision_msgs/msg/Detection2DArray`.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Detection2DArray {
+    /// Header with the time stamp and frame id of the image the detections came from.
     pub header: Header,
+    /// The detections in the image, one per object found.
     pub detections: Vec<Detection2D>,
 }
 
@@ -304,12 +370,19 @@ mod covariance {
 
 /// The ROS 2 type names (`package::msg::dds_::Name_`) that DDS peers must agree on.
 pub mod type_names {
+    /// DDS type name of `std_msgs/msg/String`.
     pub const STRING: &str = "std_msgs::msg::dds_::String_";
+    /// DDS type name of `std_msgs/msg/Bool`.
     pub const BOOL: &str = "std_msgs::msg::dds_::Bool_";
+    /// DDS type name of `geometry_msgs/msg/Twist`.
     pub const TWIST: &str = "geometry_msgs::msg::dds_::Twist_";
+    /// DDS type name of `sensor_msgs/msg/LaserScan`.
     pub const LASER_SCAN: &str = "sensor_msgs::msg::dds_::LaserScan_";
+    /// DDS type name of `sensor_msgs/msg/Image`.
     pub const IMAGE: &str = "sensor_msgs::msg::dds_::Image_";
+    /// DDS type name of `nav_msgs/msg/Odometry`.
     pub const ODOMETRY: &str = "nav_msgs::msg::dds_::Odometry_";
+    /// DDS type name of `vision_msgs/msg/Detection2DArray`.
     pub const DETECTION_2D_ARRAY: &str = "vision_msgs::msg::dds_::Detection2DArray_";
 }
 

@@ -29,13 +29,17 @@ pub struct DatasetConfig {
     pub n: u64,
     /// Index of the first image (for shards).
     pub first: u64,
+    /// Seed of the whole set; with the image index it fixes each image's scene, pose and look.
     pub seed: u64,
+    /// Image width in pixels.
     pub width: u32,
+    /// Image height in pixels.
     pub height: u32,
     /// Domain randomisation of light, colours and camera (jittered poses).
     pub randomize: bool,
     /// At most this many objects per image (at least one).
     pub max_objects: usize,
+    /// Which catalog objects to draw from (the thesis's set or all of them).
     pub objects: ObjectSet,
     /// Rendering threads, each with its own renderer.
     pub renderers: usize,
@@ -63,11 +67,17 @@ impl Default for DatasetConfig {
 /// One image's content before rendering.
 #[derive(Debug, Clone)]
 pub struct ImagePlan {
+    /// Image index, also its COCO image id and file name stem.
     pub index: u64,
+    /// The objects on the table.
     pub scene: Scene,
+    /// Which of the 12 poses around the table the view is taken from.
     pub pose: PoseIndex,
+    /// The camera to render from: the pose's nominal camera, jittered when randomising.
     pub camera: Camera,
+    /// Light and colours, randomised when the config asks for it.
     pub look: Look,
+    /// Whether `camera` was jittered away from the pose's nominal camera.
     pub jittered: bool,
 }
 
@@ -164,8 +174,11 @@ struct CocoCategory {
 /// What was written.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Summary {
+    /// Number of images written.
     pub images: u64,
+    /// Number of object annotations written, one per object with at least one visible pixel.
     pub annotations: u64,
+    /// Path of the COCO `annotations.json`.
     pub annotations_file: PathBuf,
 }
 

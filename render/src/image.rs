@@ -120,12 +120,16 @@ pub fn read_rgb(path: &Path) -> Result<(u32, u32, Vec<u8>), RenderError> {
 
 /// An RGB canvas for contact sheets.
 pub struct Canvas {
+    /// Canvas width in pixels.
     pub width: u32,
+    /// Canvas height in pixels.
     pub height: u32,
+    /// Row-major RGB, 3 bytes per pixel, top row first.
     pub rgb: Vec<u8>,
 }
 
 impl Canvas {
+    /// A `width` x `height` canvas filled with the colour `fill`.
     pub fn new(width: u32, height: u32, fill: [u8; 3]) -> Self {
         let mut rgb = Vec::with_capacity((3 * width * height) as usize);
         for _ in 0..width * height {
@@ -134,6 +138,7 @@ impl Canvas {
         Canvas { width, height, rgb }
     }
 
+    /// Sets the pixel at column `x`, row `y` to colour `c`; pixels outside the canvas are ignored.
     pub fn put(&mut self, x: u32, y: u32, c: [u8; 3]) {
         if x < self.width && y < self.height {
             let i = 3 * (y * self.width + x) as usize;
@@ -151,6 +156,7 @@ impl Canvas {
         }
     }
 
+    /// Fills the `w` x `h` rectangle with its top-left corner at (x, y) with colour `c`, clipped to the canvas.
     pub fn fill_rect(&mut self, x: u32, y: u32, w: u32, h: u32, c: [u8; 3]) {
         for j in y..y + h {
             for i in x..x + w {
@@ -176,6 +182,7 @@ impl Canvas {
         }
     }
 
+    /// Writes the canvas to `path` as an 8-bit RGB PNG, creating missing parent directories.
     pub fn save(&self, path: &Path) -> Result<(), RenderError> {
         write_rgb(path, self.width, self.height, &self.rgb)
     }

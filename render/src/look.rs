@@ -10,13 +10,17 @@ use roep_sim::world::{cross, Camera};
 pub struct Look {
     /// Direction towards the (directional) light, world frame; normalised when used.
     pub light_dir: [f32; 3],
+    /// Strength of the directional light, multiplying the diffuse shading.
     pub light_intensity: f32,
+    /// Ambient light level per RGB channel, added to the directional light's shading.
     pub ambient: [f32; 3],
     /// Clear colour behind everything (only seen through gaps in the room).
     pub background: [f32; 3],
     /// Multipliers of the table's, floor's and walls' colours.
     pub table_tint: [f32; 3],
+    /// Per-channel multiplier of the floor's colour.
     pub floor_tint: [f32; 3],
+    /// Per-channel multiplier of the walls' colour.
     pub wall_tint: [f32; 3],
     /// Per scene object, in scene order; missing entries are 1.
     pub object_tints: Vec<[f32; 3]>,
@@ -42,7 +46,9 @@ impl Default for Look {
 pub struct Randomization {
     /// Light elevation above the horizon, radians.
     pub light_elevation: (f32, f32),
+    /// Range (min, max) of the directional light's intensity.
     pub light_intensity: (f32, f32),
+    /// Range (min, max) of the ambient light level, the same on every channel up to a small blue shift.
     pub ambient: (f32, f32),
     /// Room colour multipliers per channel.
     pub room_tint: (f32, f32),

@@ -9,6 +9,7 @@
 use bytemuck::{Pod, Zeroable};
 use std::f32::consts::TAU;
 
+/// A cell colour: red, green, blue, then how much the light affects it (255 lit, 0 self-lit).
 pub type Rgba = [u8; 4];
 
 /// An opaque lit colour.
@@ -34,28 +35,38 @@ pub fn mix(a: Rgba, b: Rgba, t: f32) -> Rgba {
     [f(a[0], b[0]), f(a[1], b[1]), f(a[2], b[2]), f(a[3], b[3])]
 }
 
+/// One vertex as uploaded to the GPU's vertex buffer.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Pod, Zeroable)]
 pub struct Vertex {
+    /// Position in the mesh's frame, metres, z up.
     pub pos: [f32; 3],
+    /// Unit outward normal in the mesh's frame.
     pub normal: [f32; 3],
+    /// Colour and light factor of the cell the vertex belongs to.
     pub color: Rgba,
 }
 
+/// A 3D point or vector `[x, y, z]`.
 pub type V3 = [f32; 3];
 
+/// Sum `a + b`.
 pub fn v_add(a: V3, b: V3) -> V3 {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
+/// Difference `a - b`.
 pub fn v_sub(a: V3, b: V3) -> V3 {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
+/// `a` scaled by `k`.
 pub fn v_scale(a: V3, k: f32) -> V3 {
     [a[0] * k, a[1] * k, a[2] * k]
 }
+/// Cross product `a x b` (right-handed).
 pub fn v_cross(a: V3, b: V3) -> V3 {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
+/// `a` scaled to unit length; +z for a (near) zero vector.
 pub fn v_norm(a: V3) -> V3 {
     let l = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
     if l < 1e-12 {
@@ -68,27 +79,35 @@ pub fn v_norm(a: V3) -> V3 {
 /// An affine map: `p -> m p + t`, with `m` stored by rows.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Xf {
+    /// The linear part, row by row.
     pub m: [[f32; 3]; 3],
+    /// The translation, added after `m`, metres.
     pub t: V3,
 }
 
 impl Xf {
+    /// The map that leaves every point where it is.
     pub const IDENTITY: Xf = Xf { m: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], t: [0.0; 3] };
 
+    /// A pure translation by `t`.
     pub fn translate(t: V3) -> Xf {
         Xf { t, ..Xf::IDENTITY }
     }
+    /// Scaling by `s[0]`, `s[1]`, `s[2]` along x, y and z.
     pub fn scale(s: V3) -> Xf {
         Xf { m: [[s[0], 0.0, 0.0], [0.0, s[1], 0.0], [0.0, 0.0, s[2]]], t: [0.0; 3] }
     }
+    /// Right-handed rotation by `a` radians about the x axis.
     pub fn rot_x(a: f32) -> Xf {
         let (s, c) = a.sin_cos();
         Xf { m: [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]], t: [0.0; 3] }
     }
+    /// Right-handed rotation by `a` radians about the y axis.
     pub fn rot_y(a: f32) -> Xf {
         let (s, c) = a.sin_cos();
         Xf { m: [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]], t: [0.0; 3] }
     }
+    /// Right-handed rotation by `a` radians about the z axis (counter-clockwise seen from above).
     pub fn rot_z(a: f32) -> Xf {
         let (s, c) = a.sin_cos();
         Xf { m: [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], t: [0.0; 3] }
@@ -103,6 +122,7 @@ impl Xf {
         }
         Xf { m, t: self.point(other.t) }
     }
+    /// The image `m p + t` of the point `p`.
     pub fn point(&self, p: V3) -> V3 {
         let m = &self.m;
         [
@@ -134,13 +154,17 @@ pub fn chain(xs: &[Xf]) -> Xf {
     xs.iter().fold(Xf::IDENTITY, |acc, x| x.then_after(&acc))
 }
 
+/// An indexed triangle list.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Mesh {
+    /// The vertices; cells do not share vertices, so each carries its cell's colour.
     pub vertices: Vec<Vertex>,
+    /// Three indices into `vertices` per triangle.
     pub indices: Vec<u32>,
 }
 
 impl Mesh {
+    /// An empty mesh.
     pub fn new() -> Self {
         Mesh::default()
     }
@@ -165,6 +189,7 @@ impl Mesh {
         self.indices.extend_from_slice(&[base, base + 1, base + 2, base, base + 2, base + 3]);
     }
 
+    /// A triangle with the normal `n` at all three corners.
     pub fn tri(&mut self, p: [V3; 3], n: V3, color: Rgba) {
         let base = self.vertices.len() as u32;
         for q in p {
@@ -189,7 +214,9 @@ impl Mesh {
 /// Which face of a box: the axis (0 x, 1 y, 2 z) and the sign of its outward normal.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Face {
+    /// The axis the face is perpendicular to: 0 x, 1 y, 2 z.
     pub axis: usize,
+    /// Whether the outward normal points along the positive axis.
     pub positive: bool,
 }
 
@@ -245,9 +272,24 @@ pub fn block(half: V3, color: Rgba) -> Mesh {
 /// rectangle (a superellipse of exponent `n`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Section {
+    /// The unit circle: the profile's radius is the same in every direction.
     Circle,
-    Ellipse { sx: f32, sy: f32 },
-    Superellipse { sx: f32, sy: f32, n: f32 },
+    /// An ellipse whose semi-axes are the profile's radius times `sx` along x and `sy` along y.
+    Ellipse {
+        /// Scale of the profile's radius along x.
+        sx: f32,
+        /// Scale of the profile's radius along y.
+        sy: f32,
+    },
+    /// A rounded rectangle `|x/sx|^n + |y/sy|^n = 1`, scaled by the profile's radius.
+    Superellipse {
+        /// Scale of the profile's radius along x.
+        sx: f32,
+        /// Scale of the profile's radius along y.
+        sy: f32,
+        /// Exponent: 2 is an ellipse, larger values give squarer corners.
+        n: f32,
+    },
 }
 
 impl Section {

@@ -941,15 +941,20 @@ pub fn shadow_mesh(spec: &ObjectSpec) -> Mesh {
 /// The table (top and the four legs of `roep_sim::physics`), floor and walls, as separate
 /// meshes so each can be tinted.
 pub struct Room {
+    /// The round wooden table top and its four legs, in world coordinates.
     pub table: Mesh,
+    /// The checkered floor in the z = 0 plane, covering the whole room.
     pub floor: Mesh,
+    /// The four walls with skirting boards and one coloured picture each, facing the room centre.
     pub walls: Mesh,
 }
 
 /// Half the side of the square room.
 pub const ROOM_HALF: f32 = 3.0;
+/// Height of the walls above the floor, metres.
 pub const ROOM_HEIGHT: f32 = 2.8;
 
+/// Builds the room's meshes, centred on the table, in world coordinates (metres, z up).
 pub fn room() -> Room {
     let wood = rgb(176, 128, 84);
     let top_z0 = TABLE_HEIGHT - TABLE_TOP_THICKNESS;

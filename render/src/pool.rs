@@ -8,6 +8,7 @@ use roep_sim::Catalog;
 use crate::error::RenderError;
 use crate::renderer::{RenderOptions, Renderer};
 
+/// Renderers for one catalog and set of options, lent to threads and reused when given back.
 pub struct RendererPool<'c> {
     catalog: &'c Catalog,
     options: RenderOptions,
@@ -24,10 +25,12 @@ impl<'c> RendererPool<'c> {
         Ok(RendererPool { catalog, options, free: Mutex::new(vec![first]), adapter })
     }
 
+    /// The first renderer's graphics adapter in words (see [`Renderer::adapter`]).
     pub fn adapter(&self) -> &str {
         &self.adapter
     }
 
+    /// The catalog whose object meshes every renderer of the pool holds.
     pub fn catalog(&self) -> &'c Catalog {
         self.catalog
     }

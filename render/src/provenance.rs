@@ -17,41 +17,72 @@ pub const KEYWORD: &str = "roep-view";
 /// One object by catalog name, so the record survives catalog re-ordering.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RecordedObject {
+    /// Catalog name of the object, e.g. `mug`.
     pub name: String,
+    /// World x of the footprint's centre on the table, metres.
     pub x: f32,
+    /// World y of the footprint's centre on the table, metres.
     pub y: f32,
+    /// Rotation about the vertical axis, radians.
     pub yaw: f32,
 }
 
 /// The scene and camera of one image.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ViewRecord {
+    /// The objects on the table, in scene order (mask value `i + 1` is object `i`).
     pub objects: Vec<RecordedObject>,
+    /// The exact camera the image was rendered from, jitter included.
     pub camera: Camera,
 }
 
+/// Why a view record could not be read from an image or turned back into a scene.
 #[derive(Debug, thiserror::Error)]
 pub enum ProvenanceError {
+    /// The file could not be opened or decoded as a PNG.
     #[error("could not read {path}: {reason}")]
-    Read { path: PathBuf, reason: String },
+    Read {
+        /// The image file.
+        path: PathBuf,
+        /// The I/O or PNG decoder error in words.
+        reason: String,
+    },
+    /// The PNG has no `roep-view` text chunk.
     #[error(
         "{path} carries no roep view record (a PNG tEXt chunk `{KEYWORD}`): ground truth needs the \
          scene and camera, which `roep render --out` and `roep dataset` store in the images they write"
     )]
-    Missing { path: PathBuf },
+    Missing {
+        /// The image file.
+        path: PathBuf,
+    },
+    /// The record's text is not valid view-record JSON.
     #[error("{path}: the `{KEYWORD}` record is not valid: {reason}")]
-    Invalid { path: PathBuf, reason: String },
+    Invalid {
+        /// The image file.
+        path: PathBuf,
+        /// The JSON parse error in words.
+        reason: String,
+    },
+    /// The record names an object the catalog does not have.
     #[error("{path}: the record names object `{name}`, which is not in the catalog")]
-    UnknownObject { path: PathBuf, name: String },
+    UnknownObject {
+        /// The image file.
+        path: PathBuf,
+        /// The object name found in the record.
+        name: String,
+    },
 }
 
 impl ViewRecord {
+    /// The record of `scene` seen from `camera`, naming each object by its name in `catalog`.
     pub fn new(catalog: &Catalog, scene: &Scene, camera: &Camera) -> Self {
         let objects =
             scene.objects.iter().map(|o| RecordedObject { name: catalog.get(o.id).name.clone(), x: o.x, y: o.y, yaw: o.yaw }).collect();
         ViewRecord { objects, camera: *camera }
     }
 
+    /// The record as compact JSON, the text stored in the PNG chunk (empty if serialisation fails).
     pub fn to_json(&self) -> String {
         serde_json::to_string(self).unwrap_or_default()
     }

@@ -25,7 +25,9 @@ pub enum Backend {
     /// Vulkan (lavapipe on a machine without a GPU), then GL through EGL.
     #[default]
     Auto,
+    /// Vulkan only (lavapipe on a machine without a GPU).
     Vulkan,
+    /// OpenGL ES through EGL only.
     Gl,
 }
 
@@ -52,7 +54,9 @@ pub struct RenderOptions {
 /// One rendered view.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Frame {
+    /// Image width in pixels.
     pub width: u32,
+    /// Image height in pixels.
     pub height: u32,
     /// Row-major RGB, 3 bytes per pixel, top row first.
     pub rgb: Vec<u8>,
@@ -63,10 +67,12 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// RGB of the pixel at column `x`, row `y` (from the top); panics outside the image or when RGB was not read back.
     pub fn pixel(&self, x: u32, y: u32) -> [u8; 3] {
         let i = 3 * (y * self.width + x) as usize;
         [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
     }
+    /// Depth in metres at column `x`, row `y`; panics outside the image or when depth was not read back.
     pub fn depth_at(&self, x: u32, y: u32) -> f32 {
         self.depth[(y * self.width + x) as usize]
     }
@@ -126,9 +132,11 @@ pub struct PreparedScene {
 }
 
 impl PreparedScene {
+    /// Number of scene objects in the prepared scene (room parts not counted).
     pub fn object_count(&self) -> usize {
         self.n_objects
     }
+    /// The light, room colours and object tints the scene was prepared with.
     pub fn look(&self) -> &Look {
         &self.look
     }

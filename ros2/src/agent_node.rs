@@ -27,6 +27,7 @@ const STATUS_PERIOD_S: f64 = 1.0;
 /// How long the node stays up after its last question, ms.
 const LINGER_MS: u64 = 500;
 
+/// The agent as a ROS 2 node: answers each question on the question topic by running an episode on a [`Ros2Robot`].
 pub struct AgentNode<'c> {
     robot: Ros2Robot,
     policy: Box<dyn Policy + 'c>,
@@ -42,11 +43,14 @@ pub struct AgentNode<'c> {
 /// One answered (or failed) question.
 #[derive(Debug)]
 pub struct Outcome {
+    /// The question as received, trimmed.
     pub question: String,
+    /// The episode's trace, or why the question was not answered.
     pub result: Result<Trace, String>,
 }
 
 impl<'c> AgentNode<'c> {
+    /// Creates the robot and the agent's topics; episode `k` is seeded with `seed + k`.
     pub fn new(cfg: Ros2Config, policy: Box<dyn Policy + 'c>, catalog: &'c Catalog, seed: u64) -> Result<Self, Ros2Error> {
         let mut robot = Ros2Robot::new(cfg)?;
         let (t, q) = (robot.config().topics.clone(), robot.config().qos.clone());
@@ -58,6 +62,7 @@ impl<'c> AgentNode<'c> {
         Ok(AgentNode { robot, policy, catalog, question, answer, reasoning, status, seed, episodes: 0 })
     }
 
+    /// The ROS 2 robot the episodes drive.
     pub fn robot(&self) -> &Ros2Robot {
         &self.robot
     }

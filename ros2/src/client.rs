@@ -10,6 +10,7 @@ use crate::error::Ros2Error;
 use crate::node::{Ros2Node, Topic};
 use crate::topics::Ros2Config;
 
+/// A ROS 2 node that asks the agent questions and collects its replies.
 pub struct AskClient {
     node: Ros2Node,
     question: Topic<Publisher<StringMsg>>,
@@ -24,15 +25,18 @@ pub struct AskClient {
 pub struct Reply {
     /// `yes` or `no`; `None` when the agent reported a failure instead.
     pub answer: Option<String>,
+    /// The agent's reasoning sentences (each decision's, and why it stopped), in arrival order.
     pub reasoning: Vec<String>,
     /// JSON statuses, in arrival order.
     pub statuses: Vec<String>,
     /// The error of a `failed` / `estop` status, when the agent gave up.
     pub error: Option<String>,
+    /// Wall seconds from publishing the question to the answer or failure.
     pub seconds: f64,
 }
 
 impl AskClient {
+    /// Validates `cfg` and creates the `roep_ask` node with its question, answer, reasoning, status and ground-truth endpoints.
     pub fn new(cfg: &Ros2Config) -> Result<Self, Ros2Error> {
         cfg.validate()?;
         let mut node = Ros2Node::new("roep_ask", &cfg.network)?;

@@ -7,6 +7,7 @@ use roep_msgs::{BoundingBox2D, Detection2D, Detection2DArray, Header, ObjectHypo
 use roep_vision::detection::BBox;
 use roep_vision::Detection;
 
+/// Roep detections as a `Detection2DArray` stamped with `header`; a detection without a box gets a zero-size box.
 pub fn to_msg(header: Header, dets: &[Detection]) -> Detection2DArray {
     let detections = dets
         .iter()

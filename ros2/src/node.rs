@@ -56,6 +56,7 @@ impl Ros2Node {
         self.node.create_topic(&name, message_type(type_name)?, &qos.profile()).map_err(|e| Ros2Error::dds(format!("topic {topic}"), e))
     }
 
+    /// A publisher of `M` on `topic` with the DDS type name `type_name` and the QoS `qos`.
     pub fn publisher<M: Serialize>(&mut self, topic: &str, type_name: &str, qos: &QosSpec) -> Result<Topic<Publisher<M>>, Ros2Error> {
         let t = self.topic(topic, type_name, qos)?;
         let p = self.node.create_publisher(&t, Some(qos.profile())).map_err(|e| Ros2Error::dds(format!("publisher on {topic}"), e))?;
@@ -96,11 +97,14 @@ impl Ros2Node {
 
 /// A publisher or subscription with its topic name, for messages and errors.
 pub struct Topic<T> {
+    /// The ROS 2 topic name, e.g. `/scan`.
     pub name: String,
+    /// The `ros2_client` publisher or subscription.
     pub inner: T,
 }
 
 impl<M: Serialize> Topic<Publisher<M>> {
+    /// Publishes `m`; fails with [`Ros2Error::Publish`] naming the topic.
     pub fn publish(&self, m: M) -> Result<(), Ros2Error> {
         self.inner.publish(m).map_err(|e| Ros2Error::Publish { topic: self.name.clone(), reason: e.to_string() })
     }

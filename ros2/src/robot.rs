@@ -37,6 +37,7 @@ struct Inbound {
     scans: Vec<LaserScan>,
 }
 
+/// The agent's side of the robot: drives the base over `/cmd_vel` and observes through ROS 2 topics.
 pub struct Ros2Robot {
     node: Ros2Node,
     cfg: Ros2Config,
@@ -62,6 +63,7 @@ pub struct Ros2Robot {
 }
 
 impl Ros2Robot {
+    /// Validates `cfg` and creates the `roep_agent` node with its command, sensor, detection and e-stop endpoints.
     pub fn new(cfg: Ros2Config) -> Result<Self, Ros2Error> {
         cfg.validate()?;
         let mut node = Ros2Node::new("roep_agent", &cfg.network)?;
@@ -108,26 +110,32 @@ impl Ros2Robot {
         self.shutdown = Some(flag);
     }
 
+    /// The configuration the robot was created with.
     pub fn config(&self) -> &Ros2Config {
         &self.cfg
     }
 
+    /// The pose on the circle the robot believes it is at: the start pose, advanced by each successful move.
     pub fn pose(&self) -> PoseIndex {
         self.pose
     }
 
+    /// Whether the emergency stop is engaged, as last heard on the e-stop topic.
     pub fn estopped(&self) -> bool {
         self.estop.engaged()
     }
 
+    /// Number of velocity commands sent on the `cmd_vel` topic so far, zero commands included.
     pub fn commands_sent(&self) -> u64 {
         self.commands_sent
     }
 
+    /// The controller's summary of the last successful move, if any.
     pub fn last_move(&self) -> Option<&MoveSummary> {
         self.last_move.as_ref()
     }
 
+    /// The newest odometry message received, if any.
     pub fn last_odometry(&self) -> Option<&Odometry> {
         self.odom_history.back()
     }
@@ -363,7 +371,7 @@ impl Robot for Ros2Robot {
                 tracing::info!(?direction, arc_deg = summary.arc.to_degrees(), seconds, "move done");
                 self.last_move = Some(summary);
                 self.pose = self.pose.after(direction);
-                Ok(MoveReport { direction, pose: self.pose, seconds })
+                Ok(MoveReport { direction, pose: self.pose, seconds, accuracy: None })
             }
             Err(reason) => {
                 tracing::warn!(?direction, "move failed: {reason}");

@@ -9,14 +9,17 @@ use roep_sim::base::BaseLimits;
 /// counts from `armed_at`, so a topic that never speaks is stale too.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Watchdog {
+    /// Longest allowed silence, seconds.
     pub limit: f64,
     last: f64,
 }
 
 impl Watchdog {
+    /// A watchdog allowing `limit` seconds of silence, counting from `armed_at` until the first feed.
     pub fn new(limit: f64, armed_at: f64) -> Self {
         Watchdog { limit, last: armed_at }
     }
+    /// Records data heard at `now`; a time earlier than the last feed does not rewind it.
     pub fn feed(&mut self, now: f64) {
         self.last = self.last.max(now);
     }
@@ -24,6 +27,7 @@ impl Watchdog {
     pub fn silent(&self, now: f64) -> f64 {
         (now - self.last).max(0.0)
     }
+    /// Whether the silence at `now` exceeds `limit`.
     pub fn stale(&self, now: f64) -> bool {
         self.silent(now) > self.limit
     }
@@ -52,12 +56,14 @@ pub struct EStop {
 }
 
 impl EStop {
+    /// Applies a message from the e-stop topic: `true` engages, `false` releases; counts each new engagement.
     pub fn update(&mut self, engaged: bool) {
         if engaged && !self.engaged {
             self.trips += 1;
         }
         self.engaged = engaged;
     }
+    /// Whether the emergency stop is engaged now.
     pub fn engaged(&self) -> bool {
         self.engaged
     }

@@ -61,13 +61,17 @@ impl ImageSource for SchematicImage {
 /// The scene the simulated robot stands at, and what is true about it.
 #[derive(Debug, Clone)]
 pub struct SimScene {
+    /// The objects on the table.
     pub scene: Scene,
     /// Where it came from, e.g. `seed 3 L3 #0` or a scenario file.
     pub source: String,
+    /// The question the scene was made for, published with the ground truth.
     pub question: Option<String>,
+    /// The true answer to `question` (`true` for yes).
     pub answer: Option<bool>,
 }
 
+/// How the simulator runs: seeds, start jitter, speed, duration and camera.
 #[derive(Debug, Clone, Copy)]
 pub struct SimOptions {
     /// Seed of the base's slip and drift, the LiDAR noise and the start perturbation.
@@ -78,6 +82,7 @@ pub struct SimOptions {
     pub time_scale: f64,
     /// Stop after this many simulated seconds.
     pub duration: Option<f64>,
+    /// Camera intrinsics and image size of the published image and detections.
     pub camera: CameraModel,
 }
 
@@ -90,19 +95,25 @@ impl Default for SimOptions {
 /// What the robot went through, for logs and tests.
 #[derive(Debug, Clone, Copy, Default, Serialize)]
 pub struct SimStats {
+    /// Base integration steps simulated (one per odometry period).
     pub ticks: u64,
+    /// Velocity commands taken in from `cmd_vel` (the newest of those that arrived together).
     pub commands: u64,
     /// Commands outside the velocity limits that were clamped.
     pub clamped: u64,
     /// Times the command went stale while the base was commanded to move.
     pub stale_stops: u64,
+    /// Times the emergency stop was engaged.
     pub estop_trips: u32,
+    /// LiDAR scans published.
     pub scans: u64,
+    /// Camera frames (image and detections) published.
     pub frames: u64,
     /// Ticks that started later than one period behind schedule.
     pub late_ticks: u64,
 }
 
+/// The simulator as a ROS 2 node: the base, LiDAR and camera of one scene, driven by `cmd_vel`.
 pub struct SimNode<'c> {
     node: Ros2Node,
     cfg: Ros2Config,
@@ -134,6 +145,7 @@ fn every(rate_hz: f64, of_hz: f64) -> u64 {
 }
 
 impl<'c> SimNode<'c> {
+    /// Validates `cfg` and the time scale (0 < scale <= 10), creates the `roep_sim` node and places the robot at its start pose.
     pub fn new(
         cfg: Ros2Config,
         catalog: &'c Catalog,
@@ -189,10 +201,12 @@ impl<'c> SimNode<'c> {
         })
     }
 
+    /// The base's true pose in the world frame (metres, radians), free of odometry drift.
     pub fn true_pose(&self) -> BasePose {
         self.base.true_pose()
     }
 
+    /// What the robot has gone through so far.
     pub fn stats(&self) -> SimStats {
         self.stats
     }

@@ -14,16 +14,27 @@ use crate::error::Ros2Error;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Topics {
+    /// Camera image (`sensor_msgs/Image`, `rgb8`), published by the simulator.
     pub image: String,
+    /// LiDAR scans (`sensor_msgs/LaserScan`) that the agent's locomotion controller reads.
     pub scan: String,
+    /// Base odometry (`nav_msgs/Odometry`); each message ticks the agent's controller.
     pub odom: String,
+    /// Velocity commands to the base (`geometry_msgs/Twist`).
     pub cmd_vel: String,
+    /// Detections of the camera view (`vision_msgs/Detection2DArray`).
     pub detections: String,
+    /// Questions to the agent (`std_msgs/String`), e.g. "Is there a mug on the table?".
     pub question: String,
+    /// The agent's answers, `yes` or `no` (`std_msgs/String`).
     pub answer: String,
+    /// The agent's reasoning as sentences (`std_msgs/String`), e.g. for text-to-speech.
     pub reasoning: String,
+    /// The agent's JSON status (`std_msgs/String`): idle, thinking, moving, answered, failed or estop.
     pub status: String,
+    /// Emergency stop (`std_msgs/Bool`, latched): `true` engages, `false` releases.
     pub estop: String,
+    /// The simulator's ground truth as JSON (`std_msgs/String`, latched), for tests; the agent never reads it.
     pub ground_truth: String,
 }
 
@@ -46,6 +57,7 @@ impl Default for Topics {
 }
 
 impl Topics {
+    /// The keys that name each topic in remappings and in the `[topics]` table.
     pub const KEYS: [&'static str; 11] =
         ["image", "scan", "odom", "cmd_vel", "detections", "question", "answer", "reasoning", "status", "estop", "ground_truth"];
 
@@ -96,6 +108,7 @@ impl Topics {
         ]
     }
 
+    /// Fails with [`Ros2Error::Config`] when a topic is not a valid ROS 2 topic name.
     pub fn validate(&self) -> Result<(), Ros2Error> {
         for (key, name) in self.all() {
             ros2_client::Name::parse(name)
@@ -105,16 +118,21 @@ impl Topics {
     }
 }
 
+/// Whether lost samples are resent (DDS reliability QoS).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Reliability {
+    /// Lost samples are resent until acknowledged.
     Reliable,
+    /// Samples may be lost and are not resent.
     BestEffort,
 }
 
+/// Whether subscribers that join late get earlier samples (DDS durability QoS).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Durability {
+    /// Late joiners get only samples published after they subscribe.
     Volatile,
     /// Late joiners get the last `depth` samples (ROS "latched").
     TransientLocal,
@@ -124,7 +142,9 @@ pub enum Durability {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct QosSpec {
+    /// Whether lost samples are resent.
     pub reliability: Reliability,
+    /// Whether late joiners get earlier samples.
     pub durability: Durability,
     /// Keep-last history depth.
     pub depth: usize,
@@ -138,6 +158,7 @@ impl QosSpec {
     /// Latched state: reliable, transient local, keep last 1.
     pub const LATCHED: QosSpec = QosSpec { reliability: Reliability::Reliable, durability: Durability::TransientLocal, depth: 1 };
 
+    /// The spec as a `ros2_client` QoS profile (keep-last history, depth at least 1).
     pub fn profile(&self) -> ros2_client::QosProfile {
         use ros2_client::qos::{Durability as D, History, WhenFull};
         let p = ros2_client::QosProfile::subscription_default().history(History::KeepLast { depth: self.depth.max(1) });
@@ -189,6 +210,7 @@ impl Default for NetworkConfig {
 }
 
 impl NetworkConfig {
+    /// Fails with [`Ros2Error::Config`] when the domain id is above 232.
     pub fn validate(&self) -> Result<(), Ros2Error> {
         // RTPS port mapping (7400 + 250 * domain) runs out of UDP ports above 232.
         if self.domain_id > 232 {
@@ -204,9 +226,11 @@ impl NetworkConfig {
 pub struct Rates {
     /// Base integration and odometry; the agent's controller ticks on each odometry message.
     pub odom_hz: f64,
+    /// LiDAR scans, Hz.
     pub scan_hz: f64,
     /// Camera image and detections.
     pub camera_hz: f64,
+    /// Ground-truth JSON, Hz.
     pub ground_truth_hz: f64,
 }
 
@@ -240,25 +264,33 @@ impl Default for SafetyConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[serde(default, deny_unknown_fields)]
 pub struct Ros2Config {
+    /// DDS domain and interfaces (`[network]`).
     pub network: NetworkConfig,
+    /// Topic names (`[topics]`).
     pub topics: Topics,
+    /// QoS per kind of traffic (`[qos]`).
     pub qos: QosConfig,
+    /// Publishing rates of the simulator (`[rates]`).
     pub rates: Rates,
+    /// Staleness timeouts (`[safety]`).
     pub safety: SafetyConfig,
     /// Velocity limits, enforced by the agent before publishing and by the robot on receipt.
     pub limits: BaseLimits,
 }
 
 impl Ros2Config {
+    /// Parses a TOML config, defaults filling what it omits; `origin` names the source in errors.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, Ros2Error> {
         toml::from_str(text).map_err(|e| Ros2Error::Config(format!("{origin}: {e}")))
     }
 
+    /// Reads and parses the TOML config file at `path`.
     pub fn load(path: &Path) -> Result<Self, Ros2Error> {
         let text = std::fs::read_to_string(path).map_err(|source| Ros2Error::Io { path: path.to_path_buf(), source })?;
         Ros2Config::from_toml(&text, &path.display().to_string())
     }
 
+    /// Fails with [`Ros2Error::Config`] on a bad domain, topic name, rate, timeout, limit or QoS depth.
     pub fn validate(&self) -> Result<(), Ros2Error> {
         self.network.validate()?;
         self.topics.validate()?;

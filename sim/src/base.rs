@@ -61,18 +61,22 @@ impl Default for BaseNoise {
 }
 
 impl BaseNoise {
+    /// A base without slip, encoder noise or gyro bias: odometry matches the true motion.
     pub fn none() -> Self {
         BaseNoise { slip: 0.0, slip_tau: 0.5, encoder: 0.0, gyro_bias: 0.0 }
     }
 }
 
+/// Settings of the simulated omni base: tick rate, wheel geometry, limits and noise.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BaseConfig {
     /// Integration (and odometry) rate, Hz.
     pub rate_hz: f64,
     /// Distance of each omni wheel from the base centre, m.
     pub wheel_base: f64,
+    /// Velocity and acceleration limits.
     pub limits: BaseLimits,
+    /// Wheel slip and odometry error settings.
     pub noise: BaseNoise,
 }
 
@@ -124,10 +128,12 @@ impl OmniBase {
         }
     }
 
+    /// The base's settings.
     pub fn config(&self) -> &BaseConfig {
         &self.cfg
     }
 
+    /// Length of one tick, seconds (`1 / rate_hz`).
     pub fn dt(&self) -> f64 {
         1.0 / self.cfg.rate_hz
     }

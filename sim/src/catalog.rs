@@ -19,14 +19,19 @@ pub const EMBEDDED_TOML: &str = include_str!("../data/catalog.toml");
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Category {
+    /// At most 0.03 m high (a coin, a key).
     Small,
+    /// Between 0.05 and 0.14 m high.
     Medium,
+    /// At least 0.21 m high.
     Large,
 }
 
 impl Category {
+    /// The three categories, largest first.
     pub const ALL: [Category; 3] = [Category::Large, Category::Medium, Category::Small];
 
+    /// Capitalised name of the category, as table 5.1 writes it: "Large", "Medium" or "Small".
     pub fn name(self) -> &'static str {
         match self {
             Category::Large => "Large",
@@ -80,6 +85,7 @@ pub enum Shape {
 pub struct ObjectId(u16);
 
 impl ObjectId {
+    /// Position of the object in its catalog, from 0.
     pub fn index(self) -> usize {
         self.0 as usize
     }
@@ -88,6 +94,7 @@ impl ObjectId {
 /// One catalog entry.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct ObjectSpec {
+    /// The entry's index in its catalog.
     pub id: ObjectId,
     /// Identifier used in files, labels and traces, e.g. `bank_card`.
     pub name: String,
@@ -97,26 +104,32 @@ pub struct ObjectSpec {
     pub plural: String,
     /// Other words a person may use for it.
     pub synonyms: Vec<String>,
+    /// Size category of table 5.1, checked against the height.
     pub category: Category,
     /// Width (x), depth (y), height (z) in metres at yaw 0.
     pub size: [f32; 3],
+    /// Collision primitive used for occlusion tests.
     pub shape: Shape,
     /// Renderer's procedural model name.
     pub model: String,
     /// Main colour, sRGB.
     pub color: [u8; 3],
+    /// What the renderer draws, in words, e.g. "a blue plastic pitcher with a spout and a handle".
     pub description: String,
     /// One of the thesis's 21 objects (table 5.1).
     pub thesis: bool,
 }
 
 impl ObjectSpec {
+    /// Width along the object's x axis, metres.
     pub fn width(&self) -> f32 {
         self.size[0]
     }
+    /// Depth along the object's y axis, metres.
     pub fn depth(&self) -> f32 {
         self.size[1]
     }
+    /// Height (z) of the object standing on the table, metres.
     pub fn height(&self) -> f32 {
         self.size[2]
     }
@@ -125,6 +138,22 @@ impl ObjectSpec {
         self.phrase.strip_prefix("a ").or_else(|| self.phrase.strip_prefix("an ")).unwrap_or(&self.phrase)
     }
     /// Radius of the smallest circle around the footprint, for placement without overlap.
+    /// How far from the table centre the footprint reaches when the object stands at (x, y)
+    /// turned by `yaw` (the box's farthest corner; a round object's rim).
+    pub fn reach(&self, x: f32, y: f32, yaw: f32) -> f32 {
+        match self.shape {
+            Shape::Box | Shape::Laptop => {
+                let (hw, hd) = (0.5 * self.width(), 0.5 * self.depth());
+                let (s, c) = yaw.sin_cos();
+                [(hw, hd), (hw, -hd), (-hw, hd), (-hw, -hd)]
+                    .iter()
+                    .map(|&(u, v)| (x + u * c - v * s).hypot(y + u * s + v * c))
+                    .fold(0.0, f32::max)
+            }
+            Shape::Cylinder | Shape::Sphere => x.hypot(y) + self.footprint_radius(),
+        }
+    }
+
     pub fn footprint_radius(&self) -> f32 {
         match self.shape {
             Shape::Box | Shape::Laptop => 0.5 * (self.width().hypot(self.depth())),
@@ -275,22 +304,27 @@ impl Catalog {
         Ok(Catalog { objects })
     }
 
+    /// Every entry, in file order (an entry's `ObjectId` is its index here).
     pub fn objects(&self) -> &[ObjectSpec] {
         &self.objects
     }
 
+    /// Number of objects in the catalog.
     pub fn len(&self) -> usize {
         self.objects.len()
     }
 
+    /// Whether the catalog holds no objects (never true for a loaded catalog).
     pub fn is_empty(&self) -> bool {
         self.objects.is_empty()
     }
 
+    /// The entry `id` names.
     pub fn get(&self, id: ObjectId) -> &ObjectSpec {
         &self.objects[id.index()]
     }
 
+    /// The entry with exactly this identifier (e.g. `bank_card`), if any.
     pub fn by_name(&self, name: &str) -> Option<&ObjectSpec> {
         self.objects.iter().find(|o| o.name == name)
     }

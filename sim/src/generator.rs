@@ -16,7 +16,7 @@ use crate::visibility::Thresholds;
 use crate::world::{Camera, CameraModel, PoseIndex, CAMERA_HEIGHT, PLACEMENT_RADIUS};
 
 /// The three scene types, a third of the data each.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SceneType {
     /// One object.
@@ -28,21 +28,27 @@ pub enum SceneType {
 }
 
 /// Test levels of table 5.3/5.4.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, serde::Deserialize)]
 pub enum Level {
+    /// L1-1-vis: one object (scene type `One`).
     #[serde(rename = "L1-1-vis")]
     L1,
+    /// L2-2-vis: two objects, both visible from the start pose.
     #[serde(rename = "L2-2-vis")]
     L2,
+    /// L3-2-occ: two objects, the smaller occluded from the start pose.
     #[serde(rename = "L3-2-occ")]
     L3,
+    /// L4-overall: an even mix of the three scene types.
     #[serde(rename = "L4-overall")]
     L4,
 }
 
 impl Level {
+    /// The four levels, L1 first.
     pub const ALL: [Level; 4] = [Level::L1, Level::L2, Level::L3, Level::L4];
 
+    /// The level's name as the thesis's tables write it, e.g. `L3-2-occ`.
     pub fn name(self) -> &'static str {
         match self {
             Level::L1 => "L1-1-vis",
@@ -89,6 +95,7 @@ impl FromStr for Level {
 pub struct Pair(ObjectId, ObjectId);
 
 impl Pair {
+    /// The pair of `a` and `b`, whichever order they come in.
     pub fn new(a: ObjectId, b: ObjectId) -> Self {
         if a <= b {
             Pair(a, b)
@@ -96,6 +103,7 @@ impl Pair {
             Pair(b, a)
         }
     }
+    /// The two objects, lower id first.
     pub fn objects(self) -> (ObjectId, ObjectId) {
         (self.0, self.1)
     }
@@ -110,7 +118,9 @@ pub struct HoldoutSizeError(pub usize);
 /// three category combinations, chosen at random from a seed before training.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct Holdout {
+    /// Seed the held-out pairs were drawn from.
     pub seed: u64,
+    /// The held-out pairs, the same number from each of the three category combinations.
     pub pairs: BTreeSet<Pair>,
 }
 
@@ -139,6 +149,7 @@ impl Holdout {
         }
     }
 
+    /// Whether `p` is held out.
     pub fn contains(&self, p: Pair) -> bool {
         self.pairs.contains(&p)
     }
@@ -147,6 +158,7 @@ impl Holdout {
 /// Which two-object pairs a generator may use.
 #[derive(Debug, Clone, Default)]
 pub enum PairFilter {
+    /// Every pair may be used.
     #[default]
     Any,
     /// Training data: never the held-out pairs.
@@ -168,8 +180,11 @@ impl PairFilter {
 /// Generator settings.
 #[derive(Debug, Clone, Default)]
 pub struct GeneratorConfig {
+    /// Which catalog objects scenes are drawn from.
     pub objects: ObjectSet,
+    /// Visible-fraction thresholds that decide what counts as visible or occluded.
     pub thresholds: Thresholds,
+    /// Which two-object pairs may be drawn: any, all but a holdout, or only a holdout.
     pub pairs: PairFilter,
 }
 
@@ -177,9 +192,13 @@ pub struct GeneratorConfig {
 /// only the simulator that renders the scene and the evaluator that scores answers do.
 #[derive(Debug, Clone, Serialize)]
 pub struct Sample {
+    /// The objects on the table.
     pub scene: Scene,
+    /// The object the question asks about.
     pub query: ObjectId,
+    /// Whether the queried object is on the table: the correct answer.
     pub truth: bool,
+    /// The scene type drawn (for L4 one of the three at random).
     pub scene_type: SceneType,
 }
 
@@ -199,16 +218,19 @@ const PAIR_TRIES: usize = 40;
 const GAP: f32 = 0.005;
 
 impl<'c> Generator<'c> {
+    /// A generator over `config.objects` of `catalog`, judging visibility from the start pose's default camera.
     pub fn new(catalog: &'c Catalog, config: GeneratorConfig) -> Self {
         let ids = catalog.set(config.objects);
         let camera = Camera::of_pose(PoseIndex::START, CameraModel::default());
         Generator { catalog, config, ids, camera }
     }
 
+    /// The catalog the samples' objects come from.
     pub fn catalog(&self) -> &'c Catalog {
         self.catalog
     }
 
+    /// Ids of the objects the generator may place, in catalog order.
     pub fn objects(&self) -> &[ObjectId] {
         &self.ids
     }
@@ -229,6 +251,26 @@ impl<'c> Generator<'c> {
                 return Sample { scene, query, truth, scene_type };
             }
         }
+    }
+
+    /// `scene` with `n` more objects of the generator's set (none of them `avoid`, none already
+    /// on the table) placed uniformly where they keep clear of the others; `None` when there is
+    /// no room after many tries. Visibility is not constrained: a new object may hide another.
+    pub fn add_objects(&self, rng: &mut ChaCha8Rng, scene: &Scene, n: usize, avoid: &[ObjectId]) -> Option<Scene> {
+        let mut out = scene.clone();
+        for _ in 0..n {
+            let mut not: Vec<ObjectId> = avoid.to_vec();
+            not.extend(out.objects.iter().map(|o| o.id));
+            if not.len() >= self.ids.len() {
+                return None;
+            }
+            let id = self.other_than(rng, &not);
+            let placed = (0..PLACEMENT_TRIES)
+                .map(|_| self.uniform_place(rng, id))
+                .find(|p| out.objects.iter().all(|o| apart(self.catalog, o, p, GAP)))?;
+            out.objects.push(placed);
+        }
+        Some(out)
     }
 
     fn one(&self, rng: &mut ChaCha8Rng, query: ObjectId, truth: bool) -> Scene {

@@ -12,15 +12,21 @@ use std::f32::consts::{PI, TAU};
 /// A primitive in an object's local frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Primitive {
+    /// A box centred on the part's centre.
     Cuboid {
+        /// Half the box's extent along local x, y and z, metres.
         half: [f32; 3],
     },
     /// Axis along local z.
     Cylinder {
+        /// Radius, metres.
         radius: f32,
+        /// Half the length along the axis, metres.
         half_height: f32,
     },
+    /// A sphere centred on the part's centre.
     Ball {
+        /// Radius, metres.
         radius: f32,
     },
 }
@@ -28,7 +34,9 @@ pub enum Primitive {
 /// A primitive placed in the object's frame: centre and a tilt about the local x axis.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Part {
+    /// The primitive's shape and size.
     pub primitive: Primitive,
+    /// Centre of the primitive in the object's frame, metres.
     pub centre: [f32; 3],
     /// Rotation about the object's x axis, radians (the laptop's lid).
     pub tilt_x: f32,
@@ -36,7 +44,9 @@ pub struct Part {
 
 /// Fraction of the laptop's depth taken by its base; the lid leans back over the rest.
 pub const LAPTOP_BASE_DEPTH: f32 = 0.70;
+/// Height of the laptop's base slab (the keyboard part), metres.
 pub const LAPTOP_BASE_HEIGHT: f32 = 0.018;
+/// Thickness of the laptop's lid, metres.
 pub const LAPTOP_LID_THICKNESS: f32 = 0.008;
 
 /// The parts of an object of this catalog entry.
@@ -83,7 +93,9 @@ pub fn parts(spec: &ObjectSpec) -> Vec<Part> {
 /// A point on an object's surface with its outward normal, in the object's local frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SurfacePoint {
+    /// Position in the object's local frame, metres.
     pub p: [f32; 3],
+    /// Unit outward normal in the object's local frame.
     pub n: [f32; 3],
 }
 

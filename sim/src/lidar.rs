@@ -18,6 +18,7 @@ use crate::physics::SceneWorld;
 use crate::room::RoomWorld;
 use crate::world::BasePose;
 
+/// Mounting and characteristics of the simulated 2D LiDAR.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct LidarConfig {
     /// Height of the scan plane above the floor, m.
@@ -28,7 +29,9 @@ pub struct LidarConfig {
     pub rays: usize,
     /// Scans per second.
     pub rate_hz: f64,
+    /// Smallest range reported, metres; nearer returns are `-inf`.
     pub range_min: f32,
+    /// Largest range reported, metres; farther returns, or none at all, read `+inf`.
     pub range_max: f32,
     /// Std of the Gaussian range noise, m.
     pub range_sigma: f32,
@@ -53,13 +56,16 @@ impl Default for LidarConfig {
     }
 }
 
+/// Why a LiDAR cannot be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LidarError {
+    /// The configuration is out of range; the message says which setting.
     #[error("LiDAR config: {0}")]
     Config(String),
 }
 
 impl LidarConfig {
+    /// Checks that every setting is in range.
     pub fn validate(&self) -> Result<(), LidarError> {
         let bad = |m: &str| Err(LidarError::Config(m.to_string()));
         if self.rays < 2 {
@@ -89,11 +95,13 @@ pub struct Lidar {
 }
 
 impl Lidar {
+    /// A scanner with this configuration and a noise stream seeded by `seed`; fails on a bad config.
     pub fn new(cfg: LidarConfig, seed: u64) -> Result<Self, LidarError> {
         cfg.validate()?;
         Ok(Lidar { cfg, rng: ChaCha8Rng::seed_from_u64(seed), seq: 0 })
     }
 
+    /// The scanner's configuration.
     pub fn config(&self) -> &LidarConfig {
         &self.cfg
     }

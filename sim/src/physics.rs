@@ -8,10 +8,13 @@ use crate::geometry::{self, Part, Primitive, SurfacePoint};
 use crate::scene::Scene;
 use crate::world::{TABLE_HEIGHT, TABLE_RADIUS};
 
+/// Thickness of the table top, metres; its upper face is at `TABLE_HEIGHT`.
 pub const TABLE_TOP_THICKNESS: f32 = 0.03;
 /// The table stands on four round legs near its rim, the only parts a low LiDAR sees.
 pub const TABLE_LEG_COUNT: usize = 4;
+/// Radius of each table leg, metres.
 pub const TABLE_LEG_RADIUS: f32 = 0.025;
+/// Distance of the legs' centres from the table centre, metres.
 pub const TABLE_LEG_CIRCLE: f32 = 0.42;
 /// Surface samples per object for ray-cast visibility.
 pub const SURFACE_SAMPLES: usize = 96;
@@ -29,7 +32,9 @@ pub fn table_legs() -> [[f32; 2]; TABLE_LEG_COUNT] {
 /// What a collider stands for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Body {
+    /// The table: its top or one of its legs.
     Table,
+    /// The floor.
     Floor,
     /// Index into the scene's objects.
     Object(usize),
@@ -44,6 +49,7 @@ pub struct SceneWorld {
 }
 
 impl SceneWorld {
+    /// Builds the colliders of the table, its legs, the floor and the scene's objects.
     pub fn new(catalog: &Catalog, scene: &Scene) -> Self {
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -9.81);
@@ -85,6 +91,7 @@ impl SceneWorld {
         SceneWorld { world, objects, samples }
     }
 
+    /// Number of objects in the scene.
     pub fn object_count(&self) -> usize {
         self.objects.len()
     }

@@ -7,22 +7,30 @@ use serde::{Deserialize, Serialize};
 
 /// Height of the walls: well above any scanner.
 pub const WALL_HEIGHT: f32 = 2.0;
+/// Thickness of the walls, metres.
 pub const WALL_THICKNESS: f32 = 0.10;
 
 /// A round obstacle standing on the floor (a bin, a bag, a chair leg).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Obstacle {
+    /// Centre's world x, metres.
     pub x: f32,
+    /// Centre's world y, metres.
     pub y: f32,
+    /// Radius, metres.
     pub radius: f32,
+    /// Height above the floor, metres.
     pub height: f32,
 }
 
 /// A rectangular room, its inner faces at `centre ± half_extent`, with obstacles on the floor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Room {
+    /// World (x, y) of the room's centre, metres.
     pub centre: [f32; 2],
+    /// Half the room's inner width along x and y, metres.
     pub half_extent: [f32; 2],
+    /// Obstacles standing on the floor.
     pub obstacles: Vec<Obstacle>,
 }
 
@@ -34,6 +42,7 @@ impl Default for Room {
 }
 
 impl Room {
+    /// The room with `o` added to its obstacles.
     pub fn with_obstacle(mut self, o: Obstacle) -> Self {
         self.obstacles.push(o);
         self
@@ -43,6 +52,7 @@ impl Room {
 /// What a room collider stands for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RoomBody {
+    /// One of the four walls.
     Wall,
     /// Index into [`Room::obstacles`].
     Obstacle(usize),
@@ -54,6 +64,7 @@ pub struct RoomWorld {
 }
 
 impl RoomWorld {
+    /// Builds the colliders of the room's walls and obstacles.
     pub fn new(room: &Room) -> Self {
         let mut world = PhysicsWorld::new();
         let [cx, cy] = room.centre;

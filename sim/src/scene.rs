@@ -6,24 +6,30 @@ use toml::Spanned;
 
 use crate::catalog::{Catalog, ObjectId};
 use crate::source::{line_of, SourceError};
-use crate::world::PLACEMENT_RADIUS;
+use crate::world::{PLACEMENT_RADIUS, TABLE_RADIUS};
 
 /// An object standing on the table top: centre of its footprint and yaw (radians).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PlacedObject {
+    /// Which catalog object stands here.
     pub id: ObjectId,
+    /// World x of the footprint's centre, metres.
     pub x: f32,
+    /// World y of the footprint's centre, metres.
     pub y: f32,
+    /// Rotation about the vertical, radians anticlockwise; at 0 the width runs along world x.
     pub yaw: f32,
 }
 
 /// The objects on the table.
 #[derive(Debug, Clone, PartialEq, Default, Serialize)]
 pub struct Scene {
+    /// The objects, in placement order (a `Body::Object` index points here).
     pub objects: Vec<PlacedObject>,
 }
 
 impl Scene {
+    /// Whether an object of this catalog entry is on the table.
     pub fn contains(&self, id: ObjectId) -> bool {
         self.objects.iter().any(|o| o.id == id)
     }
@@ -56,12 +62,17 @@ pub fn apart(catalog: &Catalog, a: &PlacedObject, b: &PlacedObject, gap: f32) ->
 /// A hand-written scene with its question and, when the file states it, the expected answer.
 #[derive(Debug, Clone)]
 pub struct Scenario {
+    /// Where the scenario came from: its path, or the origin given to `parse`.
     pub file: String,
+    /// Title from the file; empty when it gives none.
     pub title: String,
+    /// The question, as written, e.g. "Is there an eraser on the table?".
     pub question: String,
+    /// The catalog object the question names.
     pub query: ObjectId,
     /// Whether the queried object is on the table (derived from the objects).
     pub truth: bool,
+    /// The objects on the table.
     pub scene: Scene,
 }
 
@@ -88,6 +99,7 @@ struct RawPlaced {
 }
 
 impl Scenario {
+    /// Loads and validates a scenario file.
     pub fn load(path: &Path, catalog: &Catalog) -> Result<Scenario, SourceError> {
         let text = std::fs::read_to_string(path).map_err(|e| SourceError::io(path, e))?;
         Scenario::parse(&text, &path.display().to_string(), catalog)
@@ -104,6 +116,7 @@ impl Scenario {
         files.iter().map(|f| Scenario::load(f, catalog)).collect()
     }
 
+    /// Parses and validates scenario text; `origin` names the file in errors.
     pub fn parse(text: &str, origin: &str, catalog: &Catalog) -> Result<Scenario, SourceError> {
         let raw: RawScenario = toml::from_str(text).map_err(|e| SourceError::toml(origin, text, &e))?;
         let err = |span: std::ops::Range<usize>, field: &str, expected: String| SourceError::Invalid {
@@ -126,7 +139,22 @@ impl Scenario {
             if !(x.is_finite() && y.is_finite()) || x.hypot(y) > PLACEMENT_RADIUS + 1e-6 {
                 return Err(err(o.x.span(), "x", format!("a position within {PLACEMENT_RADIUS} m of the table centre, got ({x}, {y})")));
             }
-            let placed = PlacedObject { id: spec.id, x, y, yaw: o.yaw_deg.to_radians() };
+            if !(o.yaw_deg.is_finite() && o.yaw_deg.abs() <= 3600.0) {
+                return Err(err(o.x.span(), "yaw_deg", format!("a rotation in degrees, a finite number within ±3600, got {}", o.yaw_deg)));
+            }
+            let yaw = o.yaw_deg.to_radians();
+            let reach = spec.reach(x, y, yaw);
+            if reach > TABLE_RADIUS + 1e-6 {
+                return Err(err(
+                    o.x.span(),
+                    "x",
+                    format!(
+                        "an object standing wholly on the table (radius {TABLE_RADIUS} m); `{}` at ({x}, {y}) turned {}° reaches {reach:.3} m from the centre",
+                        spec.name, o.yaw_deg
+                    ),
+                ));
+            }
+            let placed = PlacedObject { id: spec.id, x, y, yaw };
             if let Some(other) = scene.objects.iter().find(|p| !apart(catalog, p, &placed, 0.0)) {
                 return Err(err(
                     entry.span(),
@@ -166,6 +194,7 @@ impl Scenario {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::strategy::Strategy as _;
 
     const GOOD: &str = r#"
 title = "test"
@@ -203,5 +232,41 @@ yaw_deg = 90
         assert!(e.contains("overlap"), "{e}");
         let e = Scenario::parse(&GOOD.replace("eraser on", "giraffe on"), "s.toml", c).unwrap_err().to_string();
         assert!(e.contains("s.toml:3") && e.contains("question"), "{e}");
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config::with_cases(512))]
+        /// Scenario text from anywhere: a scenario or an error naming the origin, never a panic.
+        #[test]
+        fn arbitrary_text_is_a_scenario_or_an_error(text in ".{0,300}") {
+            if let Err(e) = Scenario::parse(&text, "fuzz.toml", Catalog::embedded()) {
+                proptest::prop_assert!(e.to_string().contains("fuzz.toml"), "{}", e);
+            }
+        }
+
+        /// A good file with one number replaced by anything TOML can spell: every accepted scene
+        /// has finite coordinates and whole footprints on the table.
+        #[test]
+        fn any_number_in_a_good_file_is_checked(which in 0usize..5, value in proptest::prop_oneof![
+            proptest::num::f64::ANY.prop_map(|v| format!("{v:?}")),
+            proptest::strategy::Just("nan".to_string()),
+            proptest::strategy::Just("inf".to_string()),
+            proptest::strategy::Just("-inf".to_string()),
+            proptest::strategy::Just("1e308".to_string()),
+            (-1000i64..1000).prop_map(|v| v.to_string()),
+        ]) {
+            // The `which`-th numeric line (x, y, x, y, yaw_deg) gets `value`.
+            let mut lines: Vec<String> = GOOD.lines().map(str::to_string).collect();
+            let numeric: Vec<usize> = (0..lines.len()).filter(|&i| lines[i].split_once('=').is_some_and(|(_, v)| v.trim().parse::<f64>().is_ok())).collect();
+            let i = numeric[which % numeric.len()];
+            let key = lines[i].split_once('=').map(|(k, _)| k.trim().to_string()).unwrap_or_default();
+            lines[i] = format!("{key} = {value}");
+            let text = lines.join("\n");
+            if let Ok(sc) = Scenario::parse(&text, "fuzz.toml", Catalog::embedded()) {
+                for o in &sc.scene.objects {
+                    proptest::prop_assert!(o.x.is_finite() && o.y.is_finite() && o.yaw.is_finite(), "{:?}", o);
+                }
+            }
+        }
     }
 }

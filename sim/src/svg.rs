@@ -41,6 +41,7 @@ impl TopDown {
         t
     }
 
+    /// Draws a circle of radius `r` metres at world (x, y); `width` is the stroke width in SVG pixels.
     pub fn circle(&mut self, x: f32, y: f32, r: f32, fill: &str, stroke: &str, width: f32) {
         let _ = writeln!(
             self.body,
@@ -51,6 +52,7 @@ impl TopDown {
         );
     }
 
+    /// Draws a line between world points `a` and `b`, dashed when `dash`.
     pub fn line(&mut self, a: [f32; 2], b: [f32; 2], stroke: &str, width: f32, dash: bool) {
         let d = if dash { r#" stroke-dasharray="4 3""# } else { "" };
         let _ = writeln!(
@@ -63,11 +65,13 @@ impl TopDown {
         );
     }
 
+    /// Draws an open path through world points.
     pub fn polyline(&mut self, pts: &[[f32; 2]], stroke: &str, width: f32) {
         let p: Vec<String> = pts.iter().map(|q| format!("{:.1},{:.1}", px(q[0]), py(q[1]))).collect();
         let _ = writeln!(self.body, r#"<polyline points="{}" fill="none" stroke="{stroke}" stroke-width="{width}"/>"#, p.join(" "));
     }
 
+    /// Writes `s` horizontally centred on world (x, y), its baseline there; `size` is the font size in SVG pixels.
     pub fn text(&mut self, x: f32, y: f32, s: &str, size: f32, fill: &str) {
         let esc = s.replace('&', "&amp;").replace('<', "&lt;");
         let _ = writeln!(
@@ -124,6 +128,7 @@ impl TopDown {
         }
     }
 
+    /// The finished SVG document, with `title` written at the top left.
     pub fn finish(self, title: &str) -> String {
         let size = 2.0 * HALF * SCALE;
         format!(

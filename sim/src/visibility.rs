@@ -33,6 +33,7 @@ impl Default for Thresholds {
 }
 
 impl Thresholds {
+    /// Checks 0 <= occluded <= visible <= 1; the error says what was given.
     pub fn validate(&self) -> Result<(), String> {
         let ok = |v: f32| v.is_finite() && (0.0..=1.0).contains(&v);
         if !ok(self.visible) || !ok(self.occluded) || self.occluded > self.visible {

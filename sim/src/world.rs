@@ -9,16 +9,23 @@ use serde::{Deserialize, Serialize};
 use std::f32::consts::{PI, TAU};
 use std::fmt;
 
+/// Radius of the round table top, metres.
 pub const TABLE_RADIUS: f32 = 0.50;
+/// Height of the table top above the floor, metres.
 pub const TABLE_HEIGHT: f32 = 0.72;
 /// Objects' centres stay this far inside the table's edge.
 pub const PLACEMENT_MARGIN: f32 = 0.08;
+/// Radius of the disc, centred on the table, that objects' centres stay within, metres.
 pub const PLACEMENT_RADIUS: f32 = TABLE_RADIUS - PLACEMENT_MARGIN;
 /// Distance of the robot (its camera's vertical axis) from the table centre.
 pub const ROBOT_RADIUS: f32 = 1.00;
+/// Height of the head camera above the floor, metres.
 pub const CAMERA_HEIGHT: f32 = 1.082;
+/// Number of poses on the circle around the table.
 pub const N_POSES: u8 = 12;
+/// Angle between neighbouring poses, seen from the table centre, radians (30 degrees).
 pub const POSE_STEP: f32 = TAU / N_POSES as f32;
+/// Most moves the robot may make in one episode before it must answer.
 pub const MAX_MOVES: usize = 6;
 /// Pepper's head camera: about 57 degrees horizontally.
 pub const DEFAULT_HFOV_DEG: f32 = 57.0;
@@ -29,15 +36,18 @@ pub const DEFAULT_HFOV_DEG: f32 = 57.0;
 pub struct PoseIndex(u8);
 
 impl PoseIndex {
+    /// Pose 0, where every episode starts: at (0, -1) facing +y.
     pub const START: PoseIndex = PoseIndex(0);
 
     /// The pose `k mod 12`.
     pub fn new(k: i64) -> Self {
         PoseIndex(k.rem_euclid(N_POSES as i64) as u8)
     }
+    /// The 12 poses in order, from pose 0.
     pub fn all() -> impl Iterator<Item = PoseIndex> {
         (0..N_POSES).map(PoseIndex)
     }
+    /// The pose's number, 0 to 11.
     pub fn index(self) -> usize {
         self.0 as usize
     }
@@ -77,6 +87,7 @@ pub enum Direction {
 }
 
 impl Direction {
+    /// The other way round the table.
     pub fn opposite(self) -> Self {
         match self {
             Direction::Left => Direction::Right,
@@ -102,8 +113,11 @@ impl Direction {
 /// Where the robot's base is on the floor: position and heading (anticlockwise from +x).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BasePose {
+    /// World x, metres.
     pub x: f32,
+    /// World y, metres.
     pub y: f32,
+    /// Heading, radians anticlockwise from world +x.
     pub theta: f32,
 }
 
@@ -120,7 +134,9 @@ pub fn wrap_angle(a: f32) -> f32 {
 /// A pinhole camera: the robot's head camera.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CameraModel {
+    /// Image width, pixels.
     pub width: u32,
+    /// Image height, pixels.
     pub height: u32,
     /// Horizontal field of view in degrees; pixels are square.
     pub hfov_deg: f32,
@@ -133,9 +149,11 @@ impl Default for CameraModel {
 }
 
 impl CameraModel {
+    /// Focal length in pixels, from the width and horizontal field of view.
     pub fn focal_px(&self) -> f32 {
         0.5 * self.width as f32 / (0.5 * self.hfov_deg.to_radians()).tan()
     }
+    /// Vertical field of view in degrees, from the height and the focal length.
     pub fn vfov_deg(&self) -> f32 {
         (2.0 * (0.5 * self.height as f32 / self.focal_px()).atan()).to_degrees()
     }
@@ -144,10 +162,15 @@ impl CameraModel {
 /// A camera placed in the world: eye position and an orthonormal frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Camera {
+    /// Image size and field of view.
     pub model: CameraModel,
+    /// Position of the camera's optical centre, world frame, metres.
     pub eye: [f32; 3],
+    /// Unit viewing direction, world frame.
     pub forward: [f32; 3],
+    /// Unit vector towards the image's right edge, world frame.
     pub right: [f32; 3],
+    /// Unit vector towards the image's top edge, world frame.
     pub up: [f32; 3],
 }
 
@@ -197,15 +220,19 @@ impl Camera {
     }
 }
 
+/// Difference `a - b` of two 3-vectors.
 pub fn sub(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
+/// Dot product of two 3-vectors.
 pub fn dot(a: [f32; 3], b: [f32; 3]) -> f32 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
+/// Cross product `a x b` of two 3-vectors.
 pub fn cross(a: [f32; 3], b: [f32; 3]) -> [f32; 3] {
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
+/// Euclidean length of a 3-vector.
 pub fn norm(a: [f32; 3]) -> f32 {
     dot(a, a).sqrt()
 }

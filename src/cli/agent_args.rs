@@ -8,9 +8,9 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use roep_agent::perception::Perception;
-use roep_agent::policy::llm::{Chain, LlmConfig, LlmStats, Sizes};
+use roep_agent::policy::llm::{Chain, LlmConfig, LlmStats, PromptStyle, Sizes};
 use roep_agent::policy::{BuildContext, PolicySpec};
-use roep_llm::{default_cache_dir, BackendSpec};
+use roep_llm::{default_cache_dir, Adapter, BackendSpec, Constrain};
 use roep_render::{RenderOptions, RendererPool};
 use roep_sim::visibility::Thresholds;
 use roep_sim::Catalog;
@@ -33,6 +33,29 @@ pub enum SizesArg {
     Hint,
     /// Use the catalog's size categories; the model is not asked.
     Catalog,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PromptArg {
+    /// roep's short prompt with an embedded model running roep's adapter, else appendix A's.
+    Auto,
+    /// Appendix A's initial prompt (task, actions, three examples, constraints).
+    AppendixA,
+    /// roep's short prompt, the one its adapter was trained on.
+    Roep,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConstrainArg {
+    /// Embedded: the grammar masks the logits. HTTP: probe once whether the server honours a
+    /// grammar, else a JSON schema, else none, and say which.
+    Auto,
+    /// HTTP: llama.cpp's `grammar` field (GBNF).
+    Grammar,
+    /// HTTP: `response_format` with a strict JSON schema (OpenAI-style structured outputs).
+    JsonSchema,
+    /// Free text; only the strict parser guards the reply.
+    None,
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -59,15 +82,29 @@ pub struct LlmArgs {
     /// HTTP: the model name sent to the server (default: $ROEP_LLM_MODEL_NAME or `default`).
     #[arg(long)]
     pub model: Option<String>,
+    /// Embedded: the LoRA adapter, `roep` (roep's reasoning adapter, committed in
+    /// llm/adapters/roep-smollm2), `none` (the base model) or an adapter file.
+    #[arg(long, value_name = "roep|none|FILE", default_value = "roep")]
+    pub adapter: String,
+    /// Paper chain: the prompt it opens with.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub prompt: PromptArg,
+    /// Paper chain: how each reply is kept to reasoning and one action line.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub constrain: ConstrainArg,
     /// HTTP: the server's base URL (default: $ROEP_LLM_BASE_URL or http://127.0.0.1:8080).
     #[arg(long, value_name = "URL")]
     pub base_url: Option<String>,
+    /// HTTP: seconds one request may take, the streamed reply included.
+    #[arg(long, value_name = "SECS", default_value_t = 120.0)]
+    pub llm_timeout: f64,
     /// HTTP: the environment variable holding the API key (the key itself is never printed).
     #[arg(long, value_name = "VAR", default_value = "OPENAI_API_KEY")]
     pub api_key_env: String,
-    /// Embedded: threads per model (1 is fastest on busy cores: candle's workers spin).
-    #[arg(long, default_value_t = 1)]
-    pub llm_threads: usize,
+    /// Embedded: threads of each model's kernels [default: 1 where episodes already run on
+    /// every core (eval), 2 for one episode at a time (ask, chat, the ROS 2 agent)].
+    #[arg(long)]
+    pub llm_threads: Option<usize>,
     /// Response cache directory (default: .cache/llm); re-runs with the same prompts are free.
     #[arg(long, value_name = "DIR")]
     pub cache: Option<PathBuf>,
@@ -101,21 +138,37 @@ impl LlmArgs {
         c.max_retries = self.retries;
         c.max_tokens = self.max_tokens.max(1);
         c.temperature = self.temperature.max(0.0);
+        c.constrained = self.constrain != ConstrainArg::None;
+        let adapted = self.backend == BackendArg::Embedded && self.adapter == "roep";
+        c.prompt = match self.prompt {
+            PromptArg::Auto if adapted => PromptStyle::Roep,
+            PromptArg::Auto | PromptArg::AppendixA => PromptStyle::AppendixA,
+            PromptArg::Roep => PromptStyle::Roep,
+        };
         c
     }
 
     /// The backend as the flags and environment say.
     pub fn backend(&self) -> BackendSpec {
         match self.backend {
-            BackendArg::Embedded => {
-                BackendSpec::Embedded { model: self.model.as_ref().map(PathBuf::from), threads: self.llm_threads.max(1) }
-            }
+            BackendArg::Embedded => BackendSpec::Embedded {
+                model: self.model.as_ref().map(PathBuf::from),
+                adapter: self.adapter.parse().unwrap_or(Adapter::None),
+                threads: self.llm_threads.unwrap_or(2).max(1),
+            },
             BackendArg::Http => {
                 let var = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
                 BackendSpec::Http {
                     base_url: self.base_url.clone().or_else(|| var("ROEP_LLM_BASE_URL")).unwrap_or_else(|| "http://127.0.0.1:8080".into()),
                     model: self.model.clone().or_else(|| var("ROEP_LLM_MODEL_NAME")).unwrap_or_else(|| "default".into()),
                     api_key_env: Some(self.api_key_env.clone()),
+                    constrain: match self.constrain {
+                        ConstrainArg::Auto => Constrain::Auto,
+                        ConstrainArg::Grammar => Constrain::Grammar,
+                        ConstrainArg::JsonSchema => Constrain::JsonSchema,
+                        ConstrainArg::None => Constrain::None,
+                    },
+                    timeout_ms: (self.llm_timeout.clamp(0.0, 86_400.0) * 1000.0) as u64,
                 }
             }
         }

@@ -45,6 +45,8 @@ struct AskJson {
     /// The scenario's or generator's truth, when known.
     truth: &'static str,
     correct: bool,
+    /// Each move as driven (with `--motion drive`, how far the base ended from its target).
+    moves_driven: Vec<roep_agent::robot::MoveReport>,
 }
 
 fn yes_no(b: bool) -> &'static str {
@@ -65,7 +67,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         } else {
             println!("{why}");
         }
-        return Ok(());
+        // Not an answer: scripts must not take it for one.
+        return Err(super::common::Exit(2).into());
     }
     let senses = args.session.senses(catalog)?;
     let runner = args.session.runner(catalog, &senses, !args.json)?;
@@ -77,7 +80,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => format!("{}-", p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()),
         None => format!("{}-s{}-i{}-", args.scene.level, args.scene.seed, args.scene.index),
     };
-    let trace = runner.run(&picked.scene, &question, &prefix, args.episode_seed)?;
+    let (trace, moves_driven) = runner.run(&picked.scene, &question, &prefix, args.episode_seed)?;
     // A question the file did not ask has no known truth.
     let truth_known = args.question.is_none()
         || question.target(catalog).map(|t| t.id) == roep_agent::Question::new(picked.question.clone()).target(catalog).map(|t| t.id);
@@ -92,6 +95,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             policy: trace.policy.clone(),
             truth: if truth_known { yes_no(picked.truth) } else { "unknown" },
             correct: truth_known && trace.answer == picked.truth,
+            moves_driven,
         };
         println!("{}", serde_json::to_string_pretty(&j)?);
     } else {

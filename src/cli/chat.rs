@@ -1,6 +1,6 @@
 //! `roep chat`: ask questions about a scene in plain language and watch the robot look.
 
-use std::io::{BufRead, Write};
+use std::io::{BufRead, Read, Write};
 
 use anyhow::Context;
 use roep_agent::policy::Question;
@@ -48,12 +48,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     loop {
         print!("\nyou> ");
         std::io::stdout().flush().ok();
-        let mut line = String::new();
-        if stdin.lock().read_line(&mut line)? == 0 {
+        // Bytes, not a String: one line of invalid UTF-8 is a question with replacement
+        // characters, not the end of the session. A line is 4 KiB at most.
+        let mut raw = Vec::new();
+        if stdin.lock().take(4096).read_until(b'\n', &mut raw)? == 0 {
             println!();
             return Ok(());
         }
-        let line = line.trim();
+        let text: String = String::from_utf8_lossy(&raw).chars().filter(|c| !c.is_control() || *c == '\n').collect();
+        let line = text.trim();
         if line.is_empty() {
             continue;
         }
@@ -99,7 +102,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 }
                 asked += 1;
                 match runner.run(&picked.scene, &question, &format!("chat-{asked:03}-"), asked) {
-                    Ok(t) => println!("robot> {} (after {} move(s))", if t.answer { "Yes." } else { "No." }, t.moves),
+                    Ok((t, _)) => println!("robot> {} (after {} move(s))", if t.answer { "Yes." } else { "No." }, t.moves),
                     Err(e) => println!("robot> something went wrong: {e:#}"),
                 }
             }

@@ -89,3 +89,80 @@ impl WorldArgs {
         Ok(GeneratorConfig { objects: self.objects, thresholds: self.thresholds()?, pairs })
     }
 }
+
+/// How the simulated robot moves between views.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Motion {
+    /// Jump between the 12 poses (the thesis's simulator).
+    Teleport,
+    /// Drive with the simulated base, LiDAR and locomotion controller; each view is taken from
+    /// where the base really ended up.
+    Drive,
+}
+
+/// Ends a command with this exit status after it has said why itself (a question roep does
+/// not answer, say): `main` prints nothing more.
+#[derive(Debug)]
+pub struct Exit(pub u8);
+
+impl std::fmt::Display for Exit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "exit status {}", self.0)
+    }
+}
+
+impl std::error::Error for Exit {}
+
+/// Set by the first SIGINT / SIGTERM.
+static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// A flag set by the first SIGINT or SIGTERM, so that long work can finish what is in flight,
+/// save what is done and exit; a second signal ends the process at once (exit 130).
+pub fn stop_on_signals() -> std::sync::Arc<std::sync::atomic::AtomicBool> {
+    use std::sync::atomic::Ordering;
+    let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    #[cfg(unix)]
+    {
+        extern "C" fn on_signal(_: libc::c_int) {
+            if STOP.swap(true, Ordering::SeqCst) {
+                // SAFETY: _exit is async-signal-safe; the user asked twice.
+                unsafe { libc::_exit(130) };
+            }
+        }
+        // SAFETY: the handler only touches an atomic and calls _exit, both async-signal-safe.
+        unsafe {
+            libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
+            libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
+        }
+        let f = flag.clone();
+        std::thread::spawn(move || loop {
+            if STOP.load(Ordering::SeqCst) {
+                f.store(true, Ordering::SeqCst);
+                return;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        });
+    }
+    flag
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same directory and a rename, so
+/// that a reader (or a crash) never sees half a file.
+pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(std::path::Path::new("."));
+    let name = path.file_name().with_context(|| format!("{} names no file", path.display()))?;
+    let tmp = dir.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        std::io::Write::write_all(&mut f, bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    };
+    write()
+        .map_err(|e| {
+            std::fs::remove_file(&tmp).ok();
+            e
+        })
+        .with_context(|| format!("writing {}", path.display()))
+}

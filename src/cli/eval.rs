@@ -6,13 +6,15 @@ use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
 
-use roep_agent::eval::{evaluate, EpisodeRecord, LevelResult, Observer, Plan, PolicyReport, RobotFactory, ScenarioResult};
+use roep_agent::eval::{
+    evaluate, EpisodeRecord, EvalError, Finished, LevelResult, Observer, Plan, PolicyReport, RobotFactory, ScenarioResult,
+};
 use roep_agent::policy::llm::LlmStatsSnapshot;
 use roep_sim::generator::Level;
 use roep_sim::{Generator, Scenario};
 
 use super::agent_args::{DetectorArgs, PolicyArgs, Senses};
-use super::common::{parse_count, parse_seed, WorldArgs};
+use super::common::{parse_count, parse_seed, Motion, WorldArgs};
 
 /// Evaluate policies on generated levels and scenario files.
 ///
@@ -25,6 +27,11 @@ use super::common::{parse_count, parse_seed, WorldArgs};
 ///   roep eval --policy llm --backend http --base-url http://127.0.0.1:8080 --model smollm2
 ///   roep eval --policy ideal --detector gt --perception mask --level L4 --episodes 200
 ///   roep eval --policy ideal --miss-rate 0.1 --confusion-rate 0.05 --level L4
+///
+/// Ctrl-C (or SIGTERM) lets the episodes in flight finish, prints and writes what is done
+/// (marked partial) and exits with status 130; a second Ctrl-C ends it at once. Every trace
+/// line is written as its episode ends, so `--resume t.jsonl` with the same flags continues
+/// the run and ends with the table an uninterrupted run gives.
 #[derive(clap::Args, Debug)]
 #[command(verbatim_doc_comment)]
 pub struct Args {
@@ -48,9 +55,15 @@ pub struct Args {
     /// Write the results as JSON.
     #[arg(long, value_name = "PATH")]
     pub json: Option<PathBuf>,
-    /// Write every episode's trace as JSON lines.
+    /// Write every episode's trace as JSON lines, each as soon as its episode ends (in the
+    /// order the worker threads finish them; each line names its level and index; an
+    /// existing file is replaced when the first new record is written).
     #[arg(long, value_name = "PATH")]
     pub traces: Option<PathBuf>,
+    /// Continue an interrupted run from its traces file (run again with the same flags): its
+    /// finished episodes are reused and the new ones are appended to it.
+    #[arg(long, value_name = "PATH", conflicts_with = "traces")]
+    pub resume: Option<PathBuf>,
     /// Worker threads (default: all cores).
     #[arg(long)]
     pub threads: Option<usize>,
@@ -69,20 +82,25 @@ pub struct Args {
     pub policies: PolicyArgs,
 }
 
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Motion {
-    Teleport,
-    Drive,
-}
-
 #[derive(Serialize)]
 struct PolicyJson {
     policy: String,
+    /// The run was interrupted: some levels hold fewer episodes than asked for.
+    partial: bool,
     levels: Vec<LevelResult>,
     scenarios: Vec<ScenarioSummary>,
     /// LLM counters per level (and `scenarios`), for `--policy llm`.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     llm: Vec<(String, LlmStatsSnapshot)>,
+    /// Decisions whose reasoning supported the action (roep's prompt), per level.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    reasoning: Vec<(String, roep_agent::eval::Consistency)>,
+    /// Median model time per decision, ms, per level.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    decision_ms: Vec<(String, f64)>,
+    /// The structured chain's size judgements against the catalog, per level.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    sizes: Vec<(String, roep_agent::eval::SizeConfusion)>,
 }
 
 #[derive(Serialize)]
@@ -110,30 +128,68 @@ pub fn parse_levels(s: &str) -> anyhow::Result<Vec<Level>> {
     }
 }
 
+/// The traces file: opened at the first record (a fresh run replaces an older file only then),
+/// or appended after the last whole record of a resumed run.
+struct TraceFile {
+    path: PathBuf,
+    /// `Some(len)`: resume, keeping the first `len` bytes.
+    keep: Option<u64>,
+    out: Option<std::io::BufWriter<std::fs::File>>,
+}
+
+impl TraceFile {
+    fn write<T: Serialize>(&mut self, item: &T) -> std::io::Result<()> {
+        if self.out.is_none() {
+            let f = match self.keep {
+                None => std::fs::File::create(&self.path)?,
+                Some(len) => {
+                    let f = std::fs::OpenOptions::new().write(true).open(&self.path)?;
+                    // Drops a last line cut mid-record, so the next one starts on its own line.
+                    f.set_len(len)?;
+                    let mut f = f;
+                    std::io::Seek::seek(&mut f, std::io::SeekFrom::End(0))?;
+                    f
+                }
+            };
+            self.out = Some(std::io::BufWriter::new(f));
+        }
+        let w = self.out.as_mut().expect("opened above");
+        serde_json::to_writer(&mut *w, item)?;
+        writeln!(w)?;
+        // One record per flush: an interruption or crash loses at most the episode in flight.
+        w.flush()
+    }
+}
+
 /// The progress bar and the traces file, fed by the evaluation as it goes.
 struct Progress {
     bar: ProgressBar,
-    traces: Option<std::io::BufWriter<std::fs::File>>,
+    traces: Option<std::sync::Mutex<TraceFile>>,
+}
+
+impl Progress {
+    fn record<T: Serialize>(&self, item: &T) -> std::io::Result<()> {
+        match &self.traces {
+            Some(t) => t.lock().unwrap_or_else(|p| p.into_inner()).write(item),
+            None => Ok(()),
+        }
+    }
 }
 
 impl Observer for Progress {
     fn set(&self, policy: &str, set: &str) {
         self.bar.set_message(format!("{policy} {set}"));
     }
-    fn episode(&self) {
+    fn episode(&self, record: &EpisodeRecord) -> std::io::Result<()> {
         self.bar.inc(1);
+        self.record(record)
     }
-    fn level(&mut self, records: &[EpisodeRecord]) -> std::io::Result<()> {
-        match self.traces.as_mut() {
-            Some(w) => write_lines(w, records),
-            None => Ok(()),
-        }
+    fn reused(&self, n: u64) {
+        self.bar.inc(n);
     }
     fn scenario(&mut self, result: &ScenarioResult) -> std::io::Result<()> {
-        match self.traces.as_mut() {
-            Some(w) => write_lines(w, std::slice::from_ref(result)),
-            None => Ok(()),
-        }
+        self.bar.inc(1);
+        self.record(result)
     }
 }
 
@@ -143,8 +199,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let thresholds = config.thresholds;
     let levels = parse_levels(&args.level)?;
     let detector = args.detector.spec(roep_vision::Visibility::RayCast)?;
+    // Episodes run on every core: one kernel thread per model unless told otherwise.
+    let mut policy_args = args.policies.clone();
+    policy_args.llm.llm_threads = policy_args.llm.llm_threads.or(Some(1));
     let plan = Plan {
-        policies: args.policies.specs(&args.policy)?,
+        policies: policy_args.specs(&args.policy)?,
         levels,
         episodes: args.episodes,
         seed: args.seed,
@@ -171,9 +230,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 .context("configuring the drive simulation")?,
         ),
     };
-    let traces = match &args.traces {
-        Some(p) => Some(std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("creating {}", p.display()))?)),
-        None => None,
+    let (finished, traces) = match (&args.traces, &args.resume) {
+        (_, Some(p)) => {
+            let (finished, keep) = Finished::read(p)?;
+            eprintln!("resuming from {}: {} finished records reused", p.display(), finished.len());
+            (finished, Some(TraceFile { path: p.clone(), keep: Some(keep), out: None }))
+        }
+        (Some(p), None) => (Finished::default(), Some(TraceFile { path: p.clone(), keep: None, out: None })),
+        (None, None) => (Finished::default(), None),
     };
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(plan.total()) };
     bar.set_style(
@@ -181,11 +245,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .expect("static template")
             .progress_chars("=> "),
     );
-    let mut progress = Progress { bar, traces };
-    let (reports, outcome) = evaluate(&plan, &ctx, &generator, robot.as_ref(), &mut progress);
+    let mut progress = Progress { bar, traces: traces.map(std::sync::Mutex::new) };
+    let stop = super::common::stop_on_signals();
+    let (reports, outcome) = evaluate(&plan, &ctx, &generator, robot.as_ref(), &mut progress, &stop, &finished);
     progress.bar.finish_and_clear();
-    if outcome.is_err() {
-        eprintln!("the evaluation stopped early; what finished follows (and is in --json and --traces)");
+    let partial = outcome.is_err();
+    if let Err(e) = &outcome {
+        let how = if matches!(e, EvalError::Interrupted { .. }) { "was interrupted" } else { "stopped early" };
+        let resume = match (&args.traces, &args.resume) {
+            (Some(p), _) | (_, Some(p)) => format!("; continue it with --resume {}", p.display()),
+            _ => String::new(),
+        };
+        eprintln!("the evaluation {how}; what finished follows, marked partial{resume}");
     }
     print_table(&reports, args.episodes, args.seed, &args.world, args.motion, &detector.describe());
     if let Some(path) = &args.json {
@@ -193,8 +264,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .iter()
             .map(|r| PolicyJson {
                 policy: r.name.clone(),
+                partial,
                 levels: r.levels.clone(),
                 llm: r.llm.clone(),
+                reasoning: r.reasoning.clone(),
+                decision_ms: r.decision_ms.clone(),
+                sizes: r.sizes.clone(),
                 scenarios: r
                     .scenarios
                     .iter()
@@ -209,20 +284,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             })
             .collect();
         let text = if json.len() == 1 { serde_json::to_string_pretty(&json[0])? } else { serde_json::to_string_pretty(&json)? };
-        std::fs::write(path, text + "\n").with_context(|| format!("writing {}", path.display()))?;
+        super::common::write_atomic(path, (text + "\n").as_bytes())?;
     }
-    if let Some(mut w) = progress.traces {
-        w.flush()?;
+    match outcome {
+        Ok(()) => Ok(()),
+        Err(e @ EvalError::Interrupted { .. }) => {
+            eprintln!("{e}");
+            Err(super::common::Exit(130).into())
+        }
+        Err(e) => Err(e.into()),
     }
-    Ok(outcome?)
-}
-
-fn write_lines<T: Serialize>(w: &mut impl Write, items: &[T]) -> std::io::Result<()> {
-    for r in items {
-        serde_json::to_writer(&mut *w, r)?;
-        writeln!(w)?;
-    }
-    Ok(())
 }
 
 fn print_table(reports: &[PolicyReport], episodes: u64, seed: u64, world: &WorldArgs, motion: Motion, perception: &str) {
@@ -258,26 +329,55 @@ fn print_table(reports: &[PolicyReport], episodes: u64, seed: u64, world: &World
             }
             println!("{row}");
         }
+        for rep in reports {
+            for r in rep.levels.iter().filter(|r| (r.episodes as u64) < episodes) {
+                println!("partial: {} {} holds {} of {episodes} episodes", rep.name, r.level.name(), r.episodes);
+            }
+        }
     }
     for rep in reports {
         if rep.llm.is_empty() {
             continue;
         }
-        println!("\nLLM calls, policy {}:", rep.name);
-        println!("| {:<11} | decisions | completions | scorings | invalid | fallbacks | ms/decision | tokens/s |", "set");
-        println!("|-------------|-----------|-------------|----------|---------|-----------|-------------|----------|");
+        println!("\nLLM calls, policy {} ({}):", rep.name, describe_backend(&rep.spec));
+        println!("| {:<11} | decisions | completions | scorings | cached | invalid | fallbacks | ms/decision mean | median | tokens/s | reasoning matches action |", "set");
+        println!("|-------------|-----------|-------------|----------|--------|---------|-----------|------------------|--------|----------|--------------------------|");
         for (set, st) in &rep.llm {
+            let median = rep.decision_ms.iter().find(|(s, _)| s == set).map_or("-".to_string(), |(_, m)| format!("{m:.0}"));
+            let reasoning = rep
+                .reasoning
+                .iter()
+                .find(|(s, _)| s == set)
+                .map_or("-".to_string(), |(_, c)| format!("{:.1}% of {}", 100.0 * c.rate(), c.decisions));
             println!(
-                "| {:<11} | {:>9} | {:>11} | {:>8} | {:>6.1}% | {:>9} | {:>11.1} | {:>8.1} |",
+                "| {:<11} | {:>9} | {:>11} | {:>8} | {:>6} | {:>6.1}% | {:>9} | {:>16.1} | {:>6} | {:>8.1} | {:>24} |",
                 set,
                 st.decisions,
                 st.completions,
                 st.scorings,
+                st.cached,
                 100.0 * st.invalid_rate(),
                 st.fallbacks,
                 st.ms_per_decision(),
-                st.tokens_per_second()
+                median,
+                st.tokens_per_second(),
+                reasoning
             );
+        }
+    }
+    for rep in reports {
+        for (set, c) in &rep.sizes {
+            println!(
+                "\nSize judgements of {} on {set} against the catalog's categories: {:.1}% of {} agree",
+                rep.name,
+                100.0 * c.agreement(),
+                c.total()
+            );
+            println!("| catalog \\ model | larger | similar | smaller |");
+            println!("|---|---|---|---|");
+            for (i, name) in ["larger", "similar", "smaller"].iter().enumerate() {
+                println!("| {name} | {} | {} | {} |", c.counts[i][0], c.counts[i][1], c.counts[i][2]);
+            }
         }
     }
     for rep in reports {
@@ -299,5 +399,33 @@ fn print_table(reports: &[PolicyReport], episodes: u64, seed: u64, world: &World
                 actions.join(" -> ")
             );
         }
+    }
+}
+
+/// Which model answered an LLM policy, for its table's heading.
+fn describe_backend(spec: &roep_agent::policy::PolicySpec) -> String {
+    match spec {
+        roep_agent::policy::PolicySpec::Llm { config, backend } => {
+            let b = match backend {
+                roep_llm::BackendSpec::Embedded { model, adapter, threads } => format!(
+                    "embedded {} with adapter {}, {threads} thread(s)",
+                    model.as_ref().map_or("SmolLM2-135M-Instruct".into(), |m| m.display().to_string()),
+                    match adapter {
+                        roep_llm::Adapter::Roep => "roep".to_string(),
+                        roep_llm::Adapter::None => "none".to_string(),
+                        roep_llm::Adapter::File(p) => p.display().to_string(),
+                    }
+                ),
+                roep_llm::BackendSpec::Http { base_url, model, constrain, .. } => {
+                    format!("http {model} at {base_url}, --constrain {}", constrain.name())
+                }
+            };
+            format!(
+                "{b}; {} prompt, {}",
+                if config.prompt == roep_agent::policy::llm::PromptStyle::Roep { "roep's" } else { "appendix A's" },
+                if config.constrained { "replies under the action grammar" } else { "free replies" }
+            )
+        }
+        _ => String::new(),
     }
 }

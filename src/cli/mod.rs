@@ -7,6 +7,7 @@ pub mod common;
 pub mod dataset;
 pub mod detect;
 pub mod detect_eval;
+pub mod dialogues;
 pub mod drive;
 pub mod eval;
 pub mod narrate;

@@ -5,15 +5,17 @@ use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use roep_agent::locomotion::DriveConfig;
 use roep_agent::perception::Perception;
 use roep_agent::policy::{Decision, DecisionObserver, EpisodeView, Observed, PolicyMaker, PolicyOutput, Question};
 use roep_agent::robot::{MoveReport, Observation, Robot, RobotError};
-use roep_agent::{run_episode, SimRobot, Trace};
+use roep_agent::{run_episode, DriveRobot, SimRobot, Trace};
 use roep_sim::world::Direction;
 use roep_sim::{Catalog, Scene};
 use roep_vision::{describe, Visibility};
 
 use super::agent_args::{DetectorArgs, PolicyArgs, Senses};
+use super::common::Motion;
 
 /// The flags of the interactive commands (`ask`, `chat`).
 #[derive(clap::Args, Debug, Clone)]
@@ -35,6 +37,11 @@ pub struct SessionArgs {
     pub speak: bool,
     #[command(flatten)]
     pub detector: DetectorArgs,
+    /// How the robot moves: `drive` with the base, LiDAR and locomotion controller (each view
+    /// taken from where the base really ended up, the drive's accuracy printed per move) or
+    /// `teleport` between the 12 poses.
+    #[arg(long, value_enum, default_value = "drive")]
+    pub motion: Motion,
 }
 
 impl SessionArgs {
@@ -55,6 +62,7 @@ impl SessionArgs {
             maker,
             views: self.views.clone(),
             show: Show { live, preview: !self.no_preview, speak: self.speak },
+            motion: self.motion,
         })
     }
 }
@@ -77,26 +85,40 @@ pub struct Runner<'c> {
     pub maker: PolicyMaker<'c>,
     pub views: PathBuf,
     pub show: Show,
+    pub motion: Motion,
 }
 
 impl<'c> Runner<'c> {
-    pub fn run(&self, scene: &Scene, question: &Question, prefix: &str, seed: u64) -> anyhow::Result<Trace> {
+    /// One episode, and the report of each move.
+    pub fn run(&self, scene: &Scene, question: &Question, prefix: &str, seed: u64) -> anyhow::Result<(Trace, Vec<MoveReport>)> {
         let perception = self.perception.clone().seed(seed);
-        let mut robot = SimRobot::new(self.catalog, scene.clone(), &perception).context("setting up the simulated robot")?;
-        robot.keep_views(self.views.clone(), prefix.to_string())?;
+        let mut robot: Box<dyn Robot + 'c> = match self.motion {
+            Motion::Teleport => {
+                let mut r = SimRobot::new(self.catalog, scene.clone(), &perception).context("setting up the simulated robot")?;
+                r.keep_views(self.views.clone(), prefix.to_string())?;
+                Box::new(r)
+            }
+            Motion::Drive => {
+                let mut r = DriveRobot::new(self.catalog, scene.clone(), &perception, DriveConfig::default(), seed ^ scene.fingerprint())
+                    .context("setting up the driving robot")?;
+                r.keep_views(self.views.clone(), prefix.to_string())?;
+                Box::new(r)
+            }
+        };
         let mut policy = self.maker.build()?;
         let mut told = Observed { inner: policy.as_mut(), observer: Told { show: self.show, streamed: false } };
-        let mut narrated = Narrated { inner: &mut robot, catalog: self.catalog, show: self.show };
+        let mut narrated = Narrated { inner: robot.as_mut(), catalog: self.catalog, show: self.show, moves: Vec::new() };
         let trace = run_episode(&mut narrated, &mut told, question, self.catalog, seed)?;
-        Ok(trace)
+        Ok((trace, narrated.moves))
     }
 }
 
 /// The robot, printing each move and view.
 struct Narrated<'a, 'c> {
-    inner: &'a mut SimRobot<'c>,
+    inner: &'a mut (dyn Robot + 'c),
     catalog: &'c Catalog,
     show: Show,
+    moves: Vec<MoveReport>,
 }
 
 impl Robot for Narrated<'_, '_> {
@@ -118,8 +140,20 @@ impl Robot for Narrated<'_, '_> {
     fn execute(&mut self, direction: Direction) -> Result<MoveReport, RobotError> {
         let r = self.inner.execute(direction)?;
         if self.show.live {
-            println!("  [robot: {} -> pose {}]", direction.action_name(), r.pose.index());
+            match r.accuracy {
+                Some(a) => println!(
+                    "  [robot: {} -> pose {}, driven in {:.1} s; arc {:+.2} deg, radius {:+.1} cm, heading {:+.2} deg off]",
+                    direction.action_name(),
+                    r.pose.index(),
+                    r.seconds,
+                    a.arc_error_deg,
+                    100.0 * a.radius_error_m,
+                    a.heading_error_deg
+                ),
+                None => println!("  [robot: {} -> pose {}]", direction.action_name(), r.pose.index()),
+            }
         }
+        self.moves.push(r.clone());
         Ok(r)
     }
 }
@@ -157,11 +191,14 @@ impl DecisionObserver for Told {
             } else {
                 println!("Thought: {}", out.reasoning);
             }
-            let action = match out.decision {
-                Decision::Rotate(d) => d.action_name().to_string(),
-                Decision::Answer(a) => format!("stop_and_predict => {}", if a { "yes" } else { "no" }),
-            };
-            println!("Action: {action}");
+            // A constrained reply streamed its own action line; say it once.
+            if !(self.streamed && out.reasoning.contains("\nAction: ")) {
+                let action = match out.decision {
+                    Decision::Rotate(d) => d.action_name().to_string(),
+                    Decision::Answer(a) => format!("stop_and_predict => {}", if a { "yes" } else { "no" }),
+                };
+                println!("Action: {action}");
+            }
         }
         if self.show.speak {
             speak(&out.reasoning);

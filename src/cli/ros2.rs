@@ -3,8 +3,6 @@
 
 use std::net::IpAddr;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 use anyhow::{bail, Context};
 use roep_agent::policy::Question;
@@ -204,33 +202,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
-/// Set by SIGINT / SIGTERM: the nodes finish what keeps the base safe and exit.
-static STOP: AtomicBool = AtomicBool::new(false);
-
-fn stop_on_signals() -> Arc<AtomicBool> {
-    let flag = Arc::new(AtomicBool::new(false));
-    #[cfg(unix)]
-    {
-        extern "C" fn on_signal(_: libc::c_int) {
-            STOP.store(true, Ordering::SeqCst);
-        }
-        // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-        unsafe {
-            libc::signal(libc::SIGINT, on_signal as *const () as libc::sighandler_t);
-            libc::signal(libc::SIGTERM, on_signal as *const () as libc::sighandler_t);
-        }
-        let f = flag.clone();
-        std::thread::spawn(move || loop {
-            if STOP.load(Ordering::SeqCst) {
-                f.store(true, Ordering::SeqCst);
-                return;
-            }
-            std::thread::sleep(std::time::Duration::from_millis(20));
-        });
-    }
-    flag
-}
-
 fn print_config(c: &Ros2Config) -> anyhow::Result<()> {
     print!("{}", toml::to_string_pretty(c).context("writing the config as TOML")?);
     Ok(())
@@ -256,7 +227,7 @@ fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
         "roep agent on DDS domain {domain}: ask on {} (std_msgs/String), answers on {}, reasoning on {}",
         topics.question, topics.answer, topics.reasoning
     );
-    let outcomes = agent.run(stop_on_signals(), args.questions);
+    let outcomes = agent.run(super::common::stop_on_signals(), args.questions);
     for o in &outcomes {
         match &o.result {
             Ok(t) => println!("{}\t{}\t{} moves", o.question, if t.answer { "yes" } else { "no" }, t.moves),
@@ -325,7 +296,7 @@ fn run_sim(args: SimArgs) -> anyhow::Result<()> {
     let mut sim =
         SimNode::new(cfg, catalog, scene, opts, RayCastPerception::new(thresholds), image).context("starting the ROS 2 simulator node")?;
     eprintln!("roep sim on DDS domain {domain}: {source}; its question: {}", question.unwrap_or_default());
-    let stats = sim.run(&stop_on_signals());
+    let stats = sim.run(&super::common::stop_on_signals());
     eprintln!("{}", serde_json::to_string(&stats).unwrap_or_default());
     Ok(())
 }

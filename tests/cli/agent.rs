@@ -43,13 +43,42 @@ fn ask_finds_the_hidden_eraser_through_rendered_views() {
 }
 
 #[test]
+fn ask_drives_by_default_and_finds_the_hidden_eraser_after_one_driven_move() {
+    let ask = |extra: &[&str], views: &str| {
+        let views = tmp(views);
+        let args = [
+            &["ask", "--scenario", "scenarios/table_a1_2.toml", "--policy", "ideal", "--json", "--views", views.to_str().unwrap()][..],
+            extra,
+        ]
+        .concat();
+        serde_json::from_str::<serde_json::Value>(&ok(&roep(&args))).unwrap()
+    };
+    // The trained detector on views rendered from wherever the base really ended up.
+    let v = ask(&[], "drive-views");
+    assert_eq!(v["answer"], "yes", "{v}");
+    assert_eq!(v["moves"], 1, "{v}");
+    let m = &v["moves_driven"][0];
+    assert!(m["accuracy"]["arc_error_deg"].as_f64().unwrap().abs() < 2.0, "{v}");
+    assert!(m["accuracy"]["radius_error_m"].as_f64().unwrap().abs() < 0.03, "{v}");
+    assert!(m["seconds"].as_f64().unwrap() > 0.5, "a driven move takes simulated time: {v}");
+    // Teleporting has no drive to report.
+    let v = ask(&["--motion", "teleport"], "tele-views");
+    assert_eq!(v["moves"], 1);
+    assert!(v["moves_driven"][0].get("accuracy").is_none(), "{v}");
+}
+
+#[test]
 fn ask_states_what_it_can_answer_instead_of_guessing() {
+    // The refusal is said on stdout, and the exit status (2) tells scripts it is no answer.
     let out = roep(&["ask", "What colour is the mug?", "--scenario", "scenarios/table_a1_1.toml", "--json"]);
-    let v: serde_json::Value = serde_json::from_str(&ok(&out)).unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["answer"].is_null());
     assert!(v["error"].as_str().unwrap().contains("whether an object is on the table"));
     let out = roep(&["ask", "Is there a giraffe on the table?", "--scenario", "scenarios/table_a1_1.toml"]);
-    assert!(ok(&out).contains("I do not know that object"));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("I do not know that object"));
+    assert!(out.stderr.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
 }
 
 #[test]

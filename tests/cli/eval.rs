@@ -72,7 +72,10 @@ fn the_same_seed_gives_the_same_episodes() {
             "--quiet",
         ]);
         assert!(out.status.success());
-        std::fs::read_to_string(t).unwrap()
+        // Lines are written as episodes finish, so their order follows the worker threads.
+        let mut lines: Vec<String> = std::fs::read_to_string(t).unwrap().lines().map(str::to_string).collect();
+        lines.sort();
+        lines
     };
     assert_eq!(run("9"), run("9"));
     assert_ne!(run("9"), run("10"));

@@ -109,3 +109,216 @@ fn ros2_sim_binds_no_wildcard_socket_by_default() {
     // 127.0.0.1 is 0100007F in the kernel's byte order; the multicast ports bind the group.
     assert!(addresses.iter().any(|a| a.starts_with("0100007F:")), "{addresses:?}");
 }
+
+/// The JSON's level results, without anything that may differ between runs.
+fn levels(json: &Path) -> serde_json::Value {
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    let v = if v.is_array() { v } else { serde_json::Value::Array(vec![v]) };
+    v.as_array().unwrap().iter().map(|p| serde_json::json!({"policy": p["policy"], "levels": p["levels"]})).collect()
+}
+
+/// Ctrl-C during `roep eval`: the finished episodes are printed, written (JSON marked partial,
+/// every trace line whole) and the exit is non-zero; `--resume` then ends with the table an
+/// uninterrupted run gives.
+#[test]
+fn an_interrupted_eval_keeps_what_finished_and_resumes_to_the_same_table() {
+    let dir = tmp("hardening", "interrupt");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (traces, partial_json, resumed_json, whole_json) =
+        (dir.join("t.jsonl"), dir.join("partial.json"), dir.join("resumed.json"), dir.join("whole.json"));
+    // An older traces file survives until the first new record replaces it.
+    std::fs::write(&traces, "old\n").unwrap();
+    let common =
+        ["eval", "--policy", "ideal,random", "--detector", "gt", "--level", "all", "--episodes", "1500", "--threads", "1", "--quiet"];
+    let mut child = Command::new(env!("CARGO_BIN_EXE_roep"))
+        .args(common)
+        .args(["--traces", traces.to_str().unwrap(), "--json", partial_json.to_str().unwrap()])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while std::fs::read_to_string(&traces).map(|t| t.lines().count()).unwrap_or(0) < 200 {
+        assert!(start.elapsed() < Duration::from_secs(120), "no traces written");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before it could be interrupted");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap().success());
+    let out = child.wait_with_output().unwrap();
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(130), "stdout:\n{stdout}\nstderr:\n{stderr}");
+    assert!(stderr.contains("interrupted") && stderr.contains("--resume"), "{stderr}");
+    assert!(stdout.contains("partial: ideal"), "the partial table is printed: {stdout}");
+    let partial: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&partial_json).unwrap()).unwrap();
+    let first = if partial.is_array() { &partial[0] } else { &partial };
+    assert_eq!(first["partial"], true, "{partial}");
+    let text = std::fs::read_to_string(&traces).unwrap();
+    let n = text.lines().count();
+    assert!(n >= 200 && n < 12_000, "{n} records");
+    for (i, line) in text.lines().enumerate() {
+        serde_json::from_str::<serde_json::Value>(line).unwrap_or_else(|e| panic!("line {}: {e}", i + 1));
+    }
+    // A crash mid-write leaves half a line: resume drops it and runs that episode again.
+    let mut cut = text.clone();
+    cut.push_str("{\"level\":\"L1-1-vis\",\"ind");
+    std::fs::write(&traces, cut).unwrap();
+    let resumed = roep(&[&common[..], &["--resume", traces.to_str().unwrap(), "--json", resumed_json.to_str().unwrap()]].concat());
+    let s = ok(&resumed);
+    assert!(!s.contains("partial:"), "{s}");
+    assert!(String::from_utf8_lossy(&resumed.stderr).contains(&format!("{n} finished records reused")));
+    ok(&roep(&[&common[..], &["--json", whole_json.to_str().unwrap()]].concat()));
+    assert_eq!(levels(&resumed_json), levels(&whole_json));
+    assert_eq!(std::fs::read_to_string(&traces).unwrap().lines().count(), 12_000, "every episode once in the traces");
+    // A traces file from another seed is refused, not mixed in.
+    let other = roep(&[&common[..], &["--seed", "9", "--resume", traces.to_str().unwrap()]].concat());
+    assert_eq!(other.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&other.stderr).contains("another seed or world"), "{}", String::from_utf8_lossy(&other.stderr));
+}
+
+/// Asserts a run on hostile input ended as an error or a success, never a panic or an abort.
+fn no_crash(what: &str, out: &std::process::Output) -> bool {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let code = out.status.code();
+    assert!(code.is_some(), "{what}: killed by a signal\n{stderr}");
+    assert!(!matches!(code, Some(101) | Some(134)) && !stderr.contains("panicked"), "{what}: exit {code:?}\n{stderr}");
+    out.status.success()
+}
+
+/// A directory of hostile files of every kind roep reads from users, each run through the
+/// command that reads it: every one ends in a success or a clear error, none in exit 101/134 or
+/// a "panicked" message. The count of refused inputs is printed for the closing note.
+#[test]
+fn a_directory_of_hostile_files_never_crashes_roep() {
+    let dir = tmp("hardening", "hostile");
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut tried = 0;
+    let mut refused = 0;
+    // Inputs that are wrong for sure must be refused; the others (a flipped byte the format
+    // does not notice) may also run.
+    let must = [
+        "nan-yaw",
+        "off-table",
+        "binary",
+        "deep",
+        "many",
+        "empty",
+        "huge-header",
+        "text",
+        "memory",
+        "stamp",
+        "weights-nan",
+        "weights-cut",
+        "weights-junk",
+        "magic",
+        "counts",
+    ];
+    // Arguments as one line (the scratch paths hold no spaces).
+    let mut run = |what: String, line: String| {
+        let args: Vec<&str> = line.split_whitespace().collect();
+        let out = roep(&args);
+        tried += 1;
+        if !no_crash(&what, &out) {
+            refused += 1;
+        } else {
+            assert!(!must.iter().any(|m| what.contains(m)), "{what} was accepted:\n{}", String::from_utf8_lossy(&out.stdout));
+        }
+    };
+    // Scenario files.
+    let good = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/table_a1_2.toml")).unwrap();
+    let mut scenarios: Vec<(String, String)> = vec![
+        ("nan-yaw".into(), format!("{good}\n[[object]]\nname = \"mug\"\nx = 0.1\ny = -0.2\nyaw_deg = nan\n")),
+        ("off-table".into(), format!("{good}\n[[object]]\nname = \"laptop\"\nx = 0.0\ny = 0.55\n")),
+        ("huge".into(), good.replace("x = ", "x = 1e308 + ")),
+        ("inf".into(), good.replacen("0.", "inf #", 1)),
+        ("binary".into(), String::from_utf8_lossy(&[0xff, 0x00, 0x1b, b'[', b'2', b'J', 0x07]).into_owned()),
+        ("deep".into(), format!("title = {}1{}", "[".repeat(5000), "]".repeat(5000))),
+        ("many".into(), format!("{good}{}", "\n[[object]]\nname = \"pencil\"\nx = 0.0\ny = 0.0\n".repeat(5000))),
+        ("empty".into(), String::new()),
+    ];
+    for cut in [10, 40, 80] {
+        scenarios.push((format!("cut{cut}"), good.chars().take(cut).collect()));
+    }
+    for (name, text) in &scenarios {
+        let d = dir.join(format!("scen-{name}"));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("s.toml"), text).unwrap();
+        run(format!("scenario {name}"), format!("eval --policy ideal --detector gt --level none --scenarios {}", d.display()));
+    }
+    // Images.
+    let view = dir.join("view.png");
+    ok(&roep(&["render", "--scenario", "scenarios/table_a1_2.toml", "--out", view.to_str().unwrap()]));
+    let png = std::fs::read(&view).unwrap();
+    let mut images: Vec<(String, Vec<u8>)> = vec![("empty".into(), vec![]), ("text".into(), b"not a png".to_vec())];
+    for cut in [8, 33, 100, png.len() / 2] {
+        images.push((format!("cut{cut}"), png[..cut].to_vec()));
+    }
+    for at in [16, 20, 40, 200, png.len() - 20] {
+        let mut b = png.clone();
+        b[at] ^= 0xff;
+        images.push((format!("flip{at}"), b));
+    }
+    let mut huge = png[..33].to_vec();
+    huge[16..24].copy_from_slice(&[0, 0, 0x27, 0x10, 0, 0, 0x27, 0x10]);
+    images.push(("huge-header".into(), huge));
+    for (name, bytes) in &images {
+        let p = dir.join(format!("img-{name}.png"));
+        std::fs::write(&p, bytes).unwrap();
+        run(format!("image {name}"), format!("detect {} --queries laptop", p.display()));
+    }
+    // RL checkpoints.
+    let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("agent/models/rl-detections");
+    let config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(shipped.join("config.json")).unwrap()).unwrap();
+    let weights = std::fs::read(shipped.join("model.safetensors")).unwrap();
+    let mut checkpoints: Vec<(String, String, Vec<u8>)> = Vec::new();
+    for (field, value) in [
+        ("memory", serde_json::json!(0)),
+        ("memory", serde_json::json!(1_000_000_000_000u64)),
+        ("visual", serde_json::json!(-1)),
+        ("vocab", serde_json::json!(3)),
+    ] {
+        let mut c = config.clone();
+        c["model"][field] = value.clone();
+        checkpoints.push((format!("{field}-{value}"), c.to_string(), weights.clone()));
+    }
+    checkpoints.push(("weights-cut".into(), config.to_string(), weights[..weights.len() / 2].to_vec()));
+    checkpoints.push(("weights-junk".into(), config.to_string(), vec![0xff; 64]));
+    let mut nan = weights.clone();
+    let n = nan.len();
+    for b in &mut nan[n - 512..] {
+        *b = 0xff; // F16 0xffff is NaN
+    }
+    checkpoints.push(("weights-nan".into(), config.to_string(), nan));
+    let mut stamp = config.clone();
+    stamp["obs"] = "pixels".into();
+    stamp["detector"] = serde_json::json!({"dir": "d", "sha256": "éééééééééééééééé"});
+    checkpoints.push(("stamp".into(), stamp.to_string(), weights.clone()));
+    for (name, cfg, w) in &checkpoints {
+        let d = dir.join(format!("rl-{name}"));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("config.json"), cfg).unwrap();
+        std::fs::write(d.join("model.safetensors"), w).unwrap();
+        run(format!("checkpoint {name}"), format!("eval --policy rl --checkpoint {} --detector gt --level L1 --episodes 2", d.display()));
+    }
+    // GGUF model files.
+    let mut ggufs: Vec<(String, Vec<u8>)> = vec![("empty".into(), vec![]), ("magic".into(), b"GGUF".to_vec())];
+    let mut head = b"GGUF".to_vec();
+    head.extend(3u32.to_le_bytes());
+    head.extend(u64::MAX.to_le_bytes());
+    head.extend(u64::MAX.to_le_bytes());
+    ggufs.push(("counts".into(), head));
+    for (name, bytes) in &ggufs {
+        let p = dir.join(format!("{name}.gguf"));
+        std::fs::write(&p, bytes).unwrap();
+        run(
+            format!("gguf {name}"),
+            format!("eval --policy llm --chain paper --model {} --adapter none --detector gt --level L1 --episodes 1", p.display()),
+        );
+        run(
+            format!("adapter {name}"),
+            format!("eval --policy llm --chain paper --adapter {} --detector gt --level L1 --episodes 1", p.display()),
+        );
+    }
+    println!("hostile inputs tried: {tried}, refused with an error: {refused}, panics/aborts: 0");
+}

@@ -22,9 +22,13 @@ pub trait Phrases {
 /// One catalog entry as [`PhraseTable`] holds it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct PhraseEntry {
+    /// Catalog name that detections carry, e.g. `bank_card`.
     pub name: String,
+    /// Singular phrase with its article, e.g. "a bank card".
     pub phrase: String,
+    /// Plural phrase without a count, e.g. "bank cards".
     pub plural: String,
+    /// Other words a detector may report for this object, e.g. "credit card"; matched ignoring case, `_` and extra spaces.
     pub synonyms: Vec<String>,
 }
 
@@ -35,6 +39,7 @@ pub struct PhraseTable {
 }
 
 impl PhraseTable {
+    /// A table holding `entries`, looked up by exact catalog name.
     pub fn new(entries: Vec<PhraseEntry>) -> Self {
         PhraseTable { entries }
     }
@@ -78,7 +83,9 @@ pub const EMPTY_VIEW: &str = "I see nothing on the table.";
 /// One kind of object in the view: its catalog name and how many were detected.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SceneItem {
+    /// Catalog name of this kind of object, with synonyms already merged into it.
     pub label: String,
+    /// How many detections of this kind the view has (at least 1).
     pub count: usize,
 }
 

@@ -5,9 +5,13 @@ use serde::{Deserialize, Serialize};
 /// An axis-aligned box in pixel coordinates, `x0 <= x1`, `y0 <= y1`, origin top-left.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct BBox {
+    /// Left edge, in pixels.
     pub x0: f32,
+    /// Top edge, in pixels.
     pub y0: f32,
+    /// Right edge, in pixels.
     pub x1: f32,
+    /// Bottom edge, in pixels.
     pub y1: f32,
 }
 
@@ -16,15 +20,19 @@ impl BBox {
     pub fn from_corners(xa: f32, ya: f32, xb: f32, yb: f32) -> Self {
         BBox { x0: xa.min(xb), y0: ya.min(yb), x1: xa.max(xb), y1: ya.max(yb) }
     }
+    /// Width in pixels, 0 for an inverted box.
     pub fn width(&self) -> f32 {
         (self.x1 - self.x0).max(0.0)
     }
+    /// Height in pixels, 0 for an inverted box.
     pub fn height(&self) -> f32 {
         (self.y1 - self.y0).max(0.0)
     }
+    /// Area in square pixels, 0 for an empty or inverted box.
     pub fn area(&self) -> f32 {
         self.width() * self.height()
     }
+    /// The box centre `(x, y)` in pixels.
     pub fn center(&self) -> (f32, f32) {
         (0.5 * (self.x0 + self.x1), 0.5 * (self.y0 + self.y1))
     }
@@ -46,8 +54,11 @@ impl BBox {
 /// never free text, so the rest of the pipeline can look up its phrase and size.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Detection {
+    /// Catalog name of the detected object, e.g. `bank_card`.
     pub label: String,
+    /// Confidence in 0..1; ground truth reports 1, or 0.5 for a deliberate error.
     pub score: f32,
+    /// Where the object is in the image, in pixels; `None` when the detector gives no box.
     pub bbox: Option<BBox>,
 }
 

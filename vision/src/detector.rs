@@ -17,11 +17,14 @@ use crate::image::RgbImage;
 /// open-vocabulary model reads (by default the name with `_` as spaces: `bank_card` -> "bank card").
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Query {
+    /// Catalog name that this query's detections are labelled with, e.g. `bank_card`.
     pub label: String,
+    /// Words an open-vocabulary model reads for it, e.g. "bank card".
     pub text: String,
 }
 
 impl Query {
+    /// A query for `label` whose model text is the label with `_` as spaces (`bank_card` -> "bank card").
     pub fn new(label: impl Into<String>) -> Self {
         let label = label.into();
         let text = label.replace('_', " ");
@@ -85,6 +88,7 @@ impl Needs {
 /// What the simulator knows about a view; only ground truth reads it.
 #[derive(Debug, Clone, Copy)]
 pub struct Truth<'a> {
+    /// The objects placed on the table; `views` is indexed like its `objects`.
     pub scene: &'a Scene,
     /// `views[i]` is how `scene.objects[i]` looks from the camera.
     pub views: &'a [ObjectView],
@@ -93,9 +97,13 @@ pub struct Truth<'a> {
 /// One view of the robot's camera, with as much of it as the detector [`Needs`].
 #[derive(Debug, Clone, Copy)]
 pub struct View<'a> {
+    /// The catalog whose names detections carry.
     pub catalog: &'a Catalog,
+    /// The camera that took the view: image width and height in pixels and field of view.
     pub camera: &'a CameraModel,
+    /// The rendered RGB image, when the detector needs it (see [`Needs::image`]).
     pub image: Option<&'a RgbImage>,
+    /// The simulator's per-object visibility, when the detector needs it (ground truth only).
     pub truth: Option<Truth<'a>>,
     /// Seeds deliberate detector errors (ground truth's corruption); the same seed gives the
     /// same errors.
@@ -128,6 +136,7 @@ pub struct Detected {
 pub trait Detector: Send {
     /// What the view must carry.
     fn needs(&self) -> Needs;
+    /// Everything the detector finds in `view`; fails when the view lacks what it needs or inference fails.
     fn detect(&mut self, view: &View<'_>) -> Result<Detected, VisionError>;
     /// The layout of [`Detected::features`] (`[channels, height, width]`), for detectors whose
     /// features have a fixed shape.
@@ -138,6 +147,7 @@ pub trait Detector: Send {
 
 /// Builds detectors for worker threads; see [`crate::DetectorPool`].
 pub trait DetectorSource<'c>: Send + Sync {
+    /// What views must carry for the detectors this source hands out.
     fn needs(&self) -> Needs;
     /// A detector for one thread (a free one, or a new one).
     fn take(&self) -> Result<Box<dyn Detector + 'c>, VisionError>;

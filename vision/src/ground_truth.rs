@@ -30,14 +30,18 @@ pub struct Corruption {
     pub false_positive: f64,
 }
 
+/// A corruption rate outside [0, 1], as [`Corruption::new`] rejects it.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{name} rate {value} is not a probability: expected a number in [0, 1]")]
 pub struct RateError {
+    /// Which rate is wrong: "miss", "confusion" or "false-positive".
     pub name: &'static str,
+    /// The rate as given.
     pub value: f64,
 }
 
 impl Corruption {
+    /// Corruption at the given rates; fails naming the first rate that is not in [0, 1].
     pub fn new(miss: f64, confusion: f64, false_positive: f64) -> Result<Self, RateError> {
         for (name, value) in [("miss", miss), ("confusion", confusion), ("false-positive", false_positive)] {
             if !(0.0..=1.0).contains(&value) {
@@ -47,6 +51,7 @@ impl Corruption {
         Ok(Corruption { miss, confusion, false_positive })
     }
 
+    /// Whether every rate is zero, i.e. the detector is perfect.
     pub fn is_none(&self) -> bool {
         self.miss == 0.0 && self.confusion == 0.0 && self.false_positive == 0.0
     }
@@ -55,15 +60,19 @@ impl Corruption {
 /// Detections from per-object views, optionally corrupted with a seeded generator.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct GroundTruthDetector {
+    /// Visible-fraction thresholds; an object is reported when at least `thresholds.visible` of it is seen.
     pub thresholds: Thresholds,
+    /// Rates of the deliberate errors applied to the detections.
     pub corruption: Corruption,
 }
 
 impl GroundTruthDetector {
+    /// A perfect detector (no corruption) with the given visibility thresholds.
     pub fn new(thresholds: Thresholds) -> Self {
         GroundTruthDetector { thresholds, corruption: Corruption::default() }
     }
 
+    /// The same detector, with deliberate errors at the rates of `corruption`.
     pub fn with_corruption(mut self, corruption: Corruption) -> Self {
         self.corruption = corruption;
         self
@@ -124,7 +133,9 @@ impl GroundTruthDetector {
 /// Ground truth as the robot's detector: the simulator's visibility, from `visibility`.
 #[derive(Debug, Clone, Copy)]
 pub struct GroundTruth {
+    /// Turns the per-object views into detections, corrupting them if asked.
     pub detector: GroundTruthDetector,
+    /// Whether visibility comes from ray casts or from rendered instance masks.
     pub visibility: Visibility,
 }
 
@@ -158,14 +169,17 @@ impl<'c> DetectorSource<'c> for GroundTruth {
 /// Perfect perception from ray-cast visibility.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct RayCastPerception {
+    /// Turns the ray-cast views into detections, corrupting them if asked.
     pub detector: GroundTruthDetector,
 }
 
 impl RayCastPerception {
+    /// Perfect ray-cast perception with the given visibility thresholds.
     pub fn new(thresholds: Thresholds) -> Self {
         RayCastPerception { detector: GroundTruthDetector::new(thresholds) }
     }
 
+    /// The same perception, with deliberate errors at the rates of `corruption`.
     pub fn with_corruption(mut self, corruption: Corruption) -> Self {
         self.detector.corruption = corruption;
         self

@@ -13,6 +13,11 @@ pub struct RgbImage {
     data: Vec<u8>,
 }
 
+/// The widest and tallest image read from a file (the camera's is 256; datasets stay far below).
+pub const MAX_SIDE: u32 = 4096;
+/// The most memory decoding one image file may take.
+pub const MAX_DECODE_BYTES: u64 = 128 << 20;
+
 impl RgbImage {
     /// An image from raw RGB8 bytes; the length must be exactly `3 * width * height`.
     pub fn new(width: u32, height: u32, data: Vec<u8>) -> Result<Self, VisionError> {
@@ -51,9 +56,11 @@ impl RgbImage {
         RgbImage::new(width, height, data)
     }
 
+    /// Width in pixels.
     pub fn width(&self) -> u32 {
         self.width
     }
+    /// Height in pixels.
     pub fn height(&self) -> u32 {
         self.height
     }
@@ -61,6 +68,7 @@ impl RgbImage {
     pub fn data(&self) -> &[u8] {
         &self.data
     }
+    /// The RGB8 bytes, row-major, without copying.
     pub fn into_raw(self) -> Vec<u8> {
         self.data
     }
@@ -105,10 +113,21 @@ impl RgbImage {
         if !path.is_file() {
             return Err(VisionError::ImageFile { path: path.to_path_buf(), reason: "no such file (expected an RGB PNG image)".into() });
         }
-        let img = image::open(path).map_err(|e| VisionError::ImageFile {
-            path: path.to_path_buf(),
-            reason: format!("cannot decode it as an image ({e}); expected a PNG file"),
-        })?;
+        let bad = |reason: String| VisionError::ImageFile { path: path.to_path_buf(), reason };
+        let reader = image::ImageReader::open(path)
+            .and_then(|r| r.with_guessed_format())
+            .map_err(|e| bad(format!("cannot read it ({e}); expected a PNG file")))?;
+        // The header's size is checked before a single pixel is decoded: a 10000x10000 PNG of a
+        // few kilobytes must not cost hundreds of megabytes.
+        let mut reader = reader;
+        let mut limits = image::Limits::default();
+        limits.max_image_width = Some(MAX_SIDE);
+        limits.max_image_height = Some(MAX_SIDE);
+        limits.max_alloc = Some(MAX_DECODE_BYTES);
+        reader.limits(limits);
+        let img = reader
+            .decode()
+            .map_err(|e| bad(format!("cannot decode it as an image ({e}); expected a PNG file of at most {MAX_SIDE}x{MAX_SIDE} pixels")))?;
         let rgb = img.to_rgb8();
         let (w, h) = rgb.dimensions();
         RgbImage::new(w, h, rgb.into_raw())
@@ -132,6 +151,30 @@ mod tests {
         assert!(err.contains("12 bytes") && err.contains("11 bytes"), "{err}");
         assert!(RgbImage::new(0, 5, vec![]).is_err());
         assert!(RgbImage::new(2, 2, vec![0; 12]).is_ok());
+    }
+
+    #[test]
+    fn a_huge_png_is_refused_from_its_header() {
+        // A PNG header claiming 10000x10000 grey pixels (such a file compresses to a few
+        // kilobytes; decoded as RGB it would take 300 MB).
+        let chunk = |kind: &[u8], data: &[u8]| {
+            let mut crc = flate2::Crc::new();
+            crc.update(kind);
+            crc.update(data);
+            [&(data.len() as u32).to_be_bytes()[..], kind, data, &crc.sum().to_be_bytes()].concat()
+        };
+        let mut ihdr = Vec::new();
+        ihdr.extend_from_slice(&10_000u32.to_be_bytes());
+        ihdr.extend_from_slice(&10_000u32.to_be_bytes());
+        ihdr.extend_from_slice(&[8, 0, 0, 0, 0]);
+        let png = [&b"\x89PNG\r\n\x1a\n"[..], &chunk(b"IHDR", &ihdr), &chunk(b"IEND", &[])].concat();
+        let dir = std::env::temp_dir().join(format!("roep-vision-huge-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("huge.png");
+        std::fs::write(&path, png).unwrap();
+        let e = RgbImage::load(&path).unwrap_err().to_string();
+        std::fs::remove_dir_all(&dir).ok();
+        assert!(e.contains("huge.png") && e.contains("4096x4096"), "{e}");
     }
 
     #[test]
@@ -164,5 +207,32 @@ mod tests {
         assert_eq!(img.pixel(5, 5), Some([255, 0, 0]));
         assert_eq!(img.pixel(4, 4), Some([0, 0, 0]));
         assert_eq!(img.pixel(6, 6), Some([0, 0, 0]));
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config::with_cases(256))]
+        /// A real PNG with bytes changed or cut: an image within the size limits or an error
+        /// naming the file, never a panic.
+        #[test]
+        fn mutated_pngs_are_images_or_errors(flips in proptest::collection::vec((0usize..4096, proptest::num::u8::ANY), 0..6), cut in proptest::option::of(0usize..4096)) {
+            let img = RgbImage::from_fn(31, 17, |x, y| [x as u8 * 8, y as u8 * 15, 7]).unwrap();
+            let dir = std::env::temp_dir().join(format!("roep-png-fuzz-{}-{:?}", std::process::id(), std::thread::current().id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let path = dir.join("f.png");
+            img.save_png(&path).unwrap();
+            let mut bytes = std::fs::read(&path).unwrap();
+            for (at, b) in flips {
+                let n = bytes.len();
+                bytes[at % n] = b;
+            }
+            if let Some(c) = cut {
+                bytes.truncate(c.min(bytes.len()));
+            }
+            std::fs::write(&path, &bytes).unwrap();
+            match RgbImage::load(&path) {
+                Ok(back) => proptest::prop_assert!(back.width <= MAX_SIDE && back.height <= MAX_SIDE),
+                Err(e) => proptest::prop_assert!(e.to_string().contains("f.png")),
+            }
+        }
     }
 }

@@ -154,12 +154,16 @@ pub fn session(path: &Path, options: RuntimeOptions) -> Result<Session, VisionEr
 /// The element type and shape an input or output must have; `None` dims accept anything.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TensorSpec {
+    /// Input or output name in the graph, e.g. `pixel_values`.
     pub name: &'static str,
+    /// Element type it must have, e.g. float32.
     pub elem: TensorElementType,
+    /// Required size of each dimension; the length is the rank, `None` accepts any size.
     pub dims: Vec<Option<i64>>,
 }
 
 impl TensorSpec {
+    /// A spec for the outlet `name`; `None` in `dims` accepts any size there.
     pub fn new(name: &'static str, elem: TensorElementType, dims: &[Option<i64>]) -> Self {
         TensorSpec { name, elem, dims: dims.to_vec() }
     }

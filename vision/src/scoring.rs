@@ -14,20 +14,28 @@ use crate::trained::Found;
 /// Precision and recall of one group of objects.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct Rates {
+    /// Share of the confident detections that match an object of their class; 1 when there are none.
     pub precision: f64,
+    /// Share of the objects (at least half visible) that a confident detection found; 1 when there are none.
     pub recall: f64,
     /// Objects at least half visible.
     pub objects: usize,
+    /// Objects at least half visible that a confident detection matched at IoU 0.5.
     pub found: usize,
+    /// Confident detections, less those that matched a barely visible object (neither right nor wrong).
     pub detections: usize,
+    /// Confident detections that matched no object of their class at IoU 0.5.
     pub wrong: usize,
 }
 
 /// Detections of one class labelled as another, at IoU 0.5.
 #[derive(Debug, Clone, Serialize)]
 pub struct Confusion {
+    /// Catalog name of the object that was there.
     pub truth: String,
+    /// Catalog name the detector gave it instead.
     pub detected: String,
+    /// How many detections made this mistake.
     pub count: usize,
 }
 
@@ -35,7 +43,9 @@ pub struct Confusion {
 #[derive(Debug, Clone, Serialize)]
 pub struct ClassReport {
     #[serde(flatten)]
+    /// Precision and recall of the confident detections (at the class's threshold).
     pub rates: Rates,
+    /// VOC average precision at IoU 0.5 over every detection down to [`AP_FLOOR`]; 0 when no object was visible enough.
     pub ap50: f64,
 }
 
@@ -59,6 +69,7 @@ pub const VISIBLE: f32 = 0.5;
 /// Everything the scoring of many images adds up to.
 #[derive(Debug, Clone)]
 pub struct Tally {
+    /// Rates and AP of each catalog class, keyed by catalog name.
     pub per_class: BTreeMap<String, ClassReport>,
     /// Keyed "Large", "Medium", "Small".
     pub per_category: BTreeMap<String, Rates>,

@@ -25,11 +25,22 @@ pub enum DetectorSpec {
     /// roep's own detector as shipped (`vision/models/roep-det`, or `$ROEP_DETECTOR`).
     Roep,
     /// A trained roep detector's directory (`model.onnx` + `config.json`).
-    Model { dir: PathBuf },
+    Model {
+        /// The directory holding `model.onnx` and `config.json`.
+        dir: PathBuf,
+    },
     /// An OWL-ViT ONNX export (open vocabulary): its directory or its model file.
-    Owl { path: PathBuf },
+    Owl {
+        /// An export directory (`model.onnx`, or `text_model.onnx` + `image_model.onnx`) or one `.onnx` file.
+        path: PathBuf,
+    },
     /// The simulator's ground truth, optionally with deliberate errors.
-    GroundTruth { visibility: Visibility, corruption: Corruption },
+    GroundTruth {
+        /// Whether per-object visibility comes from ray casts or rendered instance masks.
+        visibility: Visibility,
+        /// Rates of the deliberate errors; all zero for perfect perception.
+        corruption: Corruption,
+    },
 }
 
 impl std::str::FromStr for DetectorSpec {
@@ -75,6 +86,7 @@ impl DetectorSpec {
         self
     }
 
+    /// Whether this is the simulator's ground truth rather than an image model.
     pub fn is_ground_truth(&self) -> bool {
         matches!(self, DetectorSpec::GroundTruth { .. })
     }
@@ -174,6 +186,7 @@ impl<'c> DetectorPool<'c> {
         Ok(DetectorPool { spec, catalog, options, thresholds, needs, feature_shape, free: Arc::new(Mutex::new(vec![first])) })
     }
 
+    /// The spec every detector in the pool is built from.
     pub fn spec(&self) -> &DetectorSpec {
         &self.spec
     }

@@ -47,11 +47,15 @@ struct InputSpec {
 /// One object the network found, before it is named for a query.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Found {
+    /// The catalog object whose heatmap the peak is on.
     pub object: ObjectId,
+    /// Peak score in 0..1 (the class heatmap after its sigmoid).
     pub score: f32,
+    /// The object's box in pixels of the square input image.
     pub bbox: BBox,
 }
 
+/// roep's trained detector on ONNX Runtime: a square image of [`Self::input_size`] pixels in, objects above their class thresholds out.
 pub struct TrainedDetector<'c> {
     catalog: &'c Catalog,
     session: Session,
@@ -78,8 +82,12 @@ impl<'c> TrainedDetector<'c> {
 
     /// Loads `dir/model.onnx` with `dir/config.json`; every class must be a catalog object.
     pub fn load(dir: &Path, catalog: &'c Catalog, options: RuntimeOptions) -> Result<Self, VisionError> {
+        verify_checksums(dir)?;
         let cfg_path = dir.join("config.json");
         let bad = |reason: String| VisionError::DetectorConfig { path: cfg_path.clone(), reason };
+        if std::fs::metadata(&cfg_path).map(|m| m.len() > MAX_CONFIG_BYTES).unwrap_or(false) {
+            return Err(bad(format!("larger than {MAX_CONFIG_BYTES} bytes; a detector config is a few hundred")));
+        }
         let text = std::fs::read_to_string(&cfg_path)
             .map_err(|e| bad(format!("cannot read it: {e} (a detector directory holds model.onnx and config.json)")))?;
         let cfg: ConfigFile = serde_json::from_str(&text).map_err(|e| bad(format!("line {}: {e}", e.line())))?;
@@ -144,6 +152,7 @@ impl<'c> TrainedDetector<'c> {
         Self::load(&Self::locate()?, catalog, options)
     }
 
+    /// The `model.onnx` file the session was loaded from.
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -153,6 +162,7 @@ impl<'c> TrainedDetector<'c> {
         self.size
     }
 
+    /// The catalog objects the model detects, in the order of its `peaks` channels.
     pub fn classes(&self) -> &[ObjectId] {
         &self.classes
     }
@@ -331,14 +341,51 @@ impl Detector for TrainedDetector<'_> {
     }
 }
 
+/// The largest detector `config.json` read.
+const MAX_CONFIG_BYTES: u64 = 1 << 20;
+
+fn sha256_hex(bytes: &[u8]) -> String {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(bytes).iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Checks every file `dir/SHA256SUMS` lists (`sha256sum` format) against its contents, at load
+/// time: a model changed after setup verified it is refused instead of seeing nothing. A
+/// directory without the file (a model being trained) is not checked.
+pub fn verify_checksums(dir: &Path) -> Result<(), VisionError> {
+    let sums = dir.join("SHA256SUMS");
+    let Ok(text) = std::fs::read_to_string(&sums) else { return Ok(()) };
+    let bad = |line: usize, reason: String| VisionError::DetectorConfig { path: sums.clone(), reason: format!("line {line}: {reason}") };
+    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let (sum, name) = line.split_once("  ").ok_or_else(|| bad(i + 1, "expected `<sha256>  <file>`".into()))?;
+        let name = name.trim_start_matches('*');
+        if sum.len() != 64 || !sum.bytes().all(|b| b.is_ascii_hexdigit()) || name.contains('/') || name.starts_with('.') {
+            return Err(bad(i + 1, "expected 64 hexadecimal digits, two spaces and a file name in this directory".into()));
+        }
+        let path = dir.join(name);
+        let bytes = std::fs::read(&path).map_err(|e| bad(i + 1, format!("cannot read {}: {e}", path.display())))?;
+        let got = sha256_hex(&bytes);
+        if !got.eq_ignore_ascii_case(sum) {
+            return Err(VisionError::DetectorConfig {
+                path,
+                reason: format!(
+                    "its SHA-256 is {}..., SHA256SUMS expects {}...: the file was changed; restore it (git checkout) or retrain",
+                    &got[..12],
+                    &sum[..12]
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// The SHA-256 (hex) of `dir/model.onnx`: what a `pixels` RL checkpoint records of the
 /// detector whose features it was trained on.
 pub fn model_checksum(dir: &Path) -> Result<String, VisionError> {
-    use sha2::{Digest, Sha256};
     let path = dir.join("model.onnx");
     let bytes =
         std::fs::read(&path).map_err(|e| VisionError::DetectorConfig { path: path.clone(), reason: format!("cannot read it: {e}") })?;
-    Ok(Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+    Ok(sha256_hex(&bytes))
 }
 
 #[cfg(test)]
@@ -419,5 +466,23 @@ mod tests {
         assert!(d.detect_all(&small).unwrap_err().to_string().contains("256x256"));
         let err = d.detect_image(&grey, &[Query::new("giraffe")]).unwrap_err().to_string();
         assert!(err.contains("`giraffe` is not one of the detector's classes"), "{err}");
+    }
+
+    #[test]
+    fn a_changed_model_file_is_refused_at_load() {
+        let dir = std::env::temp_dir().join(format!("roep-sums-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("model.onnx"), b"weights").unwrap();
+        std::fs::write(dir.join("SHA256SUMS"), format!("{}  model.onnx\n", sha256_hex(b"weights"))).unwrap();
+        verify_checksums(&dir).unwrap();
+        std::fs::write(dir.join("model.onnx"), b"weightz").unwrap();
+        let e = verify_checksums(&dir).unwrap_err().to_string();
+        assert!(e.contains("model.onnx") && e.contains("was changed"), "{e}");
+        std::fs::write(dir.join("SHA256SUMS"), "zz  ../etc/passwd\n").unwrap();
+        let e = verify_checksums(&dir).unwrap_err().to_string();
+        assert!(e.contains("line 1"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+        // The shipped detector passes.
+        verify_checksums(&Path::new(env!("CARGO_MANIFEST_DIR")).join("models/roep-det")).unwrap();
     }
 }

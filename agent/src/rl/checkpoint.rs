@@ -13,6 +13,10 @@ use super::RlError;
 
 pub const WEIGHTS_FILE: &str = "model.safetensors";
 pub const CONFIG_FILE: &str = "config.json";
+/// The largest weights file read (the shipped one is well under 1 MB).
+pub const MAX_WEIGHTS_BYTES: u64 = 256 << 20;
+/// The largest `config.json` read.
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 
 /// Which observation the model reads.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -67,7 +71,7 @@ impl CheckpointConfig {
             return Err(RlError::Config(format!(
                 "this pixels checkpoint was trained on the features of the detector in {} (model.onnx sha256 {}), but {} holds another model ({sum}); use that detector or retrain",
                 stamp.dir,
-                &stamp.sha256[..12.min(stamp.sha256.len())],
+                stamp.sha256.get(..12).unwrap_or(&stamp.sha256),
                 detector_dir.display()
             )));
         }
@@ -91,8 +95,18 @@ pub fn save(dir: &Path, model: &RlModel, config: &CheckpointConfig) -> Result<()
 /// Loads a checkpoint directory, checking that its classes are this catalog's.
 pub fn load(dir: &Path, catalog: &Catalog) -> Result<(RlModel, CheckpointConfig), RlError> {
     let p = dir.join(CONFIG_FILE);
+    let len = std::fs::metadata(&p).map_err(|e| RlError::Io(p.display().to_string(), e))?.len();
+    if len > MAX_CONFIG_BYTES {
+        return Err(RlError::Config(format!("{} is {len} bytes: at most {MAX_CONFIG_BYTES} expected", p.display())));
+    }
     let text = std::fs::read_to_string(&p).map_err(|e| RlError::Io(p.display().to_string(), e))?;
     let config: CheckpointConfig = serde_json::from_str(&text).map_err(|e| RlError::Config(format!("{}: {e}", p.display())))?;
+    config.model.check().map_err(|e| RlError::Config(format!("{}: model: {e}", p.display())))?;
+    if let Some(stamp) = &config.detector {
+        if stamp.sha256.len() != 64 || !stamp.sha256.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(RlError::Config(format!("{}: detector.sha256 must be 64 hexadecimal digits", p.display())));
+        }
+    }
     let encoded = match config.model.encoding {
         Encoding::Detections { .. } => ObsKind::Detections,
         Encoding::Pixels { .. } => ObsKind::Pixels,
@@ -118,16 +132,22 @@ pub fn load(dir: &Path, catalog: &Catalog) -> Result<(RlModel, CheckpointConfig)
         )));
     }
     let w = dir.join(WEIGHTS_FILE);
-    if !w.exists() {
-        return Err(RlError::Config(format!("{} is missing", w.display())));
+    let wlen = match std::fs::metadata(&w) {
+        Ok(m) => m.len(),
+        Err(_) => return Err(RlError::Config(format!("{} is missing", w.display()))),
+    };
+    if wlen > MAX_WEIGHTS_BYTES {
+        return Err(RlError::Config(format!("{} is {wlen} bytes: at most {MAX_WEIGHTS_BYTES} expected", w.display())));
     }
     let tensors = candle_core::safetensors::load(&w, &Device::Cpu)?;
-    Ok((RlModel::from_tensors(config.model, &tensors)?, config))
+    let model = RlModel::from_tensors(config.model, &tensors).map_err(|e| RlError::Config(format!("{}: {e}", w.display())))?;
+    Ok((model, config))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::strategy::Strategy as _;
 
     fn config(encoding: Encoding, obs: ObsKind, detector: Option<DetectorStamp>) -> (RlModel, CheckpointConfig) {
         let catalog = Catalog::embedded();
@@ -191,5 +211,74 @@ mod tests {
         assert_eq!(cfg.obs, ObsKind::Detections);
         assert!(matches!(model.config.encoding, Encoding::Detections { classes: 27 }));
         assert!(cfg.detector.is_none());
+    }
+
+    /// Hostile checkpoints found by the hardening review: each is an error naming the file, not a
+    /// panic, an abort or a run that answers by chance.
+    #[test]
+    fn hostile_checkpoints_are_clear_errors() {
+        let catalog = Catalog::embedded();
+        let (model, cfg) = config(Encoding::detections(catalog), ObsKind::Detections, None);
+        let dir = tempfile::tempdir().unwrap();
+        save(dir.path(), &model, &cfg).unwrap();
+        let p = dir.path().join(CONFIG_FILE);
+        let good: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+        let with = |f: &dyn Fn(&mut serde_json::Value)| {
+            let mut v = good.clone();
+            f(&mut v);
+            std::fs::write(&p, v.to_string()).unwrap();
+            load(dir.path(), catalog).map(|_| ()).unwrap_err().to_string()
+        };
+        for memory in [0u64, 1_000_000_000_000] {
+            let e = with(&|v| v["model"]["memory"] = memory.into());
+            assert!(e.contains("`memory`") && e.contains("config.json"), "{e}");
+        }
+        let e = with(&|v| v["model"]["encoding"] = serde_json::json!({"classes": 0}));
+        assert!(e.contains("expected 1 to"), "{e}");
+        // A pixels stamp whose checksum is not hex (non-ASCII once sliced inside a character).
+        let e = with(&|v| {
+            v["obs"] = "pixels".into();
+            v["model"]["encoding"] = serde_json::json!({"channels": 3, "grid": 2});
+            v["detector"] = serde_json::json!({"dir": "d", "sha256": "ééééééééééééé"});
+        });
+        assert!(e.contains("64 hexadecimal digits"), "{e}");
+        std::fs::write(&p, good.to_string()).unwrap();
+        load(dir.path(), catalog).unwrap();
+        // All-NaN weights.
+        let mut t = model.tensors(DType::F32).unwrap();
+        for v in t.values_mut() {
+            *v = (v.zeros_like().unwrap() / 0.0).unwrap().to_dtype(DType::F16).unwrap();
+        }
+        candle_core::safetensors::save(&t, dir.path().join(WEIGHTS_FILE)).unwrap();
+        let e = load(dir.path(), catalog).map(|_| ()).unwrap_err().to_string();
+        assert!(e.contains("non-finite") && e.contains(WEIGHTS_FILE), "{e}");
+        // A config far beyond any real one.
+        std::fs::write(&p, " ".repeat(MAX_CONFIG_BYTES as usize + 1)).unwrap();
+        let e = load(dir.path(), catalog).map(|_| ()).unwrap_err().to_string();
+        assert!(e.contains("bytes: at most"), "{e}");
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::test_runner::Config::with_cases(64))]
+        /// Any model field set to any number (or a string): a checkpoint or an error naming the
+        /// config, never a panic or an allocation the bounds do not allow.
+        #[test]
+        fn any_model_field_value_is_checked(field in proptest::sample::select(vec!["vocab", "det_hidden", "visual", "word", "memory", "action_hidden"]),
+                                            value in proptest::prop_oneof![proptest::num::u64::ANY.prop_map(serde_json::Value::from),
+                                                                            (0u64..300).prop_map(serde_json::Value::from),
+                                                                            proptest::num::f64::ANY.prop_map(serde_json::Value::from),
+                                                                            ".{0,8}".prop_map(serde_json::Value::from)]) {
+            let catalog = Catalog::embedded();
+            let (model, cfg) = config(Encoding::detections(catalog), ObsKind::Detections, None);
+            let dir = tempfile::tempdir().unwrap();
+            save(dir.path(), &model, &cfg).unwrap();
+            let p = dir.path().join(CONFIG_FILE);
+            let mut v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+            v["model"][field] = value;
+            std::fs::write(&p, v.to_string()).unwrap();
+            if let Err(e) = load(dir.path(), catalog) {
+                proptest::prop_assert!(e.to_string().contains("config.json") || e.to_string().contains("model.safetensors"), "{}", e);
+            }
+        }
     }
 }

@@ -45,7 +45,38 @@ pub struct ModelConfig {
     pub action_hidden: usize,
 }
 
+/// The widest layer a checkpoint may ask for: a config file from outside must not be able to
+/// request an allocation the machine cannot make (the thesis's widest is 256).
+pub const MAX_WIDTH: usize = 4096;
+
 impl ModelConfig {
+    /// Every width in `1..=MAX_WIDTH`, so that building the model neither divides by zero nor
+    /// allocates without bound. `Err` names the field.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        let (rows, grid) = match self.encoding {
+            Encoding::Detections { classes } => (classes, 1),
+            Encoding::Pixels { channels, grid } => (channels, grid),
+        };
+        let fields = [
+            ("encoding classes/channels", rows),
+            ("vocab", self.vocab),
+            ("det_hidden", self.det_hidden),
+            ("visual", self.visual),
+            ("word", self.word),
+            ("memory", self.memory),
+            ("action_hidden", self.action_hidden),
+        ];
+        for (name, v) in fields {
+            if !(1..=MAX_WIDTH).contains(&v) {
+                return Err(format!("`{name}` is {v}: expected 1 to {MAX_WIDTH}"));
+            }
+        }
+        if !(1..=64).contains(&grid) {
+            return Err(format!("`grid` is {grid}: expected 1 to 64"));
+        }
+        Ok(())
+    }
+
     pub fn thesis(encoding: Encoding, vocab: usize) -> Self {
         ModelConfig { encoding, vocab, det_hidden: 64, visual: 256, word: 10, memory: 256, action_hidden: 128 }
     }
@@ -180,6 +211,7 @@ impl RlModel {
 
     /// Loads weights saved by [`RlModel::tensors`]; shapes must match `config`.
     pub fn from_tensors(config: ModelConfig, tensors: &HashMap<String, Tensor>) -> Result<Self> {
+        config.check().map_err(candle_core::Error::Msg)?;
         let model = RlModel::new(config, 0)?;
         for (name, var) in model.named() {
             let t = tensors.get(&name).ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks tensor `{name}`")))?;
@@ -190,7 +222,13 @@ impl RlModel {
                     var.as_tensor().dims()
                 )));
             }
-            var.set(&t.to_dtype(DType::F32)?)?;
+            let t = t.to_dtype(DType::F32)?;
+            // NaN or infinite weights would run and answer by chance: refuse them here.
+            let bad = t.flatten_all()?.to_vec1::<f32>()?.iter().filter(|x| !x.is_finite()).count();
+            if bad > 0 {
+                return Err(candle_core::Error::Msg(format!("tensor `{name}` holds {bad} non-finite values (NaN or infinity)")));
+            }
+            var.set(&t)?;
         }
         Ok(model)
     }

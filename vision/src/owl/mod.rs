@@ -64,6 +64,7 @@ pub struct OwlConfig {
     pub text_model: Option<PathBuf>,
     /// CLIP's `bpe_simple_vocab_16e6.txt.gz`; found by [`ClipTokenizer::locate`] when `None`.
     pub vocab: Option<PathBuf>,
+    /// How ONNX Runtime runs the graphs (intra-op threads).
     pub runtime: RuntimeOptions,
     /// Boxes scoring below this (after the sigmoid) are dropped. OWL-ViT's own default is 0.1.
     pub score_threshold: f32,
@@ -74,6 +75,7 @@ pub struct OwlConfig {
 }
 
 impl OwlConfig {
+    /// A joint-graph config for `model` with OWL-ViT's defaults: score threshold 0.1, NMS IoU 0.3, prompt "a photo of a {}".
     pub fn new(model: impl Into<PathBuf>) -> Self {
         OwlConfig {
             model: model.into(),
@@ -111,7 +113,9 @@ pub struct RawOutputs {
     pub logits: Vec<f32>,
     /// [N, 4] (cx, cy, w, h).
     pub pred_boxes: Vec<f32>,
+    /// N, the number of boxes the model predicted.
     pub num_boxes: usize,
+    /// How the image was padded into the model's square input, to map boxes back to pixels.
     pub letterbox: preprocess::Letterbox,
 }
 
@@ -201,6 +205,7 @@ impl OwlDetector {
         self.image_size
     }
 
+    /// The settings the detector was built with.
     pub fn config(&self) -> &OwlConfig {
         &self.config
     }
@@ -429,7 +434,9 @@ impl OwlDetector {
 
 /// OWL-ViT as the robot's detector: every catalog object is a query.
 pub struct OwlCatalogDetector {
+    /// The OWL-ViT model that runs the queries.
     pub detector: OwlDetector,
+    /// One query per catalog object, each with the catalog phrase as its text.
     pub queries: Vec<Query>,
 }
 

@@ -8,6 +8,7 @@ use crate::detection::Detection;
 use crate::detector::Query;
 use crate::owl::preprocess::Letterbox;
 
+/// The logistic function, which turns an OWL-ViT logit into a score in 0..1.
 pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }

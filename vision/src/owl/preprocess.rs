@@ -7,7 +7,9 @@
 use crate::detection::BBox;
 use crate::image::RgbImage;
 
+/// CLIP's per-channel RGB mean, in 0..1, subtracted before dividing by [`CLIP_STD`].
 pub const CLIP_MEAN: [f32; 3] = [0.481_454_66, 0.457_827_5, 0.408_210_73];
+/// CLIP's per-channel RGB standard deviation, in 0..1.
 pub const CLIP_STD: [f32; 3] = [0.268_629_5, 0.261_302_6, 0.275_777_1];
 /// Padding value before normalisation, in 0..1.
 const PAD: f32 = 0.5;
@@ -17,12 +19,14 @@ const PAD: f32 = 0.5;
 pub struct Letterbox {
     /// Width and height of the original image, pixels.
     pub width: u32,
+    /// Height of the original image, pixels.
     pub height: u32,
     /// Side of the padded square, in original pixels (`max(width, height)`).
     pub side: u32,
 }
 
 impl Letterbox {
+    /// The mapping for a `width` x `height` image padded to a square of side `max(width, height)`.
     pub fn new(width: u32, height: u32) -> Self {
         Letterbox { width, height, side: width.max(height) }
     }

@@ -14,7 +14,9 @@ use regex::Regex;
 
 use crate::error::VisionError;
 
+/// Id of CLIP's `<start_of_text>` token, put before every prompt.
 pub const START_OF_TEXT: i64 = 49406;
+/// Id of CLIP's `<end_of_text>` token, put after every prompt.
 pub const END_OF_TEXT: i64 = 49407;
 /// OWL-ViT's text context: 16 tokens including start and end.
 pub const CONTEXT_LENGTH: usize = 16;

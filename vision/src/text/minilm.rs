@@ -18,6 +18,7 @@ pub const MINILM_ENV: &str = "ROEP_MINILM_DIR";
 /// The model reads at most this many tokens; object names are far shorter.
 const MAX_TOKENS: usize = 64;
 
+/// all-MiniLM-L6-v2 on ONNX Runtime: phrases in, unit-length sentence embeddings out.
 pub struct TextEmbedder {
     session: Session,
     tokenizer: WordPiece,
@@ -35,6 +36,7 @@ impl TextEmbedder {
         })
     }
 
+    /// Loads `dir/model.onnx` and `dir/vocab.txt`; fails when either is missing or the graph's inputs and outputs do not fit.
     pub fn new(dir: &Path, options: RuntimeOptions) -> Result<Self, VisionError> {
         let tokenizer = WordPiece::from_file(&dir.join("vocab.txt"))?;
         let path = dir.join("model.onnx");
@@ -65,10 +67,12 @@ impl TextEmbedder {
         Ok(TextEmbedder { session, tokenizer, path, dim: dim as usize })
     }
 
+    /// Length of each embedding vector, as fixed by the model's output.
     pub fn dim(&self) -> usize {
         self.dim
     }
 
+    /// The `[CLS] ... [SEP]` WordPiece ids the model reads for `text`, at most 64 of them.
     pub fn tokens(&self, text: &str) -> Vec<i64> {
         self.tokenizer.encode(text, MAX_TOKENS)
     }

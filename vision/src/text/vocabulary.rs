@@ -19,15 +19,29 @@ pub const DEFAULT_THRESHOLD: f32 = 0.7;
 #[derive(Debug, Clone, PartialEq)]
 pub enum Resolution {
     /// One of the catalog's words for the object.
-    Named { object: ObjectId },
+    Named {
+        /// The catalog object the word names.
+        object: ObjectId,
+    },
     /// Close enough to `phrase`, a catalog word for `object`.
-    Similar { object: ObjectId, phrase: String, similarity: f32 },
+    Similar {
+        /// The catalog object `phrase` belongs to.
+        object: ObjectId,
+        /// The catalog word most like the query, lowercased.
+        phrase: String,
+        /// Cosine similarity of the query's and `phrase`'s MiniLM embeddings, at least the threshold.
+        similarity: f32,
+    },
     /// Not a word roep knows; `closest` is the best catalog word and its similarity, if text
     /// embeddings were available.
-    Unknown { closest: Option<(ObjectId, String, f32)> },
+    Unknown {
+        /// The closest catalog object, its word and their similarity (below the threshold); `None` without an embedder.
+        closest: Option<(ObjectId, String, f32)>,
+    },
 }
 
 impl Resolution {
+    /// The catalog object the query stands for, or `None` when it is unknown.
     pub fn object(&self) -> Option<ObjectId> {
         match self {
             Resolution::Named { object } | Resolution::Similar { object, .. } => Some(*object),
@@ -36,6 +50,7 @@ impl Resolution {
     }
 }
 
+/// Resolves query words to catalog objects, by the catalog's own words and then by MiniLM similarity; results are cached per text.
 pub struct Vocabulary<'c> {
     catalog: &'c Catalog,
     embedder: Option<TextEmbedder>,
@@ -61,15 +76,18 @@ impl<'c> Vocabulary<'c> {
         Vocabulary { catalog, embedder, threshold: DEFAULT_THRESHOLD, words, embedded: Vec::new(), resolved: HashMap::new() }
     }
 
+    /// The same vocabulary, with `threshold` as the similarity a free word needs (default [`DEFAULT_THRESHOLD`]).
     pub fn with_threshold(mut self, threshold: f32) -> Self {
         self.threshold = threshold;
         self
     }
 
+    /// The similarity a free word needs to stand for a catalog object.
     pub fn threshold(&self) -> f32 {
         self.threshold
     }
 
+    /// The catalog whose objects queries resolve to.
     pub fn catalog(&self) -> &'c Catalog {
         self.catalog
     }

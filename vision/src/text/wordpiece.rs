@@ -13,6 +13,7 @@ use crate::error::VisionError;
 const MAX_WORD_CHARS: usize = 100;
 
 #[derive(Debug)]
+/// BERT's uncased WordPiece tokenizer, built from a `vocab.txt`.
 pub struct WordPiece {
     ids: HashMap<String, i64>,
     cls: i64,
@@ -27,6 +28,7 @@ impl WordPiece {
         Self::from_vocab(&text).map_err(|reason| bad(path, reason))
     }
 
+    /// The tokenizer from `vocab.txt`'s text; fails when it lacks the `[CLS]`, `[SEP]` or `[UNK]` token.
     pub fn from_vocab(text: &str) -> Result<Self, String> {
         let ids: HashMap<String, i64> = text.lines().enumerate().map(|(i, t)| (t.to_string(), i as i64)).collect();
         let get = |t: &str| ids.get(t).copied().ok_or_else(|| format!("no `{t}` token: is this a BERT vocab.txt?"));
