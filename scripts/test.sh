@@ -6,4 +6,6 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 bash scripts/setup.sh
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
+# Formatting is part of the contract (rustfmt.toml); it costs a second.
+cargo fmt --all --check
 exec cargo test --workspace --no-fail-fast "$@"

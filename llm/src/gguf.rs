@@ -544,7 +544,6 @@ mod tests {
     }
 
     proptest::proptest! {
-        #![proptest_config(proptest::test_runner::Config::with_cases(256))]
         /// Any byte flipped, any truncation of a well-formed file: an error or a file, never a
         /// panic, and nothing allocated beyond the file's own size (counts are checked against
         /// the bytes left before anything is reserved).

@@ -257,3 +257,62 @@ fn score_choices_sums_prompt_logprobs_in_the_legacy_format() {
     let sent = f.requests.lock().unwrap()[0].clone();
     assert!(sent.contains("\"echo\":true") && sent.contains("\"logprobs\":1"), "{sent}");
 }
+
+/// One chat-completion SSE chunk carrying `text`.
+fn chunk(text: &str) -> String {
+    format!("data: {}\n\n", serde_json::json!({"choices": [{"index": 0, "delta": {"content": text}, "finish_reason": null}]}))
+}
+
+#[test]
+fn one_endless_sse_line_is_refused_at_the_cap_not_buffered() {
+    // 3 MiB without a newline: the parser gives up at MAX_SSE_LINE (1 MiB).
+    let body = [b"data: ".to_vec(), vec![b'x'; 3 << 20]].concat();
+    let f = fake(vec![Reply::Stream { body, chunk: 64 << 10, gap: Duration::ZERO }]);
+    let err = backend(&f.base_url).complete(&chat(), &mut |_| {}).unwrap_err().to_string();
+    assert!(err.len() < 2000, "the error is short: {} bytes", err.len());
+    assert!(err.contains("1048576") || err.to_lowercase().contains("long"), "{err}");
+}
+
+#[test]
+fn a_server_that_ignores_max_tokens_is_cut_off_by_the_client() {
+    // 20,000 chunks for a request of 8 tokens.
+    let body: String = (0..20_000).map(|i| chunk(&format!("w{i} "))).collect();
+    let f = fake(vec![Reply::Stream { body: body.into_bytes(), chunk: 4096, gap: Duration::ZERO }]);
+    let mut streamed = 0;
+    let out = backend(&f.base_url).complete(&chat(), &mut |t| streamed += t.len()).unwrap();
+    assert_eq!(out.finish, FinishReason::Length, "{}", out.text);
+    // The client allows 8 chunks of slack at 64 bytes per token (MAX_BYTES_PER_TOKEN).
+    assert!(out.text.len() <= (8 + 8) * 64, "{} bytes kept", out.text.len());
+    assert_eq!(streamed, out.text.len());
+}
+
+#[test]
+fn escape_sequences_in_a_reply_never_reach_the_caller() {
+    let body = [chunk("safe \u{1b}[2J\u{1b}]0;owned\u{7} text"), "data: [DONE]\n\n".to_string()].concat();
+    let f = fake(vec![Reply::Stream { body: body.into_bytes(), chunk: 3, gap: Duration::ZERO }]);
+    let mut shown = String::new();
+    let out = backend(&f.base_url).complete(&chat(), &mut |t| shown.push_str(t)).unwrap();
+    assert!(!out.text.chars().any(|c| c.is_control() && c != '\n' && c != '\t'), "{:?}", out.text);
+    assert_eq!(shown, out.text);
+    assert!(out.text.starts_with("safe ") && out.text.ends_with(" text"), "{:?}", out.text);
+}
+
+#[test]
+fn a_huge_error_body_is_read_and_shown_only_in_part_and_credentials_never() {
+    let body: &'static str = Box::leak(format!("{{\"error\":{{\"message\":\"{}\"}}}}", "e".repeat(5 << 20)).into_boxed_str());
+    let f = fake(vec![Reply::Status { code: 500, retry_after: None, body }]);
+    let url = f.base_url.replace("http://", "http://roep:SECRET-PASSWORD@");
+    let err = backend(&url).complete(&chat(), &mut |_| {}).unwrap_err().to_string();
+    assert!(err.len() < 4000, "{} bytes of error text", err.len());
+    assert!(!err.contains("SECRET-PASSWORD"), "{err}");
+    assert_eq!(f.requests.lock().unwrap().len(), 3, "500s are retried up to the cap");
+}
+
+#[test]
+fn a_slow_server_within_the_timeout_still_answers() {
+    let f = fake(vec![Reply::Stream { body: CHAT_STREAM.to_vec(), chunk: 40, gap: Duration::from_millis(30) }]);
+    let start = Instant::now();
+    let out = backend(&f.base_url).complete(&chat(), &mut |_| {}).unwrap();
+    assert_eq!(out.text, "Awesome! I'm glad you");
+    assert!(start.elapsed() < Duration::from_secs(5));
+}

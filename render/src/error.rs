@@ -43,7 +43,19 @@ pub enum RenderError {
         /// Number of objects in the renderer's catalog.
         catalog_len: usize,
     },
-    /// An image (or the alone atlas for it) is empty or larger than the device's texture limit.
+    /// A scene has more objects than the per-object atlas holds at this image size.
+    #[error("the scene has {objects} objects; at {width}x{height} pixels the renderer can render at most {max} objects alone (needed for mask visibility)")]
+    TooManyObjects {
+        /// Objects in the scene.
+        objects: usize,
+        /// The most objects the atlas holds at this size.
+        max: usize,
+        /// Image width in pixels.
+        width: u32,
+        /// Image height in pixels.
+        height: u32,
+    },
+    /// An image is empty or larger than the device's texture limit.
     #[error("image size {width}x{height} is invalid: each side must be between 1 and {max} pixels")]
     BadSize {
         /// Requested width in pixels.

@@ -11,6 +11,37 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RenderError + '_ {
     move |source| RenderError::Io { path: path.to_path_buf(), source }
 }
 
+/// Writes `bytes` to `path`, creating missing parent directories, but never through a symbolic
+/// link at `path` itself: an output directory someone else prepared must not redirect a view
+/// onto another file.
+fn write_file(path: &Path, bytes: &[u8]) -> Result<(), RenderError> {
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    }
+    if std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink()) {
+        return Err(RenderError::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::other(
+                "it is a symbolic link; roep does not write through links (remove it or choose another directory)",
+            ),
+        });
+    }
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create(true).truncate(true);
+    #[cfg(unix)]
+    {
+        // Closes the window between the check above and the open.
+        use std::os::unix::fs::OpenOptionsExt;
+        options.custom_flags(O_NOFOLLOW);
+    }
+    let mut f = options.open(path).map_err(io_err(path))?;
+    std::io::Write::write_all(&mut f, bytes).map_err(io_err(path))
+}
+
+/// Linux's `O_NOFOLLOW` (the same value on every Linux architecture roep builds for).
+#[cfg(unix)]
+const O_NOFOLLOW: i32 = 0o400000;
+
 fn png_err(path: &Path) -> impl FnOnce(png::EncodingError) -> RenderError + '_ {
     move |e| RenderError::Png { path: path.to_path_buf(), reason: e.to_string() }
 }
@@ -35,10 +66,7 @@ pub fn encode_rgb_view(width: u32, height: u32, rgb: &[u8], record: &ViewRecord,
 /// [`write_rgb`] with the view record.
 pub fn write_rgb_view(path: &Path, width: u32, height: u32, rgb: &[u8], record: &ViewRecord) -> Result<(), RenderError> {
     let bytes = encode_rgb_view(width, height, rgb, record, false).map_err(png_err(path))?;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    }
-    std::fs::write(path, bytes).map_err(io_err(path))
+    write_file(path, &bytes)
 }
 
 fn encode_png_with(
@@ -71,10 +99,7 @@ fn encode_png_with(
 
 fn write_png(path: &Path, width: u32, height: u32, color: png::ColorType, depth: png::BitDepth, data: &[u8]) -> Result<(), RenderError> {
     let bytes = encode_png(width, height, color, depth, data, false).map_err(png_err(path))?;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    }
-    std::fs::write(path, bytes).map_err(io_err(path))
+    write_file(path, &bytes)
 }
 
 /// An 8-bit RGB PNG.
@@ -205,4 +230,25 @@ pub fn contact_sheet(tiles: &[(String, Frame)], cols: u32, title: &str) -> Canva
         c.blit(x, y + label, f.width.min(tw), f.height.min(th), &f.rgb);
     }
     c
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[cfg(unix)]
+    #[test]
+    fn a_view_is_never_written_through_a_symbolic_link() {
+        let dir = std::env::temp_dir().join(format!("roep-nofollow-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let victim = dir.join("victim.txt");
+        std::fs::write(&victim, "keep me").unwrap();
+        let link = dir.join("view.png");
+        std::fs::remove_file(&link).ok();
+        std::os::unix::fs::symlink(&victim, &link).unwrap();
+        let e = write_rgb(&link, 1, 1, &[1, 2, 3]).unwrap_err().to_string();
+        assert!(e.contains("symbolic link"), "{e}");
+        assert_eq!(std::fs::read_to_string(&victim).unwrap(), "keep me");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

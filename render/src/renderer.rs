@@ -496,7 +496,8 @@ impl Renderer {
         let cols = (max / width).clamp(1, tiles);
         let rows = tiles.div_ceil(cols);
         if rows * height > max {
-            return Err(RenderError::BadSize { width, height, max });
+            // The image size is fine; the scene has more objects than one atlas holds.
+            return Err(RenderError::TooManyObjects { objects: n as usize, max: ((max / height) * cols) as usize, width, height });
         }
         let size = wgpu::Extent3d { width: cols * width, height: rows * height, depth_or_array_layers: 1 };
         let tex = |label: &str, format: wgpu::TextureFormat, usage: wgpu::TextureUsages| {

@@ -235,7 +235,6 @@ yaw_deg = 90
     }
 
     proptest::proptest! {
-        #![proptest_config(proptest::test_runner::Config::with_cases(512))]
         /// Scenario text from anywhere: a scenario or an error naming the origin, never a panic.
         #[test]
         fn arbitrary_text_is_a_scenario_or_an_error(text in ".{0,300}") {

@@ -69,8 +69,10 @@ pub enum BackendArg {
 /// The LLM policy's flags.
 #[derive(clap::Args, Debug, Clone)]
 pub struct LlmArgs {
-    /// Prompt chain of `--policy llm`.
-    #[arg(long, value_enum, default_value = "structured")]
+    /// Prompt chain of `--policy llm`: `paper` (the default: the model writes its reasoning and
+    /// the action, under the action grammar) or `structured` (short scored questions, then table
+    /// 5.2's rule decides).
+    #[arg(long, value_enum, default_value = "paper")]
     pub chain: ChainArg,
     /// Where the structured chain's size comparisons come from.
     #[arg(long, value_enum, default_value = "hint")]
@@ -96,7 +98,7 @@ pub struct LlmArgs {
     #[arg(long, value_name = "URL")]
     pub base_url: Option<String>,
     /// HTTP: seconds one request may take, the streamed reply included.
-    #[arg(long, value_name = "SECS", default_value_t = 120.0)]
+    #[arg(long, value_name = "SECS", default_value_t = 120.0, value_parser = parse_timeout)]
     pub llm_timeout: f64,
     /// HTTP: the environment variable holding the API key (the key itself is never printed).
     #[arg(long, value_name = "VAR", default_value = "OPENAI_API_KEY")]
@@ -168,7 +170,7 @@ impl LlmArgs {
                         ConstrainArg::JsonSchema => Constrain::JsonSchema,
                         ConstrainArg::None => Constrain::None,
                     },
-                    timeout_ms: (self.llm_timeout.clamp(0.0, 86_400.0) * 1000.0) as u64,
+                    timeout_ms: (self.llm_timeout * 1000.0) as u64,
                 }
             }
         }
@@ -313,5 +315,13 @@ impl<'c> Senses<'c> {
     pub fn perception<'s>(&'s self, catalog: &'s Catalog, seed: u64) -> anyhow::Result<Perception<'s>> {
         let detectors: Arc<dyn roep_vision::DetectorSource<'s> + 's> = self.detectors.clone();
         Ok(Perception::new(catalog, detectors, self.renderers.as_ref())?.seed(seed))
+    }
+}
+
+/// `--llm-timeout`: a finite number of seconds above 0 and at most a day.
+fn parse_timeout(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 86_400.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a timeout: expected seconds above 0 and at most 86400, e.g. 120")),
     }
 }

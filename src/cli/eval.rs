@@ -208,7 +208,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         episodes: args.episodes,
         seed: args.seed,
         scenarios: match &args.scenarios {
-            Some(dir) => Scenario::load_dir(dir, catalog).with_context(|| format!("loading scenarios from {}", dir.display()))?,
+            Some(dir) => {
+                let all = Scenario::load_dir(dir, catalog).with_context(|| format!("loading scenarios from {}", dir.display()))?;
+                if all.is_empty() {
+                    bail!("{} holds no scenario files (*.toml); see scenarios/ for examples", dir.display());
+                }
+                all
+            }
             None => Vec::new(),
         },
     };

@@ -322,3 +322,13 @@ fn a_directory_of_hostile_files_never_crashes_roep() {
     }
     println!("hostile inputs tried: {tried}, refused with an error: {refused}, panics/aborts: 0");
 }
+
+#[test]
+fn an_empty_scenario_directory_says_so() {
+    let dir = tmp("hardening", "no-scenarios");
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = roep(&["eval", "--policy", "ideal", "--detector", "gt", "--level", "none", "--scenarios", dir.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    let e = String::from_utf8_lossy(&out.stderr);
+    assert!(e.contains("holds no scenario files"), "{e}");
+}

@@ -210,7 +210,6 @@ mod tests {
     }
 
     proptest::proptest! {
-        #![proptest_config(proptest::test_runner::Config::with_cases(256))]
         /// A real PNG with bytes changed or cut: an image within the size limits or an error
         /// naming the file, never a panic.
         #[test]

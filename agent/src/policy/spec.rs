@@ -66,7 +66,7 @@ impl PolicySpec {
     pub fn parse(name: &str, rules: &Rules) -> Result<Self, SpecError> {
         match name {
             "rl" => Ok(PolicySpec::Rl { checkpoint: crate::rl::default_checkpoint_dir() }),
-            "llm" => Ok(PolicySpec::Llm { config: LlmConfig::new(Chain::Structured).sizes(Sizes::Hint), backend: BackendSpec::default() }),
+            "llm" => Ok(PolicySpec::Llm { config: LlmConfig::embedded_default(), backend: BackendSpec::default() }),
             n if rules.get(n).is_some() => Ok(PolicySpec::rule(n)),
             n => Err(SpecError::UnknownPolicy { name: n.into(), known: rules.names().join(", ") }),
         }

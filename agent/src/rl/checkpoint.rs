@@ -259,7 +259,7 @@ mod tests {
     }
 
     proptest::proptest! {
-        #![proptest_config(proptest::test_runner::Config::with_cases(64))]
+        #![proptest_config(proptest::test_runner::Config { cases: std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(64), ..Default::default() })]
         /// Any model field set to any number (or a string): a checkpoint or an error naming the
         /// config, never a panic or an allocation the bounds do not allow.
         #[test]

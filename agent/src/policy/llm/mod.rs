@@ -93,6 +93,12 @@ impl LlmConfig {
             constrained: false,
         }
     }
+    /// What `--policy llm` means on the embedded default: the paper chain on roep's prompt (the
+    /// one its reasoning adapter was trained on), every reply under the action grammar, so that
+    /// each action is the model's.
+    pub fn embedded_default() -> Self {
+        LlmConfig { prompt: PromptStyle::Roep, constrained: true, ..LlmConfig::new(Chain::Paper) }
+    }
     pub fn sizes(mut self, sizes: Sizes) -> Self {
         self.sizes = sizes;
         self

@@ -31,6 +31,11 @@ pub fn action_grammar(max_bytes: usize) -> ReplyGrammar {
     ReplyGrammar { max_reasoning: max_bytes.max(1), marker: "\nAction: ".into(), choices: ACTIONS.iter().map(|s| s.to_string()).collect() }
 }
 
+/// The reply's last action line under `grammar` (after its marker), or the whole reply.
+fn action_line<'t>(text: &'t str, grammar: Option<&ReplyGrammar>) -> &'t str {
+    grammar.and_then(|g| text.rsplit_once(g.marker.as_str())).map_or(text, |(_, line)| line)
+}
+
 impl LlmPolicy<'_> {
     pub(super) fn decide_paper(&mut self, view: &EpisodeView, text: &mut dyn FnMut(&str)) -> Result<PolicyOutput, PolicyError> {
         self.report_observations(view);
@@ -51,9 +56,11 @@ impl LlmPolicy<'_> {
             };
             let completion = self.complete(&req, text)?;
             let reply = completion.text.trim().to_string();
-            // The grammar's parse decides; the strict parser must agree (the last guard).
+            // The grammar's parse decides; the strict parser must agree on the action line the
+            // grammar guarantees (the last guard). The reasoning before it may name any action
+            // while it weighs them, so it is not parsed.
             let decided = match completion.parsed.as_ref() {
-                Some(p) => match parse_action(&reply) {
+                Some(p) => match parse_action(action_line(&completion.text, grammar.as_ref())) {
                     Ok(d) if d == action_of(p.choice) => Ok(d),
                     Ok(d) => Err(format!("the grammar read {:?} but the parser {d:?}", action_of(p.choice))),
                     Err(e) => Err(format!("the grammar read {:?} but the parser found {e}", action_of(p.choice))),
@@ -133,5 +140,22 @@ fn clip(s: &str, n: usize) -> String {
         s.to_string()
     } else {
         s.chars().take(n).collect::<String>() + "..."
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_grammars_action_line_is_parsed() {
+        let g = action_grammar(100);
+        // A base-model reply that weighs both turns before the action line.
+        let reply = "The action rotate_left or the action rotate_right could work.\nAction: rotate_right";
+        assert_eq!(action_line(reply, Some(&g)), "rotate_right");
+        assert_eq!(parse_action(action_line(reply, Some(&g))), Ok(Decision::Rotate(roep_sim::world::Direction::Right)));
+        assert!(parse_action(reply).is_err(), "the whole reply names two actions");
+        // Without a grammar the strict parser reads the whole reply.
+        assert_eq!(action_line(reply, None), reply);
     }
 }
