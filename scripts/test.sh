@@ -8,4 +8,8 @@ bash scripts/setup.sh
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-$(mktemp -d)}"
 # Formatting is part of the contract (rustfmt.toml); it costs a second.
 cargo fmt --all --check
-exec cargo test --workspace --no-fail-fast "$@"
+status=0
+cargo test --workspace --no-fail-fast "$@" || status=$?
+# Lints after the tests, so that a failing test is reported first; warnings are errors.
+cargo clippy --workspace --all-targets --quiet -- -D warnings || status=$?
+exit "$status"

@@ -97,7 +97,9 @@ unsafe impl Sync for Shared {}
 
 static BACKEND: OnceLock<Result<LlamaBackend, String>> = OnceLock::new();
 /// Every model loaded by this process, by (model file, adapter file); loaded once, kept for good.
-static MODELS: Mutex<Option<HashMap<(PathBuf, Option<PathBuf>), &'static Shared>>> = Mutex::new(None);
+static MODELS: Mutex<Option<HashMap<ModelKey, &'static Shared>>> = Mutex::new(None);
+/// A loaded model: its file and its adapter's.
+type ModelKey = (PathBuf, Option<PathBuf>);
 /// llama.cpp's context creation is not safe to run in parallel on one model.
 static CONTEXTS: Mutex<()> = Mutex::new(());
 
@@ -170,7 +172,6 @@ fn load_shared(path: &Path, adapter: Option<&Path>) -> Result<&'static Shared, L
     }
     let piece = |t: LlamaToken| String::from_utf8_lossy(&vocab.token_to_piece(t, true, None)).into_owned();
     let (bos, eos) = (piece(vocab.bos()), piece(vocab.eos()));
-    drop(vocab);
     let template = match gguf.string("tokenizer.chat_template") {
         Some(src) => ChatTemplate::new(src, bos, eos)?,
         None => {
@@ -625,8 +626,8 @@ impl LlmBackend for EmbeddedBackend {
                         self.batch.add(t, (ids.len() + k) as i32, &[0], true).map_err(|e| inference("batching a choice", e))?;
                     }
                     self.ctx.decode(&mut self.batch).map_err(|e| inference("scoring", e))?;
-                    for k in 1..c.len() {
-                        logp += log_softmax_at(self.ctx.get_logits_ith(k as i32 - 1), c[k].0 as usize);
+                    for (k, tok) in c.iter().enumerate().skip(1) {
+                        logp += log_softmax_at(self.ctx.get_logits_ith(k as i32 - 1), tok.0 as usize);
                     }
                     self.ctx.clear_kv_cache_seq(Some(0), Some(ids.len() as u32), None).map_err(|e| inference("scoring", e))?;
                 }

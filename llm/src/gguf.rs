@@ -438,7 +438,7 @@ mod tests {
             sizes.push(size);
             offset += size.div_ceil(alignment) * alignment;
         }
-        while out.len() as u64 % alignment != 0 {
+        while !(out.len() as u64).is_multiple_of(alignment) {
             out.push(0);
         }
         out.extend(vec![0u8; offset as usize]);
@@ -497,7 +497,8 @@ mod tests {
     fn what_would_crash_llama_cpp_is_an_error() {
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("m.gguf");
-        let cases: Vec<(Box<dyn FnOnce(&mut Vec<(&'static str, u32, Vec<u8>)>)>, &str)> = vec![
+        type Tweak = Box<dyn FnOnce(&mut Vec<(&'static str, u32, Vec<u8>)>)>;
+        let cases: Vec<(Tweak, &str)> = vec![
             (Box::new(|kv| kv.push(("general.alignment", 4, u32v(0)))), "alignment"),
             (Box::new(|kv| kv[2] = ("llama.attention.head_count", 4, u32v(0))), "must be positive"),
             (Box::new(|kv| kv[2] = ("llama.attention.head_count", 4, u32v(3))), "divide evenly"),

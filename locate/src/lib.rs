@@ -7,6 +7,7 @@
 //! loaded, and for native code that means running a stranger's code inside roep.
 //! [`check_trusted`] adds the checks for native libraries: the file and every directory above it
 //! must not be writable by other users.
+#![warn(missing_docs)]
 
 use std::path::{Path, PathBuf};
 

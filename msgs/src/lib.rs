@@ -3,6 +3,7 @@
 //! CDR (the DDS wire format) serialises a struct as its fields in declaration order, so the
 //! order here *is* the wire format: do not reorder fields. The simulator's LiDAR and base, the
 //! locomotion controller and the ROS 2 bridge all use these same types.
+#![warn(missing_docs)]
 
 use serde::{Deserialize, Serialize};
 

@@ -4,6 +4,7 @@
 //! ground-truth perception in place of `roep_sim`'s ray casts.
 //!
 //! Runs headless on the CPU through Mesa (Vulkan via lavapipe, GL via EGL as a fallback).
+#![warn(missing_docs)]
 
 pub mod dataset;
 pub mod error;

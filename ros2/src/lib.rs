@@ -4,6 +4,7 @@
 //! Messages are `roep_msgs`'s serde structs in IDL field order on `rt/` topics with ROS 2 type
 //! names, so any ROS 2 node (or plain DDS peer such as Cyclone DDS) interoperates.
 //! DDS stays on the loopback interface unless the network config names others.
+#![warn(missing_docs)]
 
 pub mod agent_node;
 #[cfg(target_os = "linux")]

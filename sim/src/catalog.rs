@@ -154,6 +154,8 @@ impl ObjectSpec {
         }
     }
 
+    /// Radius of the circle around the footprint's centre that holds it in every rotation
+    /// (for a box, half its diagonal).
     pub fn footprint_radius(&self) -> f32 {
         match self.shape {
             Shape::Box | Shape::Laptop => 0.5 * (self.width().hypot(self.depth())),

@@ -1,5 +1,6 @@
 //! The ROEP world: object catalog, table and robot poses, scenes and their generator, rapier
 //! colliders and ray-cast visibility. Knows nothing of perception models or policies.
+#![warn(missing_docs)]
 
 pub mod base;
 pub mod catalog;

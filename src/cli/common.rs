@@ -160,9 +160,8 @@ pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> anyhow::Result<()> 
         std::fs::rename(&tmp, path)
     };
     write()
-        .map_err(|e| {
+        .inspect_err(|_| {
             std::fs::remove_file(&tmp).ok();
-            e
         })
         .with_context(|| format!("writing {}", path.display()))
 }

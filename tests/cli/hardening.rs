@@ -156,7 +156,7 @@ fn an_interrupted_eval_keeps_what_finished_and_resumes_to_the_same_table() {
     assert_eq!(first["partial"], true, "{partial}");
     let text = std::fs::read_to_string(&traces).unwrap();
     let n = text.lines().count();
-    assert!(n >= 200 && n < 12_000, "{n} records");
+    assert!((200..12_000).contains(&n), "{n} records");
     for (i, line) in text.lines().enumerate() {
         serde_json::from_str::<serde_json::Value>(line).unwrap_or_else(|e| panic!("line {}: {e}", i + 1));
     }

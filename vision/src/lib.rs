@@ -1,4 +1,5 @@
 //! Images to detections to scene descriptions. Knows nothing of policies.
+#![warn(missing_docs)]
 
 pub mod catalog_phrases;
 pub mod description;

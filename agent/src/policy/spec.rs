@@ -9,7 +9,7 @@ use roep_llm::{BackendSpec, LlmBackend, LlmError};
 use roep_sim::Catalog;
 use serde::{Deserialize, Serialize};
 
-use super::llm::{Chain, LlmConfig, LlmPolicy, LlmStats, Sizes};
+use super::llm::{LlmConfig, LlmPolicy, LlmStats};
 use super::rules::{Rule, RuleOptions, Rules};
 use super::Policy;
 use crate::rl::{RlError, RlModel, RlPolicy};
@@ -225,6 +225,7 @@ impl<'c> PolicyMaker<'c> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::policy::llm::{Chain, Sizes};
 
     #[test]
     fn names_parse_to_specs_that_round_trip_through_json() {
