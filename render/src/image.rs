@@ -32,15 +32,11 @@ fn write_file(path: &Path, bytes: &[u8]) -> Result<(), RenderError> {
     {
         // Closes the window between the check above and the open.
         use std::os::unix::fs::OpenOptionsExt;
-        options.custom_flags(O_NOFOLLOW);
+        options.custom_flags(libc::O_NOFOLLOW);
     }
     let mut f = options.open(path).map_err(io_err(path))?;
     std::io::Write::write_all(&mut f, bytes).map_err(io_err(path))
 }
-
-/// Linux's `O_NOFOLLOW` (the same value on every Linux architecture roep builds for).
-#[cfg(unix)]
-const O_NOFOLLOW: i32 = 0o400000;
 
 fn png_err(path: &Path) -> impl FnOnce(png::EncodingError) -> RenderError + '_ {
     move |e| RenderError::Png { path: path.to_path_buf(), reason: e.to_string() }
