@@ -22,24 +22,34 @@ use crate::policy::{BuildContext, PolicySpec};
 /// Why scoring stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum DetectEvalError {
+    /// Rendering a planned image failed.
     #[error("image {image}: rendering")]
     Render {
+        /// The image's number in the dataset plan.
         image: u64,
+        /// The renderer's error.
         #[source]
         source: RenderError,
     },
+    /// The detector failed on a rendered image.
     #[error("image {image}: detecting")]
     Detect {
+        /// The image's number in the dataset plan.
         image: u64,
+        /// The detector's error.
         #[source]
         source: Box<VisionError>,
     },
+    /// The trained detector could not be loaded from its directory.
     #[error("loading the detector")]
     Load(#[source] Box<VisionError>),
+    /// No renderer could be taken from the pool.
     #[error("no renderer")]
     Renderer(#[source] RenderError),
+    /// A scoring thread panicked.
     #[error("a scoring thread panicked")]
     Panicked,
+    /// The task-effect episodes failed.
     #[error(transparent)]
     Eval(#[from] EvalError),
 }
@@ -128,8 +138,11 @@ fn score_one(
 /// rendered views.
 #[derive(Debug, Clone)]
 pub struct TaskEffect {
+    /// The level the episodes were drawn from.
     pub level: Level,
+    /// The ideal policy answering from the trained detector.
     pub detector: LevelResult,
+    /// The ideal policy answering from ground truth (the rendered instance masks).
     pub ground_truth: LevelResult,
 }
 

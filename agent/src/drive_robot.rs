@@ -22,6 +22,8 @@ pub struct DriveRobot<'c> {
 }
 
 impl<'c> DriveRobot<'c> {
+    /// A robot at the start pose of `scene` (jittered as `cfg` says), all noise from `seed`; an
+    /// invalid `cfg` or perception that cannot be had is an error.
     pub fn new(catalog: &'c Catalog, scene: Scene, perception: &Perception<'c>, cfg: DriveConfig, seed: u64) -> Result<Self, DriveError> {
         let world = SceneWorld::new(catalog, &scene);
         let sim = DriveSim::new(cfg, world, PoseIndex::START.base_pose(), seed)?;
@@ -34,6 +36,7 @@ impl<'c> DriveRobot<'c> {
         self.perception.keep_views(&self.scene, dir, prefix)
     }
 
+    /// The pose the robot believes it is at: the start plus the moves that succeeded.
     pub fn pose(&self) -> PoseIndex {
         self.pose
     }
@@ -43,6 +46,7 @@ impl<'c> DriveRobot<'c> {
         &self.moves
     }
 
+    /// The body and controller being driven (true pose, scans, trajectory).
     pub fn sim(&self) -> &DriveSim {
         &self.sim
     }

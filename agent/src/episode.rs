@@ -10,7 +10,10 @@ use roep_sim::Catalog;
 /// One decision in a trace: what the robot saw, what it decided and why.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Step {
+    /// The latest observation when the policy decided (detector features dropped unless the
+    /// policy reads them).
     pub observation: Observation,
+    /// The decision, its reasoning and the model calls behind it.
     pub output: PolicyOutput,
 }
 
@@ -32,18 +35,27 @@ pub struct Trace {
     /// The episode's seed (stochastic policies draw from it).
     #[serde(default)]
     pub seed: u64,
+    /// The question the robot was asked.
     pub question: Question,
+    /// Every decision in order; the last one is the answer.
     pub steps: Vec<Step>,
+    /// The answer given: `true` for yes, the object is on the table.
     pub answer: bool,
+    /// Moves made before answering (at most `MAX_MOVES`).
     pub moves: usize,
+    /// The pose the robot believed it was at when it answered.
     pub final_pose: PoseIndex,
+    /// Where the runner stepped in (empty for a policy that kept to the rules).
     pub interventions: Vec<Intervention>,
 }
 
+/// Why an episode could not be finished.
 #[derive(Debug, thiserror::Error)]
 pub enum EpisodeError {
+    /// The robot failed to observe or to move.
     #[error(transparent)]
     Robot(#[from] RobotError),
+    /// The policy failed to decide.
     #[error(transparent)]
     Policy(#[from] PolicyError),
 }

@@ -61,15 +61,18 @@ impl<'c> Perception<'c> {
         }
     }
 
+    /// Seeds detector errors (0 unless set), so a run's perception replays from its seed.
     pub fn seed(mut self, seed: u64) -> Self {
         self.seed = seed;
         self
     }
 
+    /// The catalog the detectors report labels from.
     pub fn catalog(&self) -> &'c Catalog {
         self.catalog
     }
 
+    /// What the detectors read of each view (image, visibility).
     pub fn needs(&self) -> Needs {
         self.detectors.needs()
     }
@@ -103,7 +106,9 @@ fn prepare<'c>(pool: &'c RendererPool<'c>, scene: &Scene) -> Result<(Lease<'c, '
 
 /// What one look returned.
 pub struct Look {
+    /// The detector's detections of the view.
     pub detections: Vec<roep_vision::Detection>,
+    /// Where the view was saved as a PNG, when views are kept.
     pub image_path: Option<String>,
     /// The detector's features of the view (roep's trained detector only).
     pub features: Option<Vec<f32>>,

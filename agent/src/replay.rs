@@ -19,6 +19,7 @@ pub struct ReplayRobot {
 }
 
 impl ReplayRobot {
+    /// A robot that replays `trace`'s observations, one per `observe`.
     pub fn new(trace: &Trace) -> Self {
         ReplayRobot { observations: trace.steps.iter().map(|s| s.observation.clone()).collect(), next: 0 }
     }
@@ -41,6 +42,7 @@ impl Robot for ReplayRobot {
 /// How a replayed episode compares with its recording.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Verdict {
+    /// The same actions and the same answer.
     Same,
     /// What differed: the actions, or the error the replay ran into (a changed prompt, say).
     Differs(String),
@@ -49,6 +51,7 @@ pub enum Verdict {
 /// One replayed episode.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Replayed {
+    /// Whether the replay matched the recording.
     pub verdict: Verdict,
     /// Recorded model calls the replay served.
     pub model_calls: usize,
@@ -57,27 +60,39 @@ pub struct Replayed {
 /// Why a trace could not be replayed at all.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
+    /// A line is not JSON.
     #[error("{at}: not JSON")]
     Json {
+        /// `FILE:LINE` of the line.
         at: String,
+        /// The parser's error.
         #[source]
         source: serde_json::Error,
     },
+    /// A line is JSON but holds no episode trace.
     #[error("{at}: not an episode trace (expected the lines `roep eval --traces` writes)")]
     NotATrace {
+        /// `FILE:LINE` of the line.
         at: String,
+        /// Why it did not read as a trace.
         #[source]
         source: serde_json::Error,
     },
+    /// The policy the trace's spec names cannot be built (for replay).
     #[error("{at}: building its policy")]
     Spec {
+        /// The trace, as named by the caller.
         at: String,
+        /// Why the policy could not be built.
         #[source]
         source: Box<crate::policy::SpecError>,
     },
+    /// The traces file could not be read.
     #[error("reading {path}")]
     Io {
+        /// The file.
         path: String,
+        /// The I/O error.
         #[source]
         source: std::io::Error,
     },

@@ -50,16 +50,26 @@ pub struct MoveAccuracy {
     pub arc_error_deg: f64,
     /// Distance to the table centre less the circle's radius, m.
     pub radius_error_m: f64,
-    /// Heading less the bearing of the table centre, degrees.
+    /// Bearing of the table centre less the heading, degrees.
     pub heading_error_deg: f64,
 }
 
+/// Why a robot could not observe or move.
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {
+    /// A move did not reach its pose; the robot still believes it is where it started.
     #[error("move {direction:?} failed: {reason}")]
-    MoveFailed { direction: Direction, reason: String },
+    MoveFailed {
+        /// The move asked for.
+        direction: Direction,
+        /// Why it failed (the locomotion controller's error, say).
+        reason: String,
+    },
+    /// Perceiving failed, or what it needs (a detector, a renderer, fresh detections) could not
+    /// be had.
     #[error("perception failed: {0}")]
     Perception(String),
+    /// The link to a real robot failed.
     #[error("robot connection: {0}")]
     Connection(String),
 }

@@ -44,10 +44,12 @@ impl<'c> SimRobot<'c> {
         self.perception.keep_views(&self.scene, dir, prefix)
     }
 
+    /// The pose the robot is at.
     pub fn pose(&self) -> PoseIndex {
         self.pose
     }
 
+    /// The scene on the table.
     pub fn scene(&self) -> &Scene {
         &self.scene
     }

@@ -46,8 +46,12 @@ struct Entry {
 /// Hits, misses and ignored (corrupt or mismatched) entries since the wrapper was made.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct CacheStats {
+    /// Calls answered from the cache.
     pub hits: u64,
+    /// Calls passed on to the inner backend.
     pub misses: u64,
+    /// Entries that could not be read, did not parse, or were for a different request; each
+    /// was treated as a miss.
     pub corrupt: u64,
 }
 
@@ -67,18 +71,23 @@ impl<B: LlmBackend> Cached<B> {
         Ok(Self { inner, dir, stats: CacheStats::default() })
     }
 
+    /// The wrapped backend.
     pub fn inner(&self) -> &B {
         &self.inner
     }
+    /// The wrapped backend, mutably (calls made on it directly bypass the cache).
     pub fn inner_mut(&mut self) -> &mut B {
         &mut self.inner
     }
+    /// Unwraps the backend, dropping the cache handle (the entries stay on disk).
     pub fn into_inner(self) -> B {
         self.inner
     }
+    /// The directory holding the entries.
     pub fn dir(&self) -> &Path {
         &self.dir
     }
+    /// Counts since this wrapper was made.
     pub fn stats(&self) -> CacheStats {
         self.stats
     }

@@ -383,9 +383,9 @@ impl GgufFile {
         Ok(())
     }
 
-    /// The adapter's target tensors and their shapes must be the model's: `(name, rank)` pairs
-    /// checked against `model`, so that an adapter for another base is refused before llama.cpp
-    /// sees it.
+    /// Checks that every tensor the adapter targets is in `model`, with the shape its
+    /// `.lora_a`/`.lora_b` pair implies, so that an adapter for another base is refused before
+    /// llama.cpp sees it.
     pub fn check_adapter_fits(&self, model: &GgufFile) -> Result<(), GgufError> {
         for a in self.tensors.iter().filter(|t| t.name.ends_with(".lora_a")) {
             let base = a.name.trim_end_matches(".lora_a");

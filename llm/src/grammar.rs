@@ -26,10 +26,14 @@ pub struct ReplyGrammar {
 /// Why a grammar cannot be used.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum GrammarError {
+    /// [`ReplyGrammar::marker`] does not start with a newline, or holds a byte outside
+    /// printable ASCII after it.
     #[error("the marker must start with a newline and hold only printable ASCII after it")]
     Marker,
+    /// [`ReplyGrammar::choices`] is empty, or a choice is empty or not printable ASCII.
     #[error("a grammar needs at least one choice, each non-empty printable ASCII")]
     Choices,
+    /// [`ReplyGrammar::max_reasoning`] is 0.
     #[error("max_reasoning must be at least 1")]
     Reasoning,
 }
@@ -140,6 +144,7 @@ pub struct Matcher<'g> {
 }
 
 impl<'g> Matcher<'g> {
+    /// At the start of a reply: in the reasoning, every choice still possible.
     pub fn new(grammar: &'g ReplyGrammar) -> Self {
         Matcher { grammar, state: State::Reasoning { len: 0 }, reasoning: Vec::new(), alive: (0..grammar.choices.len()).collect() }
     }
@@ -266,14 +271,17 @@ impl TokenTable {
         TokenTable { bytes: tokens, plain, special }
     }
 
+    /// Tokens in the vocabulary.
     pub fn len(&self) -> usize {
         self.bytes.len()
     }
 
+    /// Whether the vocabulary has no tokens.
     pub fn is_empty(&self) -> bool {
         self.bytes.is_empty()
     }
 
+    /// Token `token`'s bytes (panics if it is not in the vocabulary).
     pub fn bytes(&self, token: usize) -> &[u8] {
         &self.bytes[token]
     }

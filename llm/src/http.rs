@@ -27,6 +27,7 @@ use std::time::{Duration, Instant};
 pub struct ApiKey(String);
 
 impl ApiKey {
+    /// Wraps a key.
     pub fn new(key: impl Into<String>) -> Self {
         Self(key.into())
     }
@@ -159,18 +160,23 @@ pub struct HttpConfig {
     pub base_url: String,
     /// Model name sent with each request (llama.cpp ignores it, the others need it).
     pub model: String,
+    /// Sent as a bearer token in the `Authorization` header; `None` sends no header.
     pub api_key: Option<ApiKey>,
     /// The environment variable the key was read from (recorded in specs; never the key).
     pub api_key_env: Option<String>,
+    /// Time allowed to establish a connection.
     pub connect_timeout: Duration,
     /// Whole request, including the streamed body.
     pub request_timeout: Duration,
+    /// When and how often failed requests are retried.
     pub retry: RetryPolicy,
     /// How grammars are sent.
     pub constrain: Constrain,
 }
 
 impl HttpConfig {
+    /// No API key, 5 s to connect, 120 s per request, the default [`RetryPolicy`] and
+    /// [`Constrain::Auto`].
     pub fn new(base_url: impl Into<String>, model: impl Into<String>) -> Self {
         Self {
             base_url: base_url.into(),
@@ -295,6 +301,7 @@ pub(crate) fn parse_chunk(data: &str, url: &str) -> Result<ChunkDelta, LlmError>
 }
 
 impl HttpBackend {
+    /// Builds the client and its runtime; no request is sent until the first call.
     pub fn new(config: HttpConfig) -> Result<Self, LlmError> {
         let url = config.endpoint("");
         let client = reqwest::Client::builder()
@@ -309,6 +316,7 @@ impl HttpBackend {
         Ok(Self { config, client, runtime, last_server_time: None, last_timing: None, probed: None })
     }
 
+    /// The configuration it was made with.
     pub fn config(&self) -> &HttpConfig {
         &self.config
     }

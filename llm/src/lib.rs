@@ -25,6 +25,8 @@
 //! # Ok::<(), roep_llm::LlmError>(())
 //! ```
 
+#![warn(missing_docs)]
+
 mod cache;
 mod embedded;
 mod error;
@@ -58,8 +60,11 @@ use std::time::Duration;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Role {
+    /// Instructions that frame the conversation.
     System,
+    /// The asking side.
     User,
+    /// The model.
     Assistant,
 }
 
@@ -77,20 +82,26 @@ impl Role {
 /// One turn of a chat conversation.
 #[derive(Clone, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub struct Message {
+    /// Who speaks it.
     pub role: Role,
+    /// What is said, as plain text.
     pub content: String,
 }
 
 impl Message {
+    /// A message from `role`.
     pub fn new(role: Role, content: impl Into<String>) -> Self {
         Self { role, content: content.into() }
     }
+    /// A [`Role::System`] message.
     pub fn system(content: impl Into<String>) -> Self {
         Self::new(Role::System, content)
     }
+    /// A [`Role::User`] message.
     pub fn user(content: impl Into<String>) -> Self {
         Self::new(Role::User, content)
     }
+    /// A [`Role::Assistant`] message.
     pub fn assistant(content: impl Into<String>) -> Self {
         Self::new(Role::Assistant, content)
     }
@@ -118,6 +129,7 @@ pub enum FinishReason {
 /// One completion call. Every field is part of the cache key.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CompletionRequest {
+    /// What the model continues.
     pub prompt: Prompt,
     /// Upper bound on generated tokens.
     pub max_tokens: usize,
@@ -138,18 +150,22 @@ impl CompletionRequest {
     pub fn new(prompt: Prompt) -> Self {
         Self { prompt, max_tokens: 256, temperature: 0.0, seed: 0, stop: Vec::new(), grammar: None }
     }
+    /// Sets [`CompletionRequest::max_tokens`].
     pub fn max_tokens(mut self, n: usize) -> Self {
         self.max_tokens = n;
         self
     }
+    /// Sets [`CompletionRequest::temperature`] (0 is greedy).
     pub fn temperature(mut self, t: f32) -> Self {
         self.temperature = t;
         self
     }
+    /// Sets the sampler's seed.
     pub fn seed(mut self, seed: u64) -> Self {
         self.seed = seed;
         self
     }
+    /// Replaces the stop sequences.
     pub fn stop(mut self, stop: impl IntoIterator<Item = impl Into<String>>) -> Self {
         self.stop = stop.into_iter().map(Into::into).collect();
         self
@@ -171,6 +187,7 @@ pub struct Completion {
     /// Generated tokens, as the backend counts them: the embedded backend leaves out the
     /// end-of-turn token, llama.cpp's server counts it.
     pub completion_tokens: usize,
+    /// Why generation ended.
     pub finish: FinishReason,
     /// Wall time of this call (for a cache hit: the time to read and replay the entry).
     pub elapsed: Duration,

@@ -11,24 +11,38 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum ModelCall {
+    /// A [`LlmBackend::complete`] call.
     Complete {
+        /// The request as made.
         request: CompletionRequest,
+        /// The completion's text.
         text: String,
+        /// [`Completion::prompt_tokens`].
         prompt_tokens: usize,
+        /// [`Completion::completion_tokens`].
         completion_tokens: usize,
+        /// Why generation ended.
         finish: FinishReason,
+        /// Wall time of the call, in milliseconds.
         ms: f64,
+        /// Whether the response cache answered it.
         cached: bool,
     },
+    /// A [`LlmBackend::score_choices`] call.
     Score {
+        /// The prompt the choices continue.
         prompt: Prompt,
+        /// The candidate continuations, in the order scored.
         choices: Vec<String>,
+        /// Log-probability of each choice, in the same order.
         scores: Vec<f64>,
+        /// Wall time of the call, in milliseconds.
         ms: f64,
     },
 }
 
 impl ModelCall {
+    /// Wall time of the call, in milliseconds.
     pub fn ms(&self) -> f64 {
         match self {
             ModelCall::Complete { ms, .. } | ModelCall::Score { ms, .. } => *ms,

@@ -38,6 +38,7 @@ impl ChatTemplate {
         Self { source: CHATML_TEMPLATE.to_string(), bos_token: String::new(), eos_token: "<|im_end|>".into() }
     }
 
+    /// The template's Jinja source.
     pub fn source(&self) -> &str {
         &self.source
     }

@@ -206,200 +206,25 @@ impl Renderer {
     /// Creates the device, pipeline and the meshes of every object in `catalog`.
     pub fn new(catalog: &Catalog, options: &RenderOptions) -> Result<Self, RenderError> {
         ensure_runtime_dir();
-        let backend = match std::env::var("ROEP_RENDER_BACKEND") {
-            Ok(v) if options.backend == Backend::Auto => {
-                v.parse::<Backend>().map_err(|e| RenderError::BadOption(format!("ROEP_RENDER_BACKEND: {e}")))?
-            }
-            _ => options.backend,
-        };
-        let order: &[wgpu::Backends] = match backend {
-            Backend::Auto => &[wgpu::Backends::VULKAN, wgpu::Backends::GL],
-            Backend::Vulkan => &[wgpu::Backends::VULKAN],
-            Backend::Gl => &[wgpu::Backends::GL],
-        };
-        let mut tried = Vec::new();
-        let mut found = None;
-        for &b in order {
-            let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
-            desc.backends = b;
-            desc.flags = wgpu::InstanceFlags::empty().with_env();
-            let instance = wgpu::Instance::new(desc);
-            let opts = wgpu::RequestAdapterOptions {
-                power_preference: wgpu::PowerPreference::HighPerformance,
-                force_fallback_adapter: false,
-                ..Default::default()
-            };
-            match pollster::block_on(instance.request_adapter(&opts)) {
-                Ok(a) => {
-                    found = Some(a);
-                    break;
-                }
-                Err(e) => tried.push(format!("{b:?}: {e}")),
-            }
-        }
-        let adapter = found.ok_or_else(|| RenderError::NoAdapter { tried: tried.join("; ") })?;
-        let info = adapter.get_info();
-        let adapter_name = format!("{} ({:?}, {})", info.name, info.backend, info.driver);
-        tracing::info!(adapter = %adapter_name, "render adapter");
-        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-            label: Some("roep-render"),
-            required_features: wgpu::Features::empty(),
-            required_limits: wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits()),
-            experimental_features: wgpu::ExperimentalFeatures::disabled(),
-            memory_hints: wgpu::MemoryHints::Performance,
-            trace: wgpu::Trace::Off,
-        }))
-        .map_err(|e| RenderError::Device { adapter: adapter_name.clone(), reason: e.to_string() })?;
-
-        // Meshes: every catalog object, then the room, in one vertex and one index buffer.
-        let mut all = Mesh::new();
-        let push = |m: Mesh, all: &mut Mesh| {
-            let first = all.indices.len() as u32;
-            let count = m.indices.len() as u32;
-            all.add(m, crate::mesh::Xf::IDENTITY);
-            MeshRange { first, count }
-        };
-        let mut object_meshes = Vec::with_capacity(catalog.len());
-        let mut object_extents = Vec::with_capacity(catalog.len());
-        for spec in catalog.objects() {
-            let m = models::object_mesh(spec).ok_or_else(|| RenderError::UnknownModel {
-                object: spec.name.clone(),
-                model: spec.model.clone(),
-                known: models::MODELS.join(", "),
-            })?;
-            object_extents.push(extent(&m));
-            object_meshes.push(push(m, &mut all));
-        }
-        let shadow_meshes: Vec<MeshRange> = catalog.objects().iter().map(|spec| push(models::shadow_mesh(spec), &mut all)).collect();
-        let room = models::room();
-        let room = [push(room.table, &mut all), push(room.floor, &mut all), push(room.walls, &mut all)];
-        use wgpu::util::DeviceExt;
-        let vertices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("vertices"),
-            contents: bytemuck::cast_slice(&all.vertices),
-            usage: wgpu::BufferUsages::VERTEX,
-        });
-        let indices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("indices"),
-            contents: bytemuck::cast_slice(&all.indices),
-            usage: wgpu::BufferUsages::INDEX,
-        });
-        let globals = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("globals"),
-            size: std::mem::size_of::<Globals>() as u64,
-            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("globals"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: None },
-                count: None,
-            }],
-        });
-        let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("globals"),
-            layout: &bgl,
-            entries: &[wgpu::BindGroupEntry { binding: 0, resource: globals.as_entire_binding() }],
-        });
-        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("roep"),
-            bind_group_layouts: &[Some(&bgl)],
-            immediate_size: 0,
-        });
-        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("roep shader"),
-            source: wgpu::ShaderSource::Wgsl(SHADER.into()),
-        });
-        let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Unorm8x4];
-        let instance_attrs = wgpu::vertex_attr_array![3 => Float32x4, 4 => Float32x4, 5 => Float32x4, 6 => Float32x4, 7 => Uint32];
-        let color_targets = [
-            Some(wgpu::ColorTargetState {
-                format: wgpu::TextureFormat::Rgba8Unorm,
-                blend: Some(wgpu::BlendState::ALPHA_BLENDING),
-                write_mask: wgpu::ColorWrites::ALL,
-            }),
-            // Depth in metres as the bits of an f32: R32Float is not renderable on GL ES.
-            Some(wgpu::TextureFormat::R32Uint.into()),
-            Some(wgpu::TextureFormat::R32Uint.into()),
-        ];
-        let mask_targets = [Some(wgpu::TextureFormat::R32Uint.into())];
-        let make = |label: &str, fs: &str, targets: &[Option<wgpu::ColorTargetState>]| {
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(label),
-                layout: Some(&layout),
-                vertex: wgpu::VertexState {
-                    module: &module,
-                    entry_point: Some("vs"),
-                    compilation_options: Default::default(),
-                    buffers: &[
-                        Some(wgpu::VertexBufferLayout {
-                            array_stride: std::mem::size_of::<Vertex>() as u64,
-                            step_mode: wgpu::VertexStepMode::Vertex,
-                            attributes: &vertex_attrs,
-                        }),
-                        Some(wgpu::VertexBufferLayout {
-                            array_stride: INSTANCE_SIZE,
-                            step_mode: wgpu::VertexStepMode::Instance,
-                            attributes: &instance_attrs,
-                        }),
-                    ],
-                },
-                primitive: wgpu::PrimitiveState {
-                    topology: wgpu::PrimitiveTopology::TriangleList,
-                    // Open rims, decals and thin lids are seen from both sides.
-                    cull_mode: None,
-                    ..Default::default()
-                },
-                depth_stencil: Some(wgpu::DepthStencilState {
-                    format: wgpu::TextureFormat::Depth32Float,
-                    depth_write_enabled: Some(true),
-                    depth_compare: Some(wgpu::CompareFunction::Less),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: Default::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module: &module,
-                    entry_point: Some(fs),
-                    compilation_options: Default::default(),
-                    targets,
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
-        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
-        let pipeline = make("roep", "fs", &color_targets);
-        let mask_pipeline = make("roep mask", "fs_mask", &mask_targets);
-        if let Some(e) = pollster::block_on(scope.pop()) {
-            use std::error::Error as _;
-            let mut reason = e.to_string();
-            let mut src = e.source();
-            while let Some(s) = src {
-                reason.push_str(&format!(": {s}"));
-                src = s.source();
-            }
-            return Err(RenderError::Device { adapter: adapter_name, reason: format!("the render pipeline is not supported: {reason}") });
-        }
+        let (device, queue, adapter) = open_device(options)?;
+        let meshes = upload_meshes(&device, catalog)?;
+        let pipelines = create_pipelines(&device, &adapter)?;
         Ok(Renderer {
             device,
             queue,
-            pipeline,
-            mask_pipeline,
-            globals,
-            bind_group,
-            vertices,
-            indices,
-            object_meshes,
-            object_extents,
-            shadow_meshes,
-            room,
+            pipeline: pipelines.scene,
+            mask_pipeline: pipelines.mask,
+            globals: pipelines.globals,
+            bind_group: pipelines.bind_group,
+            vertices: meshes.vertices,
+            indices: meshes.indices,
+            object_meshes: meshes.objects,
+            object_extents: meshes.extents,
+            shadow_meshes: meshes.shadows,
+            room: meshes.room,
             targets: None,
             atlas: None,
-            adapter: adapter_name,
+            adapter,
             catalog_len: catalog.len(),
         })
     }
@@ -589,6 +414,8 @@ impl Renderer {
         Ok(())
     }
 
+    /// Renders `scene` from `camera` into the targets (and, when `alone`, every object by itself
+    /// into the atlas), then reads back what `reads` asks for and each object's alone pixels.
     fn pass(
         &mut self,
         scene: &PreparedScene,
@@ -609,216 +436,227 @@ impl Renderer {
             if alone { scene.bounds.iter().map(|b| screen_rect(&g.view_proj, b, width, height)).collect() } else { Vec::new() };
         self.queue.write_buffer(&self.globals, 0, bytemuck::bytes_of(&g));
         let t = self.targets.as_ref().ok_or_else(|| RenderError::Readback("render targets missing".into()))?;
+        let atlas = match alone {
+            true => Some(self.atlas.as_ref().ok_or_else(|| RenderError::Readback("alone atlas missing".into()))?),
+            false => None,
+        };
         let mut enc = self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
-        {
-            let bg = scene.look.background;
-            let attach = |view, clear: wgpu::Color| {
-                Some(wgpu::RenderPassColorAttachment {
-                    view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations { load: wgpu::LoadOp::Clear(clear), store: wgpu::StoreOp::Store },
-                })
-            };
-            let mut rp = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("scene"),
-                color_attachments: &[
-                    attach(&t.color_view, wgpu::Color { r: bg[0] as f64, g: bg[1] as f64, b: bg[2] as f64, a: 1.0 }),
-                    attach(&t.depth_m_view, wgpu::Color::TRANSPARENT),
-                    attach(&t.id_view, wgpu::Color::TRANSPARENT),
-                ],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &t.zbuf,
-                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
-                    stencil_ops: None,
-                }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            rp.set_pipeline(&self.pipeline);
-            rp.set_bind_group(0, &self.bind_group, &[]);
-            rp.set_vertex_buffer(0, self.vertices.slice(..));
-            rp.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
-            for &(range, slot, obj) in &scene.draws {
-                let keep = match only {
-                    Only::All => true,
-                    Only::Room => obj.is_none(),
-                    Only::One(i) => obj.is_none() || obj == Some(i),
-                };
-                if !keep || range.count == 0 {
-                    continue;
-                }
-                rp.set_vertex_buffer(1, scene.instances.slice(slot * INSTANCE_SIZE..(slot + 1) * INSTANCE_SIZE));
-                rp.draw_indexed(range.first..range.first + range.count, 0, 0..1);
-            }
-        }
-        if alone {
-            let a = self.atlas.as_ref().ok_or_else(|| RenderError::Readback("alone atlas missing".into()))?;
-            let mut rp = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
-                label: Some("alone atlas"),
-                color_attachments: &[Some(wgpu::RenderPassColorAttachment {
-                    view: &a.id_view,
-                    depth_slice: None,
-                    resolve_target: None,
-                    ops: wgpu::Operations { load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT), store: wgpu::StoreOp::Store },
-                })],
-                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
-                    view: &a.zbuf,
-                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
-                    stencil_ops: None,
-                }),
-                timestamp_writes: None,
-                occlusion_query_set: None,
-                multiview_mask: None,
-            });
-            rp.set_pipeline(&self.mask_pipeline);
-            rp.set_bind_group(0, &self.bind_group, &[]);
-            rp.set_vertex_buffer(0, self.vertices.slice(..));
-            rp.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
-            for (i, &[x0, y0, x1, y1]) in rects.iter().enumerate() {
-                if x1 <= x0 || y1 <= y0 {
-                    continue;
-                }
-                let (tx, ty) = ((i as u32 % a.cols) * width, (i as u32 / a.cols) * height);
-                rp.set_viewport(tx as f32, ty as f32, width as f32, height as f32, 0.0, 1.0);
-                // Only the object's pixels can count, so the table is drawn only around it:
-                // most of the atlas's cost was the table, drawn once per object.
-                rp.set_scissor_rect(tx + x0, ty + y0, x1 - x0, y1 - y0);
-                // The table (the only room part that could hide an object) and the object.
-                for (k, &(range, slot, obj)) in scene.draws.iter().enumerate() {
-                    // Its contact shadow too: in the scene it hides the object's lowest
-                    // fraction of a millimetre, and must do so alone as well.
-                    let is_table = k == 0;
-                    if (is_table || obj == Some(i)) && range.count > 0 {
-                        rp.set_vertex_buffer(1, scene.instances.slice(slot * INSTANCE_SIZE..(slot + 1) * INSTANCE_SIZE));
-                        rp.draw_indexed(range.first..range.first + range.count, 0, 0..1);
-                    }
-                }
-            }
-        }
-        let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
-        if alone {
-            let a = self.atlas.as_ref().ok_or_else(|| RenderError::Readback("alone atlas missing".into()))?;
-            enc.copy_texture_to_buffer(
-                wgpu::TexelCopyTextureInfo { texture: &a.id, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
-                wgpu::TexelCopyBufferInfo {
-                    buffer: &a.read,
-                    layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(a.padded_row), rows_per_image: Some(a.height) },
-                },
-                wgpu::Extent3d { width: a.cols * width, height: a.height, depth_or_array_layers: 1 },
-            );
+        self.encode_scene(&mut enc, t, scene, only);
+        if let Some(a) = atlas {
+            self.encode_alone(&mut enc, a, scene, &rects, width, height);
+            copy_to_buffer(&mut enc, &a.id, &a.read, a.padded_row, a.cols * width, a.height);
         }
         let sources = [(&t.color, reads.color), (&t.depth_m, reads.depth), (&t.id, reads.id)];
-        for (k, (tex, wanted)) in sources.iter().enumerate() {
-            if !wanted {
-                continue;
-            }
-            enc.copy_texture_to_buffer(
-                wgpu::TexelCopyTextureInfo { texture: tex, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
-                wgpu::TexelCopyBufferInfo {
-                    buffer: &t.read[k],
-                    layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(t.padded_row), rows_per_image: Some(height) },
-                },
-                size,
-            );
-        }
-        self.queue.submit([enc.finish()]);
-        let (tx, rx) = mpsc::channel();
         let wanted: Vec<usize> = (0..3).filter(|&k| sources[k].1).collect();
         for &k in &wanted {
+            copy_to_buffer(&mut enc, sources[k].0, &t.read[k], t.padded_row, width, height);
+        }
+        self.queue.submit([enc.finish()]);
+        let mut buffers: Vec<&wgpu::Buffer> = wanted.iter().map(|&k| &t.read[k]).collect();
+        buffers.extend(atlas.map(|a| &a.read));
+        self.map_all(&buffers)?;
+        let frame = read_targets(t, &wanted, width, height)?;
+        let alone_px = match atlas {
+            Some(a) => read_alone(a, &rects, width, height)?,
+            None => Vec::new(),
+        };
+        Ok((frame, alone_px))
+    }
+
+    /// The scene pass: colour, depth in metres and instance ids, drawing what `only` keeps.
+    fn encode_scene(&self, enc: &mut wgpu::CommandEncoder, t: &Targets, scene: &PreparedScene, only: Only) {
+        let bg = scene.look.background;
+        let attach = |view, clear: wgpu::Color| {
+            Some(wgpu::RenderPassColorAttachment {
+                view,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations { load: wgpu::LoadOp::Clear(clear), store: wgpu::StoreOp::Store },
+            })
+        };
+        let mut rp = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("scene"),
+            color_attachments: &[
+                attach(&t.color_view, wgpu::Color { r: bg[0] as f64, g: bg[1] as f64, b: bg[2] as f64, a: 1.0 }),
+                attach(&t.depth_m_view, wgpu::Color::TRANSPARENT),
+                attach(&t.id_view, wgpu::Color::TRANSPARENT),
+            ],
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &t.zbuf,
+                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        rp.set_pipeline(&self.pipeline);
+        rp.set_bind_group(0, &self.bind_group, &[]);
+        rp.set_vertex_buffer(0, self.vertices.slice(..));
+        rp.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
+        for &(range, slot, obj) in &scene.draws {
+            let keep = match only {
+                Only::All => true,
+                Only::Room => obj.is_none(),
+                Only::One(i) => obj.is_none() || obj == Some(i),
+            };
+            if !keep || range.count == 0 {
+                continue;
+            }
+            rp.set_vertex_buffer(1, scene.instances.slice(slot * INSTANCE_SIZE..(slot + 1) * INSTANCE_SIZE));
+            rp.draw_indexed(range.first..range.first + range.count, 0, 0..1);
+        }
+    }
+
+    /// The alone pass: each object with the table only, in its own atlas tile, ids only.
+    fn encode_alone(&self, enc: &mut wgpu::CommandEncoder, a: &Atlas, scene: &PreparedScene, rects: &[[u32; 4]], width: u32, height: u32) {
+        let mut rp = enc.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("alone atlas"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view: &a.id_view,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations { load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT), store: wgpu::StoreOp::Store },
+            })],
+            depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                view: &a.zbuf,
+                depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
+                stencil_ops: None,
+            }),
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+        rp.set_pipeline(&self.mask_pipeline);
+        rp.set_bind_group(0, &self.bind_group, &[]);
+        rp.set_vertex_buffer(0, self.vertices.slice(..));
+        rp.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
+        for (i, &[x0, y0, x1, y1]) in rects.iter().enumerate() {
+            if x1 <= x0 || y1 <= y0 {
+                continue;
+            }
+            let (tx, ty) = ((i as u32 % a.cols) * width, (i as u32 / a.cols) * height);
+            rp.set_viewport(tx as f32, ty as f32, width as f32, height as f32, 0.0, 1.0);
+            // Only the object's pixels can count, so the table is drawn only around it:
+            // most of the atlas's cost was the table, drawn once per object.
+            rp.set_scissor_rect(tx + x0, ty + y0, x1 - x0, y1 - y0);
+            // The table (the only room part that could hide an object) and the object.
+            for (k, &(range, slot, obj)) in scene.draws.iter().enumerate() {
+                // Its contact shadow too: in the scene it hides the object's lowest
+                // fraction of a millimetre, and must do so alone as well.
+                let is_table = k == 0;
+                if (is_table || obj == Some(i)) && range.count > 0 {
+                    rp.set_vertex_buffer(1, scene.instances.slice(slot * INSTANCE_SIZE..(slot + 1) * INSTANCE_SIZE));
+                    rp.draw_indexed(range.first..range.first + range.count, 0, 0..1);
+                }
+            }
+        }
+    }
+
+    /// Maps every readback buffer, waiting for the device at most [`READBACK_TIMEOUT`].
+    fn map_all(&self, buffers: &[&wgpu::Buffer]) -> Result<(), RenderError> {
+        let (tx, rx) = mpsc::channel();
+        for (k, b) in buffers.iter().enumerate() {
             let tx = tx.clone();
-            t.read[k].slice(..).map_async(wgpu::MapMode::Read, move |r| {
+            b.slice(..).map_async(wgpu::MapMode::Read, move |r| {
                 let _ = tx.send((k, r.is_ok()));
             });
-        }
-        if alone {
-            let tx = tx.clone();
-            if let Some(a) = self.atlas.as_ref() {
-                a.read.slice(..).map_async(wgpu::MapMode::Read, move |r| {
-                    let _ = tx.send((3, r.is_ok()));
-                });
-            }
         }
         drop(tx);
         self.device
             .poll(wgpu::PollType::Wait { submission_index: None, timeout: Some(READBACK_TIMEOUT) })
             .map_err(|e| RenderError::Readback(format!("waiting for the device: {e}")))?;
-        for _ in 0..wanted.len() + alone as usize {
+        for _ in 0..buffers.len() {
             match rx.recv_timeout(READBACK_TIMEOUT) {
                 Ok((_, true)) => {}
                 Ok((k, false)) => return Err(RenderError::Readback(format!("mapping readback buffer {k} failed"))),
                 Err(_) => return Err(RenderError::Readback("the device never finished the frame".into())),
             }
         }
-        let n = (width * height) as usize;
-        let row = t.padded_row as usize;
-        let (mut rgb, mut depth, mut mask) = (Vec::new(), Vec::new(), Vec::new());
-        for &k in &wanted {
-            {
-                let view =
-                    t.read[k].slice(..).get_mapped_range().map_err(|e| RenderError::Readback(format!("reading mapped buffer {k}: {e}")))?;
-                let bytes: &[u8] = &view;
-                let w = width as usize;
-                // Rows start at multiples of 256 bytes in a mapped buffer, so they cast to
-                // 4-byte texels directly (the slow path only if a driver maps unaligned).
-                let texels = |y: usize| -> std::borrow::Cow<'_, [u32]> {
-                    let r = &bytes[y * row..y * row + 4 * w];
-                    match bytemuck::try_cast_slice::<u8, u32>(r) {
-                        Ok(t) => std::borrow::Cow::Borrowed(t),
-                        Err(_) => {
-                            std::borrow::Cow::Owned(r.chunks_exact(4).map(|c| u32::from_ne_bytes([c[0], c[1], c[2], c[3]])).collect())
-                        }
-                    }
-                };
-                match k {
-                    0 => {
-                        rgb.resize(3 * n, 0);
-                        for (y, out) in rgb.chunks_exact_mut(3 * w).enumerate() {
-                            for (d, s) in out.chunks_exact_mut(3).zip(bytes[y * row..y * row + 4 * w].chunks_exact(4)) {
-                                d.copy_from_slice(&s[..3]);
-                            }
-                        }
-                    }
-                    1 => {
-                        depth.reserve(n);
-                        for y in 0..height as usize {
-                            depth.extend(texels(y).iter().map(|&t| f32::from_bits(u32::from_le(t))));
-                        }
-                    }
-                    _ => {
-                        mask.reserve(n);
-                        for y in 0..height as usize {
-                            mask.extend(texels(y).iter().map(|&t| u32::from_le(t).min(u16::MAX as u32) as u16));
-                        }
-                    }
-                }
-            }
-            t.read[k].unmap();
-        }
-        let mut alone_px = Vec::new();
-        if alone {
-            let a = self.atlas.as_ref().ok_or_else(|| RenderError::Readback("alone atlas missing".into()))?;
-            {
-                let view =
-                    a.read.slice(..).get_mapped_range().map_err(|e| RenderError::Readback(format!("reading the alone atlas: {e}")))?;
-                let bytes: &[u8] = &view;
-                for (i, &[x0, y0, x1, y1]) in rects.iter().enumerate() {
-                    let (tx, ty) = ((i as u32 % a.cols) * width, (i as u32 / a.cols) * height);
-                    let want = i as u32 + 1;
-                    let mut c = 0u32;
-                    let want = want.to_le_bytes();
-                    for y in ty + y0..ty + y1.max(y0) {
-                        let r = &bytes[y as usize * a.padded_row as usize + 4 * (tx + x0) as usize..][..4 * x1.saturating_sub(x0) as usize];
-                        c += r.chunks_exact(4).filter(|p| **p == want).count() as u32;
-                    }
-                    alone_px.push(c);
-                }
-            }
-            a.read.unmap();
-        }
-        Ok((Frame { width, height, rgb, depth, mask }, alone_px))
+        Ok(())
     }
+}
+
+/// Copies a `width` x `height` texture into a readback buffer whose rows are `padded_row` bytes.
+fn copy_to_buffer(enc: &mut wgpu::CommandEncoder, tex: &wgpu::Texture, buffer: &wgpu::Buffer, padded_row: u32, width: u32, height: u32) {
+    enc.copy_texture_to_buffer(
+        wgpu::TexelCopyTextureInfo { texture: tex, mip_level: 0, origin: wgpu::Origin3d::ZERO, aspect: wgpu::TextureAspect::All },
+        wgpu::TexelCopyBufferInfo {
+            buffer,
+            layout: wgpu::TexelCopyBufferLayout { offset: 0, bytes_per_row: Some(padded_row), rows_per_image: Some(height) },
+        },
+        wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+    );
+}
+
+/// RGB, depth in metres and the instance mask from the mapped targets `wanted` names
+/// (0 colour, 1 depth, 2 ids); the others stay empty. Unmaps what it read.
+fn read_targets(t: &Targets, wanted: &[usize], width: u32, height: u32) -> Result<Frame, RenderError> {
+    let n = (width * height) as usize;
+    let row = t.padded_row as usize;
+    let (mut rgb, mut depth, mut mask) = (Vec::new(), Vec::new(), Vec::new());
+    for &k in wanted {
+        {
+            let view =
+                t.read[k].slice(..).get_mapped_range().map_err(|e| RenderError::Readback(format!("reading mapped buffer {k}: {e}")))?;
+            let bytes: &[u8] = &view;
+            let w = width as usize;
+            // Rows start at multiples of 256 bytes in a mapped buffer, so they cast to
+            // 4-byte texels directly (the slow path only if a driver maps unaligned).
+            let texels = |y: usize| -> std::borrow::Cow<'_, [u32]> {
+                let r = &bytes[y * row..y * row + 4 * w];
+                match bytemuck::try_cast_slice::<u8, u32>(r) {
+                    Ok(t) => std::borrow::Cow::Borrowed(t),
+                    Err(_) => std::borrow::Cow::Owned(r.chunks_exact(4).map(|c| u32::from_ne_bytes([c[0], c[1], c[2], c[3]])).collect()),
+                }
+            };
+            match k {
+                0 => {
+                    rgb.resize(3 * n, 0);
+                    for (y, out) in rgb.chunks_exact_mut(3 * w).enumerate() {
+                        for (d, s) in out.chunks_exact_mut(3).zip(bytes[y * row..y * row + 4 * w].chunks_exact(4)) {
+                            d.copy_from_slice(&s[..3]);
+                        }
+                    }
+                }
+                1 => {
+                    depth.reserve(n);
+                    for y in 0..height as usize {
+                        depth.extend(texels(y).iter().map(|&t| f32::from_bits(u32::from_le(t))));
+                    }
+                }
+                _ => {
+                    mask.reserve(n);
+                    for y in 0..height as usize {
+                        mask.extend(texels(y).iter().map(|&t| u32::from_le(t).min(u16::MAX as u32) as u16));
+                    }
+                }
+            }
+        }
+        t.read[k].unmap();
+    }
+    Ok(Frame { width, height, rgb, depth, mask })
+}
+
+/// Each object's pixel count in its own tile of the mapped atlas (its id is its index + 1).
+fn read_alone(a: &Atlas, rects: &[[u32; 4]], width: u32, height: u32) -> Result<Vec<u32>, RenderError> {
+    let mut alone_px = Vec::with_capacity(rects.len());
+    {
+        let view = a.read.slice(..).get_mapped_range().map_err(|e| RenderError::Readback(format!("reading the alone atlas: {e}")))?;
+        let bytes: &[u8] = &view;
+        for (i, &[x0, y0, x1, y1]) in rects.iter().enumerate() {
+            let (tx, ty) = ((i as u32 % a.cols) * width, (i as u32 / a.cols) * height);
+            let want = (i as u32 + 1).to_le_bytes();
+            let mut c = 0u32;
+            for y in ty + y0..ty + y1.max(y0) {
+                let r = &bytes[y as usize * a.padded_row as usize + 4 * (tx + x0) as usize..][..4 * x1.saturating_sub(x0) as usize];
+                c += r.chunks_exact(4).filter(|p| **p == want).count() as u32;
+            }
+            alone_px.push(c);
+        }
+    }
+    a.read.unmap();
+    Ok(alone_px)
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -832,6 +670,228 @@ fn instance(x: f32, y: f32, z: f32, yaw: f32, tint: [f32; 3], id: u32) -> Instan
     let (s, c) = yaw.sin_cos();
     // Columns of rot_z(yaw): (c, s, 0), (-s, c, 0), (0, 0, 1); translation in .w.
     Instance { c: [[c, s, 0.0, x], [-s, c, 0.0, y], [0.0, 0.0, 1.0, z]], tint: [tint[0], tint[1], tint[2], 1.0], id, _pad: [0; 3] }
+}
+
+/// Tries the backends `options` (or `ROEP_RENDER_BACKEND` under `auto`) allow, in order, and
+/// names each one that offered no adapter.
+fn find_adapter(options: &RenderOptions) -> Result<wgpu::Adapter, RenderError> {
+    let backend = match std::env::var("ROEP_RENDER_BACKEND") {
+        Ok(v) if options.backend == Backend::Auto => {
+            v.parse::<Backend>().map_err(|e| RenderError::BadOption(format!("ROEP_RENDER_BACKEND: {e}")))?
+        }
+        _ => options.backend,
+    };
+    let order: &[wgpu::Backends] = match backend {
+        Backend::Auto => &[wgpu::Backends::VULKAN, wgpu::Backends::GL],
+        Backend::Vulkan => &[wgpu::Backends::VULKAN],
+        Backend::Gl => &[wgpu::Backends::GL],
+    };
+    let mut tried = Vec::new();
+    let mut found = None;
+    for &b in order {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+        desc.backends = b;
+        desc.flags = wgpu::InstanceFlags::empty().with_env();
+        let instance = wgpu::Instance::new(desc);
+        let opts = wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            force_fallback_adapter: false,
+            ..Default::default()
+        };
+        match pollster::block_on(instance.request_adapter(&opts)) {
+            Ok(a) => {
+                found = Some(a);
+                break;
+            }
+            Err(e) => tried.push(format!("{b:?}: {e}")),
+        }
+    }
+    found.ok_or_else(|| RenderError::NoAdapter { tried: tried.join("; ") })
+}
+
+/// The first adapter of the backends `options` allow (Vulkan, then GL), its device and queue,
+/// and the adapter in words.
+fn open_device(options: &RenderOptions) -> Result<(wgpu::Device, wgpu::Queue, String), RenderError> {
+    let adapter = find_adapter(options)?;
+    let info = adapter.get_info();
+    let adapter_name = format!("{} ({:?}, {})", info.name, info.backend, info.driver);
+    tracing::info!(adapter = %adapter_name, "render adapter");
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        label: Some("roep-render"),
+        required_features: wgpu::Features::empty(),
+        required_limits: wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits()),
+        experimental_features: wgpu::ExperimentalFeatures::disabled(),
+        memory_hints: wgpu::MemoryHints::Performance,
+        trace: wgpu::Trace::Off,
+    }))
+    .map_err(|e| RenderError::Device { adapter: adapter_name.clone(), reason: e.to_string() })?;
+
+    Ok((device, queue, adapter_name))
+}
+
+/// The catalog's objects, their contact shadows and the room, in one vertex and one index buffer.
+struct Meshes {
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    objects: Vec<MeshRange>,
+    extents: Vec<[f32; 3]>,
+    shadows: Vec<MeshRange>,
+    room: [MeshRange; 3],
+}
+
+fn upload_meshes(device: &wgpu::Device, catalog: &Catalog) -> Result<Meshes, RenderError> {
+    let mut all = Mesh::new();
+    let push = |m: Mesh, all: &mut Mesh| {
+        let first = all.indices.len() as u32;
+        let count = m.indices.len() as u32;
+        all.add(m, crate::mesh::Xf::IDENTITY);
+        MeshRange { first, count }
+    };
+    let mut object_meshes = Vec::with_capacity(catalog.len());
+    let mut object_extents = Vec::with_capacity(catalog.len());
+    for spec in catalog.objects() {
+        let m = models::object_mesh(spec).ok_or_else(|| RenderError::UnknownModel {
+            object: spec.name.clone(),
+            model: spec.model.clone(),
+            known: models::MODELS.join(", "),
+        })?;
+        object_extents.push(extent(&m));
+        object_meshes.push(push(m, &mut all));
+    }
+    let shadow_meshes: Vec<MeshRange> = catalog.objects().iter().map(|spec| push(models::shadow_mesh(spec), &mut all)).collect();
+    let room = models::room();
+    let room = [push(room.table, &mut all), push(room.floor, &mut all), push(room.walls, &mut all)];
+    use wgpu::util::DeviceExt;
+    let vertices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("vertices"),
+        contents: bytemuck::cast_slice(&all.vertices),
+        usage: wgpu::BufferUsages::VERTEX,
+    });
+    let indices = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("indices"),
+        contents: bytemuck::cast_slice(&all.indices),
+        usage: wgpu::BufferUsages::INDEX,
+    });
+    Ok(Meshes { vertices, indices, objects: object_meshes, extents: object_extents, shadows: shadow_meshes, room })
+}
+
+/// The uniform buffer with its bind group, the scene pipeline (colour, depth, id) and the mask
+/// pipeline (id only, for the alone atlas).
+struct Pipelines {
+    globals: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+    scene: wgpu::RenderPipeline,
+    mask: wgpu::RenderPipeline,
+}
+
+fn create_pipelines(device: &wgpu::Device, adapter: &str) -> Result<Pipelines, RenderError> {
+    let globals = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("globals"),
+        size: std::mem::size_of::<Globals>() as u64,
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let bgl = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("globals"),
+        entries: &[wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+            ty: wgpu::BindingType::Buffer { ty: wgpu::BufferBindingType::Uniform, has_dynamic_offset: false, min_binding_size: None },
+            count: None,
+        }],
+    });
+    let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("globals"),
+        layout: &bgl,
+        entries: &[wgpu::BindGroupEntry { binding: 0, resource: globals.as_entire_binding() }],
+    });
+    let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+        label: Some("roep"),
+        bind_group_layouts: &[Some(&bgl)],
+        immediate_size: 0,
+    });
+    let module = device
+        .create_shader_module(wgpu::ShaderModuleDescriptor { label: Some("roep shader"), source: wgpu::ShaderSource::Wgsl(SHADER.into()) });
+    let color_targets = [
+        Some(wgpu::ColorTargetState {
+            format: wgpu::TextureFormat::Rgba8Unorm,
+            blend: Some(wgpu::BlendState::ALPHA_BLENDING),
+            write_mask: wgpu::ColorWrites::ALL,
+        }),
+        // Depth in metres as the bits of an f32: R32Float is not renderable on GL ES.
+        Some(wgpu::TextureFormat::R32Uint.into()),
+        Some(wgpu::TextureFormat::R32Uint.into()),
+    ];
+    let mask_targets = [Some(wgpu::TextureFormat::R32Uint.into())];
+    let make = |label, fs, targets: &[_]| render_pipeline(device, &layout, &module, label, fs, targets);
+    let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+    let pipeline = make("roep", "fs", &color_targets);
+    let mask_pipeline = make("roep mask", "fs_mask", &mask_targets);
+    if let Some(e) = pollster::block_on(scope.pop()) {
+        use std::error::Error as _;
+        let mut reason = e.to_string();
+        let mut src = e.source();
+        while let Some(s) = src {
+            reason.push_str(&format!(": {s}"));
+            src = s.source();
+        }
+        return Err(RenderError::Device {
+            adapter: adapter.to_string(),
+            reason: format!("the render pipeline is not supported: {reason}"),
+        });
+    }
+    Ok(Pipelines { globals, bind_group, scene: pipeline, mask: mask_pipeline })
+}
+
+/// A triangle-list pipeline with a depth test over roep's vertex and instance layouts.
+fn render_pipeline(
+    device: &wgpu::Device,
+    layout: &wgpu::PipelineLayout,
+    module: &wgpu::ShaderModule,
+    label: &str,
+    fs: &str,
+    targets: &[Option<wgpu::ColorTargetState>],
+) -> wgpu::RenderPipeline {
+    let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3, 2 => Unorm8x4];
+    let instance_attrs = wgpu::vertex_attr_array![3 => Float32x4, 4 => Float32x4, 5 => Float32x4, 6 => Float32x4, 7 => Uint32];
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some(label),
+        layout: Some(layout),
+        vertex: wgpu::VertexState {
+            module,
+            entry_point: Some("vs"),
+            compilation_options: Default::default(),
+            buffers: &[
+                Some(wgpu::VertexBufferLayout {
+                    array_stride: std::mem::size_of::<Vertex>() as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &vertex_attrs,
+                }),
+                Some(wgpu::VertexBufferLayout {
+                    array_stride: INSTANCE_SIZE,
+                    step_mode: wgpu::VertexStepMode::Instance,
+                    attributes: &instance_attrs,
+                }),
+            ],
+        },
+        primitive: wgpu::PrimitiveState {
+            topology: wgpu::PrimitiveTopology::TriangleList,
+            // Open rims, decals and thin lids are seen from both sides.
+            cull_mode: None,
+            ..Default::default()
+        },
+        depth_stencil: Some(wgpu::DepthStencilState {
+            format: wgpu::TextureFormat::Depth32Float,
+            depth_write_enabled: Some(true),
+            depth_compare: Some(wgpu::CompareFunction::Less),
+            stencil: Default::default(),
+            bias: Default::default(),
+        }),
+        multisample: Default::default(),
+        fragment: Some(wgpu::FragmentState { module, entry_point: Some(fs), compilation_options: Default::default(), targets }),
+        multiview_mask: None,
+        cache: None,
+    })
 }
 
 /// (radius around the vertical axis, lowest z, highest z) of a model's vertices: a cylinder

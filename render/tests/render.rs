@@ -174,6 +174,21 @@ fn bad_sizes_are_errors_not_panics() {
 }
 
 #[test]
+fn a_scene_with_more_objects_than_the_atlas_holds_says_so() {
+    // 4,900 marbles: the image size is fine; the error must name the object count instead.
+    let mut r = renderer();
+    let objects = (0..4900).map(|i| place("marble", -0.35 + 0.01 * (i % 70) as f32, -0.35 + 0.01 * (i / 70) as f32, 0.0)).collect();
+    let p = r.prepare(&Scene { objects }).unwrap();
+    let cam = Camera::of_pose(PoseIndex::START, CameraModel::default());
+    let e = r.render_with_alone(&p, &cam, false).unwrap_err();
+    assert!(matches!(e, roep_render::RenderError::TooManyObjects { objects: 4900, .. }), "{e}");
+    assert!(e.to_string().contains("4900 objects") && e.to_string().contains("at most"), "{e}");
+    // The renderer still works afterwards.
+    let p = r.prepare(&demo_scene()).unwrap();
+    assert_eq!(r.render_with_alone(&p, &Camera::of_pose(PoseIndex::START, small()), false).unwrap().1.len(), 4);
+}
+
+#[test]
 fn the_alone_atlas_counts_what_each_object_covers_on_its_own() {
     // The atlas draws each object only inside its projected bounds; the single-object pass
     // draws the whole frame. They must agree pixel for pixel, at every pose, with jitter, and

@@ -44,6 +44,57 @@ struct InputSpec {
     shape: [i64; 4],
 }
 
+/// The largest square input a detector config may ask for, pixels.
+const MAX_INPUT: u32 = 4096;
+
+/// A detector `config.json`, checked: catalog classes without repeats, a square input that is a
+/// multiple of the stride, and a threshold in 0..=1 for every class.
+#[derive(Debug, Clone, PartialEq)]
+struct Config {
+    classes: Vec<ObjectId>,
+    stride: u32,
+    size: u32,
+    thresholds: Vec<f32>,
+}
+
+impl Config {
+    /// Parses and checks `text`; the error says what was expected (and the line for bad JSON).
+    fn parse(text: &str, catalog: &Catalog) -> Result<Config, String> {
+        let cfg: ConfigFile = serde_json::from_str(text).map_err(|e| format!("line {}: {e}", e.line()))?;
+        if cfg.format != FORMAT {
+            return Err(format!("format `{}`, expected `{FORMAT}`", cfg.format));
+        }
+        if cfg.classes.is_empty() || cfg.classes.len() > catalog.len() {
+            return Err(format!("{} classes, expected 1 to {} catalog objects", cfg.classes.len(), catalog.len()));
+        }
+        let mut classes = Vec::with_capacity(cfg.classes.len());
+        for n in &cfg.classes {
+            let id = catalog.by_name(n).map(|o| o.id).ok_or_else(|| format!("class `{n}` is not a catalog object"))?;
+            if classes.contains(&id) {
+                return Err(format!("class `{n}` is listed twice"));
+            }
+            classes.push(id);
+        }
+        let [batch, channels, h, w] = cfg.input.shape;
+        let fits = batch == 1 && channels == 3 && h == w && (1..=MAX_INPUT as i64).contains(&h);
+        if !fits || cfg.stride == 0 || h % cfg.stride as i64 != 0 {
+            return Err(format!(
+                "input shape {:?} with stride {}: expected [1,3,S,S] with S at most {MAX_INPUT} and a multiple of the stride",
+                cfg.input.shape, cfg.stride
+            ));
+        }
+        if let Some(n) = cfg.class_thresholds.keys().find(|n| !cfg.classes.contains(n)) {
+            return Err(format!("class_thresholds names `{n}`, which is not in classes"));
+        }
+        let thresholds: Vec<f32> =
+            cfg.classes.iter().map(|n| cfg.class_thresholds.get(n).copied().unwrap_or(cfg.score_threshold)).collect();
+        if let Some((n, t)) = cfg.classes.iter().zip(&thresholds).find(|(_, t)| !(0.0..=1.0).contains(*t)) {
+            return Err(format!("the threshold of `{n}` is {t}: expected a score between 0 and 1"));
+        }
+        Ok(Config { classes, stride: cfg.stride, size: h as u32, thresholds })
+    }
+}
+
 /// One object the network found, before it is named for a query.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Found {
@@ -90,25 +141,10 @@ impl<'c> TrainedDetector<'c> {
         }
         let text = std::fs::read_to_string(&cfg_path)
             .map_err(|e| bad(format!("cannot read it: {e} (a detector directory holds model.onnx and config.json)")))?;
-        let cfg: ConfigFile = serde_json::from_str(&text).map_err(|e| bad(format!("line {}: {e}", e.line())))?;
-        if cfg.format != FORMAT {
-            return Err(bad(format!("format `{}`, expected `{FORMAT}`", cfg.format)));
-        }
-        let classes = cfg
-            .classes
-            .iter()
-            .map(|n| catalog.by_name(n).map(|o| o.id).ok_or_else(|| bad(format!("class `{n}` is not a catalog object"))))
-            .collect::<Result<Vec<_>, _>>()?;
-        let [_, channels, h, w] = cfg.input.shape;
-        if channels != 3 || h != w || h <= 0 || cfg.stride == 0 || h % cfg.stride as i64 != 0 {
-            return Err(bad(format!(
-                "input shape {:?} with stride {}: expected [1,3,S,S] with S a multiple of the stride",
-                cfg.input.shape, cfg.stride
-            )));
-        }
+        let cfg = Config::parse(&text, catalog).map_err(bad)?;
         let path = dir.join("model.onnx");
         let session = runtime::session(&path, options)?;
-        let (s, c, cells) = (h, classes.len() as i64, h / cfg.stride as i64);
+        let (s, c, cells) = (cfg.size as i64, cfg.classes.len() as i64, (cfg.size / cfg.stride) as i64);
         let fix = "re-export it with vision/train/train.py";
         check_outlets(
             &path,
@@ -137,14 +173,8 @@ impl<'c> TrainedDetector<'c> {
             });
         }
         let feature_shape = [dims[0] as usize, dims[1] as usize, dims[2] as usize];
-        if let Some(n) = cfg.class_thresholds.keys().find(|n| !cfg.classes.contains(n)) {
-            return Err(VisionError::DetectorConfig {
-                path: dir.join("config.json"),
-                reason: format!("class_thresholds names `{n}`, which is not in classes"),
-            });
-        }
-        let thresholds = cfg.classes.iter().map(|n| cfg.class_thresholds.get(n).copied().unwrap_or(cfg.score_threshold)).collect();
-        Ok(TrainedDetector { catalog, session, path, classes, stride: cfg.stride, size: s as u32, thresholds, feature_shape })
+        let Config { classes, stride, size, thresholds } = cfg;
+        Ok(TrainedDetector { catalog, session, path, classes, stride, size, thresholds, feature_shape })
     }
 
     /// The shipped model (or `$ROEP_DETECTOR`).
@@ -417,6 +447,76 @@ mod tests {
         assert_eq!(found[0].bbox, BBox::from_corners(6.0, 3.0, 14.0, 7.0));
         assert_eq!(found[1].object, classes[1]);
         assert_eq!(found[1].bbox, BBox::from_corners(-1.0, 11.0, 1.0, 13.0));
+    }
+
+    const SHIPPED_CONFIG: &str = include_str!("../models/roep-det/config.json");
+
+    #[test]
+    fn the_shipped_config_parses() {
+        let cfg = Config::parse(SHIPPED_CONFIG, Catalog::embedded()).unwrap();
+        assert_eq!((cfg.size, cfg.classes.len()), (256, Catalog::embedded().len()));
+    }
+
+    #[test]
+    fn repeated_classes_huge_inputs_and_out_of_range_thresholds_are_refused() {
+        let c = Catalog::embedded();
+        let cfg = |classes: &str, side: i64, threshold: f32| {
+            format!(
+                r#"{{"format": "{FORMAT}", "classes": [{classes}], "stride": 4, "score_threshold": {threshold}, "input": {{"shape": [1, 3, {side}, {side}]}}}}"#
+            )
+        };
+        assert!(Config::parse(&cfg(r#""mug""#, 256, 0.3), c).is_ok());
+        assert!(Config::parse(&cfg(r#""mug", "mug""#, 256, 0.3), c).unwrap_err().contains("listed twice"));
+        // 2^32 + 256 used to pass the checks and truncate to a 256-pixel input.
+        assert!(Config::parse(&cfg(r#""mug""#, (1 << 32) + 256, 0.3), c).unwrap_err().contains("at most 4096"));
+        assert!(Config::parse(&cfg(r#""mug""#, 256, -0.5), c).unwrap_err().contains("between 0 and 1"));
+        assert!(Config::parse(&cfg("", 256, 0.3), c).unwrap_err().contains("0 classes"));
+    }
+
+    /// A JSON value of any kind, small enough to print when a case fails.
+    fn any_json() -> impl proptest::strategy::Strategy<Value = serde_json::Value> {
+        use proptest::prelude::*;
+        let leaf = prop_oneof![
+            Just(serde_json::Value::Null),
+            any::<bool>().prop_map(serde_json::Value::from),
+            any::<i64>().prop_map(serde_json::Value::from),
+            any::<f64>().prop_filter("finite", |f| f.is_finite()).prop_map(serde_json::Value::from),
+            prop_oneof![Just(0.0), Just(-1.0), Just(1.5), Just(1e39)].prop_map(serde_json::Value::from),
+            "[a-z_]{0,12}".prop_map(serde_json::Value::from),
+        ];
+        leaf.prop_recursive(2, 8, 4, |inner| prop::collection::vec(inner, 0..5).prop_map(serde_json::Value::from))
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+
+        /// Any text at all: an error or a config, never a panic.
+        #[test]
+        fn any_text_is_a_config_or_an_error(text in "\\PC{0,300}") {
+            let _ = Config::parse(&text, Catalog::embedded());
+        }
+
+        /// The shipped config with one field replaced by anything: when it parses, every class
+        /// is a distinct catalog object, the input is a multiple of the stride and each
+        /// threshold is a score.
+        #[test]
+        fn a_config_that_parses_is_one_the_detector_can_run(
+            field in proptest::sample::select(vec!["format", "classes", "stride", "score_threshold", "class_thresholds", "input"]),
+            value in any_json(),
+            shape in proptest::collection::vec(-2i64..70_000, 4),
+        ) {
+            let mut v: serde_json::Value = serde_json::from_str(SHIPPED_CONFIG).unwrap();
+            v[field] = if field == "input" { serde_json::json!({ "shape": shape }) } else { value };
+            if let Ok(cfg) = Config::parse(&v.to_string(), Catalog::embedded()) {
+                let mut seen = cfg.classes.clone();
+                seen.sort();
+                seen.dedup();
+                proptest::prop_assert_eq!(seen.len(), cfg.classes.len());
+                proptest::prop_assert!(cfg.stride > 0 && cfg.size % cfg.stride == 0 && cfg.size <= MAX_INPUT);
+                proptest::prop_assert_eq!(cfg.thresholds.len(), cfg.classes.len());
+                proptest::prop_assert!(cfg.thresholds.iter().all(|t| (0.0..=1.0).contains(t)));
+            }
+        }
     }
 
     fn model_dir(name: &str, config: &str) -> PathBuf {

@@ -19,6 +19,7 @@ use std::f64::consts::{PI, TAU};
 
 use super::estimator::{estimate_table, EstimateError, EstimatorConfig, TableEstimate, TableModel};
 
+/// How close to its target a move must end to be done.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Tolerance {
     /// Arc angle, radians.
@@ -29,6 +30,7 @@ pub struct Tolerance {
     pub heading: f64,
 }
 
+/// The controller's tuning, and what it assumes of the base and the table.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct ControllerConfig {
     /// Limits the commands respect (velocity and, between consecutive commands, acceleration).
@@ -43,6 +45,7 @@ pub struct ControllerConfig {
     pub cruise: f64,
     /// Deceleration planned for stopping, m/s^2 (below `limits.max_linear_accel`).
     pub brake: f64,
+    /// When a move is done.
     pub tolerance: Tolerance,
     /// Simulated seconds a move may take.
     pub timeout: f64,
@@ -54,11 +57,18 @@ pub struct ControllerConfig {
     pub acquire_scans: usize,
     /// How long scans without a table fit are retried before the move fails, s.
     pub acquire_timeout: f64,
+    /// Weight of each scan's fit when blended into the table track (1: the latest fit alone).
     pub track_gain: f64,
+    /// Gain from the arc left (m along the circle) to tangential speed, 1/s: the proportional
+    /// approach that ends the braking profile.
     pub k_arc: f64,
+    /// Gain from the radius error to radial speed, 1/s (the speed clamped to 0.1 m/s).
     pub k_radius: f64,
+    /// Gain from the heading error to turn rate, 1/s, on top of the turn that follows the arc.
     pub k_heading: f64,
+    /// The table the estimator looks for.
     pub table: TableModel,
+    /// The table estimator's settings.
     pub estimator: EstimatorConfig,
 }
 
@@ -90,16 +100,46 @@ impl Default for ControllerConfig {
 /// Why a move failed. The base has been commanded to stop in every case.
 #[derive(Debug, Clone, PartialEq, thiserror::Error, Serialize)]
 pub enum LocomotionError {
+    /// No scan at the start of the move gave a table fit within `acquire_timeout`.
     #[error("no table in the scan at the start of the move: {reason}")]
-    TableNotFound { reason: String },
+    TableNotFound {
+        /// The estimator's last error.
+        reason: String,
+    },
+    /// The table track was lost while driving.
     #[error("lost the table during the move: {reason}")]
-    LostTable { reason: String },
+    LostTable {
+        /// Why the track is gone.
+        reason: String,
+    },
+    /// No scan arrived for longer than `scan_timeout`.
     #[error("no scan for {silent_s:.3} s (limit {limit_s:.3} s)")]
-    ScanTimeout { silent_s: f64, limit_s: f64 },
+    ScanTimeout {
+        /// Seconds since the last scan (or since the move started, without one).
+        silent_s: f64,
+        /// The limit, s.
+        limit_s: f64,
+    },
+    /// A return nearer than `safety_distance`.
     #[error("obstacle at {range:.2} m, bearing {bearing_deg:.0} deg (safety distance {safety:.2} m)")]
-    Obstacle { range: f64, bearing_deg: f64, safety: f64 },
+    Obstacle {
+        /// Range of the nearest return, m.
+        range: f64,
+        /// Its bearing in the scanner frame, degrees.
+        bearing_deg: f64,
+        /// The safety distance, m.
+        safety: f64,
+    },
+    /// The move took longer than `timeout`.
     #[error("move timed out after {elapsed_s:.1} s with {angle_left_deg:.1} deg of arc left")]
-    Timeout { elapsed_s: f64, angle_left_deg: f64 },
+    Timeout {
+        /// Seconds since the move started.
+        elapsed_s: f64,
+        /// Arc still to drive by the controller's estimate, degrees (the whole step if the table
+        /// was never acquired).
+        angle_left_deg: f64,
+    },
+    /// A command was asked for with no move started.
     #[error("no move in progress")]
     Idle,
 }
@@ -107,11 +147,15 @@ pub enum LocomotionError {
 /// How a finished move ended, by the controller's own estimate.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct MoveSummary {
+    /// Which way the robot circled.
     pub direction: Direction,
+    /// Seconds from the start of the move until it was within tolerance, by odometry time.
     pub seconds: f64,
     /// Estimated arc driven, radians (signed, anticlockwise positive).
     pub arc: f64,
+    /// Estimated distance to the table centre at the end, m.
     pub radius: f64,
+    /// Estimated bearing of the table centre less the heading at the end, radians.
     pub heading_error: f64,
 }
 
@@ -120,7 +164,9 @@ pub struct MoveSummary {
 pub enum Status {
     /// Still moving (or acquiring the table before moving).
     Active,
+    /// The move ended within tolerance; the command is zero.
     Done(MoveSummary),
+    /// The move failed; the command is zero.
     Failed(LocomotionError),
 }
 
@@ -158,6 +204,7 @@ pub struct LocomotionController {
 }
 
 impl LocomotionController {
+    /// A controller with no move in progress.
     pub fn new(cfg: ControllerConfig) -> Self {
         LocomotionController {
             cfg,
@@ -177,6 +224,7 @@ impl LocomotionController {
         }
     }
 
+    /// Its settings.
     pub fn config(&self) -> &ControllerConfig {
         &self.cfg
     }
@@ -209,6 +257,7 @@ impl LocomotionController {
         self.track.map(|t| t.centre)
     }
 
+    /// Takes an odometry message: the controller's clock and its pose in `odom`.
     pub fn on_odometry(&mut self, odom: &Odometry) {
         let p = odom.pose.pose;
         self.now = odom.header.stamp.as_secs_f64();

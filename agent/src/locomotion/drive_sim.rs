@@ -17,9 +17,13 @@ use super::controller::{ControllerConfig, LocomotionController, LocomotionError,
 /// Everything the drive simulation is built from.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct DriveConfig {
+    /// The simulated omnidirectional base: rate, limits, noise.
     pub base: BaseConfig,
+    /// The simulated LiDAR.
     pub lidar: LidarConfig,
+    /// The controller: it must tick at the base's rate and stay within its velocity limits.
     pub controller: ControllerConfig,
+    /// The room around the table: walls and obstacles the LiDAR sees.
     pub room: Room,
     /// Uniform start perturbation: up to this many metres in x and y ...
     pub start_jitter_m: f32,
@@ -46,6 +50,8 @@ impl DriveConfig {
         DriveConfig { start_jitter_m: 0.05, start_jitter_rad: 5f32.to_radians(), ..Default::default() }
     }
 
+    /// Checks the LiDAR's settings, and that the controller ticks at the base's rate within
+    /// the base's velocity limits.
     pub fn validate(&self) -> Result<(), DriveError> {
         self.lidar.validate()?;
         let c = &self.controller;
@@ -59,12 +65,16 @@ impl DriveConfig {
     }
 }
 
+/// Why a driving robot could not be built.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DriveError {
+    /// The LiDAR's settings are out of range.
     #[error(transparent)]
     Lidar(#[from] LidarError),
+    /// The controller does not fit the base (see [`DriveConfig::validate`]).
     #[error("drive config: {0}")]
     Config(String),
+    /// The robot's perception could not be had (a detector or renderer).
     #[error("perception: {0}")]
     Perception(String),
 }
@@ -72,25 +82,32 @@ pub enum DriveError {
 /// One tick of a recorded trajectory.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Sample {
+    /// Simulated time after the tick, s.
     pub t: f64,
+    /// The base's true pose then.
     pub truth: BasePose,
+    /// The command the base ran during the tick.
     pub command: Twist,
 }
 
 /// One move, scored against the truth.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct MoveRecord {
+    /// Which way the robot circled.
     pub direction: Direction,
+    /// True pose when the move began.
     pub start: BasePose,
+    /// True pose at rest after it.
     pub end: BasePose,
     /// Simulated seconds from the start of the move until the base was at rest.
     pub seconds: f64,
+    /// The controller's own account of the move, or why it failed.
     pub outcome: Result<MoveSummary, LocomotionError>,
     /// True arc driven less the commanded step (signed), radians.
     pub arc_error: f64,
     /// True distance to the table centre less the target radius, m.
     pub radius_error: f64,
-    /// True heading less the bearing of the table centre, radians.
+    /// Bearing of the table centre less the true heading, radians.
     pub heading_error: f64,
 }
 
@@ -147,26 +164,32 @@ impl DriveSim {
         Ok(sim)
     }
 
+    /// The config it was built from.
     pub fn config(&self) -> &DriveConfig {
         &self.cfg
     }
 
+    /// The physics world of the scene on the table (what the LiDAR and camera see).
     pub fn scene(&self) -> &SceneWorld {
         &self.scene
     }
 
+    /// Where the base really is (never shown to the controller).
     pub fn true_pose(&self) -> BasePose {
         self.base.true_pose()
     }
 
+    /// Simulated time, s.
     pub fn time(&self) -> f64 {
         self.base.time()
     }
 
+    /// The latest scan taken.
     pub fn last_scan(&self) -> Option<&LaserScan> {
         self.last_scan.as_ref()
     }
 
+    /// The locomotion controller, for its estimates.
     pub fn controller(&self) -> &LocomotionController {
         &self.controller
     }
@@ -176,10 +199,12 @@ impl DriveSim {
         self.recording = on;
     }
 
+    /// Every tick recorded so far (see [`DriveSim::record`]).
     pub fn trajectory(&self) -> &[Sample] {
         &self.trajectory
     }
 
+    /// Every scan recorded so far, with the true pose it was taken at.
     pub fn recorded_scans(&self) -> &[(BasePose, LaserScan)] {
         &self.scans
     }

@@ -24,10 +24,13 @@ use std::f64::consts::{FRAC_PI_4, TAU};
 /// What the controller knows about the table beforehand (the roep table: `roep_sim::physics`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct TableModel {
+    /// Legs, evenly spaced on the leg circle.
     pub leg_count: usize,
+    /// Radius of one (round) leg, m.
     pub leg_radius: f64,
     /// Radius of the circle through the legs' centres.
     pub leg_circle: f64,
+    /// Radius of the table top, m (above the scan plane: never measured).
     pub rim_radius: f64,
 }
 
@@ -42,14 +45,18 @@ impl Default for TableModel {
     }
 }
 
+/// Thresholds of the estimator's steps (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct EstimatorConfig {
+    /// Consecutive returns farther apart than this start a new cluster, m.
     pub cluster_gap: f64,
+    /// Dropped beams bridged within a cluster.
     pub bridge_beams: usize,
     /// A leg candidate is at most `2 r_leg + leg_slack` wide.
     pub leg_slack: f64,
     /// How much farther a leg's neighbouring returns must be, m.
     pub edge_jump: f64,
+    /// How far from a hypothesis's circle a candidate may lie and still support it, m.
     pub inlier_tol: f64,
     /// Angular tolerance of the leg pattern, radians.
     pub pattern_tol: f64,
@@ -74,6 +81,7 @@ impl Default for EstimatorConfig {
 /// The table as seen in one scan, in the scanner's frame.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TableEstimate {
+    /// The table centre (the leg circle's, radius fixed to the model's), m.
     pub centre: [f64; 2],
     /// Radius of the leg circle as fitted freely (the model's value with fewer than 3 legs).
     pub leg_circle_radius: f64,
@@ -89,14 +97,30 @@ pub struct TableEstimate {
     pub rms: f64,
 }
 
+/// Why a scan gave no table.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EstimateError {
+    /// Fewer than two leg candidates.
     #[error("only {candidates} leg-sized clusters in the scan; need at least 2 legs")]
-    TooFewLegs { candidates: usize },
+    TooFewLegs {
+        /// Leg candidates found.
+        candidates: usize,
+    },
+    /// No two candidates lie on a leg circle of the model's radius at the legs' spacing.
     #[error("no two leg candidates fit a table of leg circle {leg_circle} m ({candidates} candidates)")]
-    NoConsistentCircle { leg_circle: f64, candidates: usize },
+    NoConsistentCircle {
+        /// The model's leg-circle radius, m.
+        leg_circle: f64,
+        /// Leg candidates found.
+        candidates: usize,
+    },
+    /// A table is tracked, but no circle within `prior_gate` of its centre is supported by two
+    /// candidates.
     #[error("no table within {gate} m of where it was tracked")]
-    LostTrack { gate: f64 },
+    LostTrack {
+        /// The gate, m.
+        gate: f64,
+    },
 }
 
 /// Leg-sized clusters of a scan set off from their surroundings (both neighbouring returns

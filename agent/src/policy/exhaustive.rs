@@ -5,11 +5,13 @@ use roep_sim::Catalog;
 
 use super::{answer_from_sightings, target_of, Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec};
 
+/// Circles the table with `rotate_left` until no moves are left, then answers from what it saw.
 pub struct Exhaustive<'c> {
     catalog: &'c Catalog,
 }
 
 impl<'c> Exhaustive<'c> {
+    /// Finds question targets in `catalog`.
     pub fn new(catalog: &'c Catalog) -> Self {
         Exhaustive { catalog }
     }

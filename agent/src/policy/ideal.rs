@@ -11,6 +11,7 @@ use roep_sim::Catalog;
 use super::table52::{next_step, Step};
 use super::{answer_from_sightings, target_of, Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec, RuleOptions};
 
+/// Table 5.2's ideal strategy with the catalog's size categories (see the module docs).
 pub struct Ideal<'c> {
     catalog: &'c Catalog,
     max_objects: Option<usize>,

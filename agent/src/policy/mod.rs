@@ -29,10 +29,12 @@ use crate::robot::Observation;
 /// The user's question.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Question {
+    /// The question as the user put it.
     pub text: String,
 }
 
 impl Question {
+    /// A question with this text.
     pub fn new(text: impl Into<String>) -> Self {
         Question { text: text.into() }
     }
@@ -62,8 +64,10 @@ impl Question {
 /// Why a question is not one the robot answers.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum Unanswerable {
+    /// Not a question whether an object is on the table (a colour, a count, a place, ...).
     #[error("I can only answer whether an object is on the table, for example \"Is there a mug on the table?\". I cannot tell colours, counts or places.")]
     NotExistence,
+    /// About an object the catalog does not know; holds the nouns of the objects it does.
     #[error("I do not know that object. I can look for: {}.", .0.join(", "))]
     UnknownObject(Vec<String>),
 }
@@ -71,6 +75,7 @@ pub enum Unanswerable {
 /// What a policy may look at when it decides.
 #[derive(Debug, Clone, Copy)]
 pub struct EpisodeView<'a> {
+    /// The question being answered.
     pub question: &'a Question,
     /// Observations so far, oldest first; the last is the current view.
     pub observations: &'a [Observation],
@@ -81,6 +86,7 @@ pub struct EpisodeView<'a> {
 }
 
 impl EpisodeView<'_> {
+    /// The current view: the last observation (an episode starts with one).
     pub fn current(&self) -> &Observation {
         self.observations.last().expect("an episode starts with an observation")
     }
@@ -95,11 +101,15 @@ impl EpisodeView<'_> {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Decision {
+    /// Move one pose step around the table in this direction.
     Rotate(Direction),
+    /// Stop and answer: `true` is yes, the target is on the table.
     Answer(bool),
 }
 
 impl Decision {
+    /// The action's name in the prompts and traces: `rotate_left`, `rotate_right` or
+    /// `stop_and_predict`.
     pub fn action_name(&self) -> &'static str {
         match self {
             Decision::Rotate(d) => d.action_name(),
@@ -111,7 +121,9 @@ impl Decision {
 /// A decision with the reasoning behind it, for traces and text-to-speech.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PolicyOutput {
+    /// What the policy decided.
     pub decision: Decision,
+    /// Why, in words.
     pub reasoning: String,
     /// Every model call behind this decision, prompt and output, for traces and replay.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -119,21 +131,33 @@ pub struct PolicyOutput {
 }
 
 impl PolicyOutput {
+    /// A decision and its reasoning, with no model calls recorded.
     pub fn new(decision: Decision, reasoning: impl Into<String>) -> Self {
         PolicyOutput { decision, reasoning: reasoning.into(), calls: Vec::new() }
     }
 }
 
+/// Why a policy could not decide.
 #[derive(Debug, thiserror::Error)]
 pub enum PolicyError {
+    /// The question names no catalog object; holds the question.
     #[error("the question names no object I know: \"{0}\"")]
     UnknownTarget(String),
+    /// A call to the LLM backend failed.
     #[error("the LLM backend failed")]
     Backend(#[source] roep_llm::LlmError),
+    /// The policy was built without an LLM backend, and this decision needs the model.
     #[error("this policy has no LLM backend, and this step needs one")]
     NoBackend,
+    /// The backend scored a different number of choices than it was given.
     #[error("the backend returned {scores} scores for {choices} choices")]
-    ScoreCount { scores: usize, choices: usize },
+    ScoreCount {
+        /// Scores returned.
+        scores: usize,
+        /// Choices asked about.
+        choices: usize,
+    },
+    /// The RL agent failed to encode an observation or to run its network; holds the message.
     #[error("the RL model failed: {0}")]
     Model(String),
 }
@@ -145,7 +169,10 @@ pub trait Policy {
     fn name(&self) -> &str;
     /// How to build this policy again (written into traces; `roep replay` builds from it).
     fn spec(&self) -> PolicySpec;
+    /// Starts a new episode seeded with `seed`, forgetting the last one; stateless policies
+    /// ignore it.
     fn reset(&mut self, _seed: u64) {}
+    /// What to do next in the episode `view` shows.
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError>;
     /// [`Policy::decide`], passing the text a model writes to `text` as it is generated. Only
     /// policies that generate text override it.
@@ -168,7 +195,9 @@ pub trait DecisionObserver {
 
 /// `inner` with `observer` told about each decision; otherwise the same policy.
 pub struct Observed<'a, P: ?Sized, O> {
+    /// The policy that decides.
     pub inner: &'a mut P,
+    /// Told about each decision, and the reasoning as it is written.
     pub observer: O,
 }
 

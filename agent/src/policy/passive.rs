@@ -4,11 +4,13 @@ use roep_sim::Catalog;
 
 use super::{answer_from_sightings, target_of, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec};
 
+/// Answers from the first view without moving.
 pub struct Passive<'c> {
     catalog: &'c Catalog,
 }
 
 impl<'c> Passive<'c> {
+    /// Finds question targets in `catalog`.
     pub fn new(catalog: &'c Catalog) -> Self {
         Passive { catalog }
     }

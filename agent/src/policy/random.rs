@@ -8,12 +8,15 @@ use roep_sim::Catalog;
 
 use super::{answer_from_sightings, target_of, Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec};
 
+/// Picks one of the three actions uniformly at each step, reseeded per episode by
+/// [`Policy::reset`].
 pub struct RandomPolicy<'c> {
     catalog: &'c Catalog,
     rng: ChaCha8Rng,
 }
 
 impl<'c> RandomPolicy<'c> {
+    /// Finds question targets in `catalog`; seeded with 0 until the first [`Policy::reset`].
     pub fn new(catalog: &'c Catalog) -> Self {
         RandomPolicy { catalog, rng: ChaCha8Rng::seed_from_u64(0) }
     }

@@ -26,6 +26,7 @@ pub struct Rule {
     pub name: &'static str,
     /// One line for `--help` and error messages.
     pub about: &'static str,
+    /// Builds the policy for a catalog and the task's options.
     pub build: RuleBuilder,
 }
 
@@ -55,6 +56,7 @@ impl Rules {
         self
     }
 
+    /// The rule registered as `name`.
     pub fn get(&self, name: &str) -> Option<&Rule> {
         self.0.iter().find(|r| r.name == name)
     }

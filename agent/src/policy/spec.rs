@@ -20,29 +20,56 @@ use crate::rl::{RlError, RlModel, RlPolicy};
 pub enum PolicySpec {
     /// A rule baseline registered in [`Rules`] (`passive`, `random`, `exhaustive`, `ideal`).
     Rule {
+        /// The rule's registered name.
         name: String,
+        /// What the rule is told about the task.
         #[serde(default)]
         options: RuleOptions,
     },
     /// The RL agent of a checkpoint directory.
-    Rl { checkpoint: PathBuf },
+    Rl {
+        /// The checkpoint directory.
+        checkpoint: PathBuf,
+    },
     /// An LLM prompt chain and the backend that runs it.
-    Llm { config: LlmConfig, backend: BackendSpec },
+    Llm {
+        /// The chain and its settings.
+        config: LlmConfig,
+        /// How to build the backend.
+        backend: BackendSpec,
+    },
 }
 
 /// Why a policy could not be built.
 #[derive(Debug, thiserror::Error)]
 pub enum SpecError {
+    /// No rule is registered under this name, and it is not `rl` or `llm`.
     #[error("unknown policy `{name}`: expected one of {known}, rl, llm")]
-    UnknownPolicy { name: String, known: String },
+    UnknownPolicy {
+        /// The name asked for.
+        name: String,
+        /// The registered rule names, comma-separated.
+        known: String,
+    },
+    /// The RL checkpoint could not be loaded, or was trained on another detector than the one
+    /// perceiving.
     #[error("loading the RL checkpoint {}", dir.display())]
     Checkpoint {
+        /// The checkpoint directory.
         dir: PathBuf,
+        /// What went wrong.
         #[source]
         source: RlError,
     },
+    /// A `pixels` RL checkpoint, but no trained detector perceives to give it features.
     #[error("{} reads the trained detector's features of rendered views; it cannot run with --detector {detector}", dir.display())]
-    PixelsWithoutDetector { dir: PathBuf, detector: String },
+    PixelsWithoutDetector {
+        /// The checkpoint directory.
+        dir: PathBuf,
+        /// The `--detector` perceiving.
+        detector: String,
+    },
+    /// The LLM backend could not be built (a missing model file, a bad URL, ...).
     #[error("setting up the LLM backend (scripts/setup.sh installs the embedded model)")]
     Backend(#[source] LlmError),
 }
@@ -145,7 +172,9 @@ impl PolicySpec {
 /// What building a policy may need besides its spec.
 #[derive(Clone)]
 pub struct BuildContext<'c> {
+    /// The catalog policies find objects in.
     pub catalog: &'c Catalog,
+    /// The rule baselines a [`PolicySpec::Rule`] name is looked up in.
     pub rules: Rules,
     /// The trained detector perceiving, if any (a `pixels` RL checkpoint must match it).
     pub detector_dir: Option<PathBuf>,
@@ -187,6 +216,8 @@ pub struct PolicyMaker<'c> {
 }
 
 impl<'c> PolicyMaker<'c> {
+    /// A new policy with its own state; an LLM policy that needs a model gets its own backend,
+    /// built from the spec with the context's response cache.
     pub fn build(&self) -> Result<Box<dyn Policy + Send + 'c>, SpecError> {
         match &self.kind {
             Kind::Llm(config, spec) if config.needs_model() => {

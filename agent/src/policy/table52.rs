@@ -7,22 +7,40 @@ use roep_vision::Detection;
 
 use super::EpisodeView;
 
-/// Image width the rule assumes for box centres when a detection has no box.
+/// The picture's horizontal centre, pixels (half the camera's 256): it splits left from right, and
+/// a detection without a box is taken to stand there.
 const IMAGE_CENTRE: f32 = 128.0;
 
 /// The rule's next step and the reason for it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Step<'a> {
     /// The target has been seen, or no moves are left: answer from the sightings.
-    Answer { seen: bool },
+    Answer {
+        /// Whether the target has been seen: the answer.
+        seen: bool,
+    },
     /// Nothing in the first view could hide the target: no. `empty` when the view held nothing.
-    NothingCouldHide { empty: bool },
+    NothingCouldHide {
+        /// The first view held no detection at all.
+        empty: bool,
+    },
     /// The view holds as many objects as the table can: no hidden one is left to find.
-    TableFull { count: usize },
+    TableFull {
+        /// Objects in the current view.
+        count: usize,
+    },
     /// The space behind `occluder` has been looked into and the target is not there: no.
-    LookedBehind { occluder: &'a Detection },
+    LookedBehind {
+        /// The detection the target could have been behind.
+        occluder: &'a Detection,
+    },
     /// Circle the table towards `side` to look behind `occluder`.
-    LookBehind { occluder: &'a Detection, side: Direction },
+    LookBehind {
+        /// The highest-ranked detection that could hide the target.
+        occluder: &'a Detection,
+        /// The way to circle: the way the robot already moved, else [`side_for`] the occluder.
+        side: Direction,
+    },
 }
 
 /// The rule itself. `could_hide` ranks the first view's detections that could hide the target

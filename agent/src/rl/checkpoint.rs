@@ -11,7 +11,9 @@ use super::model::{ModelConfig, RlModel};
 use super::train::TrainConfig;
 use super::RlError;
 
+/// The weights' file name in a checkpoint directory.
 pub const WEIGHTS_FILE: &str = "model.safetensors";
+/// The config's file name in a checkpoint directory.
 pub const CONFIG_FILE: &str = "config.json";
 /// The largest weights file read (the shipped one is well under 1 MB).
 pub const MAX_WEIGHTS_BYTES: u64 = 256 << 20;
@@ -22,7 +24,9 @@ pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ObsKind {
+    /// The detector's labels, boxes and scores (any detector).
     Detections,
+    /// The trained detector's pooled class score maps (that detector only).
     Pixels,
 }
 
@@ -40,8 +44,11 @@ impl std::str::FromStr for ObsKind {
 /// `config.json`: what the weights mean and how they were trained.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct CheckpointConfig {
+    /// The observation the weights read; must agree with `model.encoding`.
     pub obs: ObsKind,
+    /// Layer sizes and encoding.
     pub model: ModelConfig,
+    /// How the weights were trained.
     pub train: TrainConfig,
     /// Catalog object names in id order: the class one-hot and the word vocabulary.
     pub classes: Vec<String>,
@@ -84,6 +91,7 @@ pub fn default_checkpoint_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join("rl-detections")
 }
 
+/// Writes `model` (as F16) and `config` into `dir`, creating it.
 pub fn save(dir: &Path, model: &RlModel, config: &CheckpointConfig) -> Result<(), RlError> {
     std::fs::create_dir_all(dir).map_err(|e| RlError::Io(dir.display().to_string(), e))?;
     candle_core::safetensors::save(&model.tensors(DType::F16)?, dir.join(WEIGHTS_FILE))?;
@@ -92,7 +100,8 @@ pub fn save(dir: &Path, model: &RlModel, config: &CheckpointConfig) -> Result<()
     std::fs::write(&p, json + "\n").map_err(|e| RlError::Io(p.display().to_string(), e))
 }
 
-/// Loads a checkpoint directory, checking that its classes are this catalog's.
+/// Loads a checkpoint directory, checking that its classes are this catalog's, its config is
+/// consistent and bounded, and its weights are finite and of the config's shapes.
 pub fn load(dir: &Path, catalog: &Catalog) -> Result<(RlModel, CheckpointConfig), RlError> {
     let p = dir.join(CONFIG_FILE);
     let len = std::fs::metadata(&p).map_err(|e| RlError::Io(p.display().to_string(), e))?.len();

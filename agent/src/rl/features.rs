@@ -36,12 +36,20 @@ pub const CELL_FEATURES: usize = 2;
 pub enum Encoding {
     /// Up to [`MAX_DETECTIONS`] detections, each a class one-hot over the catalog's `classes`
     /// objects, its box and its score.
-    Detections { classes: usize },
+    Detections {
+        /// Catalog objects: the width of the class one-hot.
+        classes: usize,
+    },
     /// The detector's `features` output, `channels` maps of `grid` x `grid` cells (its per-class
     /// score maps max-pooled: no thresholds, boxes or peak suppression), as one row per cell:
     /// the cell's `channels` values and its centre. The same set encoder reads these rows as
     /// reads detections, so what it learns of a class in one cell holds in every other.
-    Pixels { channels: usize, grid: usize },
+    Pixels {
+        /// Score maps, one per class.
+        channels: usize,
+        /// Cells per side of the pooled maps.
+        grid: usize,
+    },
 }
 
 impl Encoding {
@@ -164,8 +172,11 @@ pub fn move_between(prev: &Observation, next: &Observation) -> Option<Direction>
 /// One training scene with every pose's view encoded, and its question.
 #[derive(Debug, Clone)]
 pub struct CachedScene {
+    /// Catalog index of the object asked about.
     pub query: u32,
+    /// Whether that object is on the table.
     pub truth: bool,
+    /// What kind of scene the generator drew.
     pub scene_type: SceneType,
     /// Catalog indices of the objects on the table.
     pub objects: Vec<u32>,
@@ -201,7 +212,9 @@ impl CachedScene {
 /// A pool of cached scenes of one level.
 #[derive(Debug, Clone)]
 pub struct ScenePool {
+    /// The level the scenes were drawn from.
     pub level: Level,
+    /// The scenes, in index order.
     pub scenes: Vec<CachedScene>,
 }
 
@@ -258,9 +271,11 @@ impl ScenePool {
             .collect()
     }
 
+    /// Scenes in the pool.
     pub fn len(&self) -> usize {
         self.scenes.len()
     }
+    /// Whether the pool holds no scene.
     pub fn is_empty(&self) -> bool {
         self.scenes.is_empty()
     }

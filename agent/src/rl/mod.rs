@@ -16,14 +16,20 @@ pub use policy::RlPolicy;
 pub use reward::RewardKind;
 pub use train::{Algo, Curriculum, MetricRow, TrainConfig, Trainer};
 
+/// Why training, saving or loading the agent failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RlError {
+    /// A tensor operation failed (or a weights file did not read).
     #[error("tensor: {0}")]
     Candle(#[from] candle_core::Error),
+    /// Reading or writing the named path failed.
     #[error("{0}: {1}")]
     Io(String, std::io::Error),
+    /// A checkpoint or training config that is malformed or does not fit (catalog, detector,
+    /// encoding).
     #[error("checkpoint config: {0}")]
     Config(String),
+    /// Observing the training scenes failed.
     #[error("{0}")]
     Perception(String),
 }

@@ -21,15 +21,19 @@ use std::collections::HashMap;
 
 use super::features::{Encoding, MOVE_FEATURES};
 
-/// Action indices of the action head's softmax.
+/// Action index of `rotate_left` in the action head's softmax.
 pub const ROTATE_LEFT: usize = 0;
+/// Action index of `rotate_right`.
 pub const ROTATE_RIGHT: usize = 1;
+/// Action index of stop (and predict).
 pub const STOP: usize = 2;
+/// Outputs of the action head.
 pub const N_ACTIONS: usize = 3;
 
 /// Layer sizes. The defaults are the thesis's where it gives them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ModelConfig {
+    /// The layout of one view's rows.
     pub encoding: Encoding,
     /// Query vocabulary: catalog objects.
     pub vocab: usize,
@@ -77,6 +81,7 @@ impl ModelConfig {
         Ok(())
     }
 
+    /// The thesis's widths where it gives them (see the fields), with `det_hidden` 64.
     pub fn thesis(encoding: Encoding, vocab: usize) -> Self {
         ModelConfig { encoding, vocab, det_hidden: 64, visual: 256, word: 10, memory: 256, action_hidden: 128 }
     }
@@ -85,7 +90,9 @@ impl ModelConfig {
 /// `x W + b` with `W: [in, out]`.
 #[derive(Debug, Clone)]
 pub struct Linear {
+    /// Weights, `[in, out]`.
     pub w: Var,
+    /// Bias, `[out]`, if any.
     pub b: Option<Var>,
 }
 
@@ -99,6 +106,7 @@ impl Linear {
         Ok(Linear { w, b })
     }
 
+    /// `x W + b` for `x: [N, in]`.
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         let y = x.matmul(self.w.as_tensor())?;
         match &self.b {
@@ -120,6 +128,7 @@ pub struct StepInput {
 
 /// One step's outputs.
 pub struct StepOutput {
+    /// `[B, memory]` the new memory m_t.
     pub memory: Tensor,
     /// `[B, 3]` logits of rotate_left, rotate_right, stop.
     pub action_logits: Tensor,
@@ -138,8 +147,10 @@ struct Vision {
     out: Linear,
 }
 
+/// The recurrent agent's weights (see the module docs for its layers).
 #[derive(Debug, Clone)]
 pub struct RlModel {
+    /// The sizes it was built with.
     pub config: ModelConfig,
     vision: Vision,
     embedding: Var,
@@ -200,6 +211,7 @@ impl RlModel {
         self.named().into_iter().map(|(_, v)| v.clone()).collect()
     }
 
+    /// Trainable scalars over every variable.
     pub fn parameter_count(&self) -> usize {
         self.named().iter().map(|(_, v)| v.as_tensor().elem_count()).sum()
     }

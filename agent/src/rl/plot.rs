@@ -3,7 +3,9 @@
 
 use std::fmt::Write;
 
+/// One line of a chart.
 pub struct Series {
+    /// The legend's label.
     pub name: String,
     /// (x, y) in drawing order.
     pub points: Vec<(f64, f64)>,
@@ -17,7 +19,7 @@ fn esc(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
-/// A chart of `series`, `width` x `height` pixels. `y_range` fixes the y axis when given.
+/// A chart of `series`, 720 x 420 pixels. `y_range` fixes the y axis when given.
 pub fn line_chart(title: &str, x_label: &str, y_label: &str, series: &[Series], y_range: Option<(f64, f64)>) -> String {
     let (w, h) = (720.0, 420.0);
     let (l, r, t, b) = (70.0, 180.0, 40.0, 50.0);

@@ -10,6 +10,7 @@ use super::model::{RlModel, StepInput, ROTATE_LEFT, ROTATE_RIGHT, STOP};
 use super::RlError;
 use crate::policy::{Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec};
 
+/// A trained [`RlModel`] as a policy: it re-reads the whole episode at each decision.
 pub struct RlPolicy<'c> {
     catalog: &'c Catalog,
     model: RlModel,

@@ -30,9 +30,11 @@ pub enum RewardKind {
 }
 
 impl RewardKind {
+    /// Every reward, chapter 5's first.
     pub const ALL: [RewardKind; 6] =
         [RewardKind::Ch5, RewardKind::Accuracy, RewardKind::Log, RewardKind::ClippedLog, RewardKind::Linear, RewardKind::ClippedLinear];
 
+    /// The name `roep train --reward` takes; also its config and display form.
     pub fn name(self) -> &'static str {
         match self {
             RewardKind::Ch5 => "ch5",

@@ -31,6 +31,7 @@ pub struct Rollout {
 }
 
 impl Rollout {
+    /// Steps the batch ran: one more than the longest episode's moves.
     pub fn steps(&self) -> usize {
         self.outs.len()
     }

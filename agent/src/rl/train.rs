@@ -19,10 +19,13 @@ use super::rollout::{rollout, stacked, Act, Rollout};
 use super::RlError;
 use crate::perception::Perception;
 
+/// The policy-gradient algorithm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Algo {
+    /// REINFORCE with the learned baseline (eq. 5.4-5.6), one update per batch.
     Reinforce,
+    /// PPO's clipped surrogate (chapter 6), several minibatch epochs per batch.
     Ppo,
 }
 
@@ -46,6 +49,7 @@ impl fmt::Display for Algo {
     }
 }
 
+/// Which levels training episodes come from, in order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Curriculum {
@@ -78,8 +82,11 @@ impl fmt::Display for Curriculum {
 /// PPO settings (clipped surrogate; the advantage is R - b_t since the reward comes at the end).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PpoConfig {
+    /// Passes over each sampled batch.
     pub epochs: usize,
+    /// Minibatches per pass.
     pub minibatches: usize,
+    /// The ratio's clip range: `1 ± clip`.
     pub clip: f64,
 }
 
@@ -92,8 +99,11 @@ impl Default for PpoConfig {
 /// Everything a training run depends on; with the seeds it reproduces the run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
+    /// REINFORCE or PPO.
     pub algo: Algo,
+    /// The terminal reward.
     pub reward: RewardKind,
+    /// The stages' levels and sizes.
     pub curriculum: Curriculum,
     /// Training episodes over all stages.
     pub episodes: usize,
@@ -107,6 +117,7 @@ pub struct TrainConfig {
     pub lr: f64,
     /// Weight of L_a (thesis: 1e-2; `alpha_last` in the last curriculum stage, thesis 1e-4).
     pub alpha: f64,
+    /// Weight of L_a in the last thesis-curriculum stage (thesis: 1e-4).
     pub alpha_last: f64,
     /// Weight of L_b (thesis: 1).
     pub beta: f64,
@@ -118,6 +129,7 @@ pub struct TrainConfig {
     pub val_episodes: usize,
     /// Episodes between evaluations.
     pub eval_every: usize,
+    /// PPO's settings (unused by REINFORCE).
     pub ppo: PpoConfig,
     /// Held-out pairs (21 or 42) and their seed; training never sees them.
     pub holdout: Option<(usize, u64)>,
@@ -164,12 +176,17 @@ impl Default for TrainConfig {
 /// One curriculum stage.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct Stage {
+    /// The level its scenes are drawn from.
     pub level: Level,
+    /// Training episodes in the stage.
     pub episodes: usize,
+    /// Weight of L_a in the stage.
     pub alpha: f64,
 }
 
 impl TrainConfig {
+    /// The curriculum's stages in order; their episodes sum to `episodes` unless
+    /// `stage_episodes` overrides the split.
     pub fn stages(&self) -> Vec<Stage> {
         match self.curriculum {
             Curriculum::None => vec![Stage { level: Level::L4, episodes: self.episodes, alpha: self.alpha }],
@@ -203,30 +220,47 @@ impl TrainConfig {
 /// One row of the training log.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct MetricRow {
+    /// Training episodes done so far.
     pub episodes: usize,
+    /// The current stage's level name.
     pub stage: String,
+    /// Seconds spent in updates so far (pool generation excluded).
     pub seconds: f64,
-    /// Means over the training episodes since the previous row.
+    /// Mean terminal reward of the training episodes since the previous row.
     pub reward: f64,
+    /// Share of those episodes the prediction head's argmax answered correctly.
     pub train_accuracy: f64,
+    /// Mean moves of those episodes.
     pub train_moves: f64,
+    /// L_p (eq. 5.5), mean over the updates since the previous row.
     pub loss_p: f64,
+    /// L_a (eq. 5.4; PPO: the clipped surrogate), mean over those updates.
     pub loss_a: f64,
+    /// L_b (eq. 5.6), mean over those updates.
     pub loss_b: f64,
-    /// Greedy policy on the validation scenes (L4 mix), overall and per scene type.
+    /// Accuracy of the greedy policy on the validation scenes (L4 mix).
     pub val_accuracy: f64,
+    /// Mean moves of the greedy policy on the validation scenes.
     pub val_moves: f64,
+    /// Validation accuracy on one-object scenes.
     pub val_accuracy_one: f64,
+    /// Validation accuracy on two-object scenes, both visible from the start.
     pub val_accuracy_two_visible: f64,
+    /// Validation accuracy on two-object scenes, the smaller occluded from the start.
     pub val_accuracy_two_occluded: f64,
+    /// Validation mean moves on one-object scenes.
     pub val_moves_one: f64,
+    /// Validation mean moves on two-object scenes, both visible from the start.
     pub val_moves_two_visible: f64,
+    /// Validation mean moves on two-object scenes, the smaller occluded from the start.
     pub val_moves_two_occluded: f64,
 }
 
 impl MetricRow {
+    /// The header line of `metrics.csv`, the columns in [`MetricRow::csv`]'s order.
     pub const CSV_HEADER: &'static str = "episodes,stage,seconds,reward,train_accuracy,train_moves,loss_p,loss_a,loss_b,val_accuracy,val_moves,val_accuracy_one,val_accuracy_two_visible,val_accuracy_two_occluded,val_moves_one,val_moves_two_visible,val_moves_two_occluded";
 
+    /// The row as a `metrics.csv` line (no newline).
     pub fn csv(&self) -> String {
         format!(
             "{},{},{:.2},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5}",
@@ -255,28 +289,38 @@ impl MetricRow {
 pub enum Progress<'a> {
     /// A scene pool is being generated: `done` of `scenes` so far.
     Generating {
+        /// The pool's level.
         level: Level,
+        /// Scenes the pool will hold.
         scenes: usize,
+        /// Scenes cached so far.
         done: usize,
     },
     /// `done` of `total` training episodes.
     Episodes {
+        /// Training episodes done.
         done: usize,
+        /// Training episodes in the run.
         total: usize,
     },
+    /// A new row of the training log, validation included.
     Row(&'a MetricRow),
 }
 
 /// A finished run.
 pub struct TrainOutcome {
+    /// The trained model.
     pub model: RlModel,
+    /// The training log, one row per evaluation and one at the end.
     pub rows: Vec<MetricRow>,
     /// Seconds spent in updates (rollouts + gradient steps), pool generation excluded.
     pub train_seconds: f64,
+    /// Seconds spent caching scene pools (validation pool included).
     pub pool_seconds: f64,
 }
 
 impl TrainOutcome {
+    /// Training throughput: `episodes` over the update seconds.
     pub fn episodes_per_second(&self, episodes: usize) -> f64 {
         episodes as f64 / self.train_seconds.max(1e-9)
     }
@@ -285,7 +329,9 @@ impl TrainOutcome {
 /// Greedy validation result.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct Validation {
+    /// Share of episodes answered correctly.
     pub accuracy: f64,
+    /// Mean moves per episode.
     pub moves: f64,
     /// per scene type (one, two visible, two occluded): accuracy, moves
     pub by_type: [(f64, f64); 3],
@@ -327,6 +373,67 @@ struct Losses {
     p: f64,
     a: f64,
     b: f64,
+}
+
+/// Training statistics summed since the last log row.
+#[derive(Debug, Clone, Copy, Default)]
+struct Window {
+    reward: f64,
+    correct: f64,
+    moves: f64,
+    episodes: usize,
+    losses: Losses,
+    updates: usize,
+}
+
+impl Window {
+    /// One update over `episodes` episodes with their (reward, correct, moves) sums.
+    fn add(&mut self, (reward, correct, moves): (f64, f64, f64), losses: Losses, episodes: usize) {
+        self.reward += reward;
+        self.correct += correct;
+        self.moves += moves;
+        self.episodes += episodes;
+        self.losses.p += losses.p;
+        self.losses.a += losses.a;
+        self.losses.b += losses.b;
+        self.updates += 1;
+    }
+
+    /// The log row after `done` episodes: this window's means and a greedy validation of
+    /// `model` on `val`, also handed to `progress`.
+    fn row(
+        &self,
+        model: &RlModel,
+        val: &ScenePool,
+        done: usize,
+        stage: Level,
+        seconds: f64,
+        progress: &mut dyn FnMut(Progress),
+    ) -> Result<MetricRow> {
+        let v = validate(model, val)?;
+        let (n, u) = (self.episodes.max(1) as f64, self.updates.max(1) as f64);
+        let row = MetricRow {
+            episodes: done,
+            stage: stage.name().to_string(),
+            seconds,
+            reward: self.reward / n,
+            train_accuracy: self.correct / n,
+            train_moves: self.moves / n,
+            loss_p: self.losses.p / u,
+            loss_a: self.losses.a / u,
+            loss_b: self.losses.b / u,
+            val_accuracy: v.accuracy,
+            val_moves: v.moves,
+            val_accuracy_one: v.by_type[0].0,
+            val_accuracy_two_visible: v.by_type[1].0,
+            val_accuracy_two_occluded: v.by_type[2].0,
+            val_moves_one: v.by_type[0].1,
+            val_moves_two_visible: v.by_type[1].1,
+            val_moves_two_occluded: v.by_type[2].1,
+        };
+        progress(Progress::Row(&row));
+        Ok(row)
+    }
 }
 
 /// CPU-side masks of a rollout, `[B, T]` (and `[B, T, C]`) row-major.
@@ -382,7 +489,9 @@ fn entropy(action_logp: &Tensor, m: &Masks, b: usize, t: usize) -> Result<Tensor
     h.mul(&tensor(&m.acted, &[b, t])?)?.sum_all()? / n.max(1.0) as f64
 }
 
+/// Trains an [`RlModel`] on scene pools cached from a generator through a perception.
 pub struct Trainer<'g, 'c> {
+    /// The run's settings.
     pub config: TrainConfig,
     generator: &'g Generator<'c>,
     perception: Perception<'c>,
@@ -435,47 +544,8 @@ impl<'g, 'c> Trainer<'g, 'c> {
         let mut train_seconds = 0.0;
         let mut opt = AdamW::new(model.vars(), ParamsAdamW { lr: cfg.lr, weight_decay: 0.0, ..Default::default() })?;
         let mut rng = ChaCha8Rng::seed_from_u64(mix(cfg.seed, 0xac7));
-        let mut rows = Vec::new();
-        let mut done = 0usize;
-        let mut next_eval = 0usize;
-        let total = cfg.episodes;
-        let (mut acc_r, mut acc_c, mut acc_m, mut acc_n, mut acc_l, mut acc_u) = (0.0, 0.0, 0.0, 0usize, Losses::default(), 0usize);
-        let log_row = |model: &RlModel,
-                       done: usize,
-                       stage: Level,
-                       seconds: f64,
-                       rows: &mut Vec<MetricRow>,
-                       acc: (f64, f64, f64, usize, Losses, usize),
-                       progress: &mut dyn FnMut(Progress)|
-         -> Result<()> {
-            let v = validate(model, &val)?;
-            let (r, c, m, n, l, u) = acc;
-            let nf = n.max(1) as f64;
-            let uf = u.max(1) as f64;
-            let row = MetricRow {
-                episodes: done,
-                stage: stage.name().to_string(),
-                seconds,
-                reward: r / nf,
-                train_accuracy: c / nf,
-                train_moves: m / nf,
-                loss_p: l.p / uf,
-                loss_a: l.a / uf,
-                loss_b: l.b / uf,
-                val_accuracy: v.accuracy,
-                val_moves: v.moves,
-                val_accuracy_one: v.by_type[0].0,
-                val_accuracy_two_visible: v.by_type[1].0,
-                val_accuracy_two_occluded: v.by_type[2].0,
-                val_moves_one: v.by_type[0].1,
-                val_moves_two_visible: v.by_type[1].1,
-                val_moves_two_occluded: v.by_type[2].1,
-            };
-            progress(Progress::Row(&row));
-            rows.push(row);
-            Ok(())
-        };
-        let mut last_level = Level::L1;
+        let (mut rows, mut window) = (Vec::new(), Window::default());
+        let (mut done, mut next_eval, mut last_level) = (0usize, 0usize, Level::L1);
         let ids: Vec<u32> = self.generator.objects().iter().map(|o| o.index() as u32).collect();
         let shared = if cfg.one_pool {
             let t0 = Instant::now();
@@ -506,21 +576,12 @@ impl<'g, 'c> Trainer<'g, 'c> {
             let mut stage_done = 0;
             while stage_done < stage.episodes {
                 if done >= next_eval {
-                    log_row(&model, done, stage.level, train_seconds, &mut rows, (acc_r, acc_c, acc_m, acc_n, acc_l, acc_u), progress)?;
-                    (acc_r, acc_c, acc_m, acc_n, acc_l, acc_u) = (0.0, 0.0, 0.0, 0, Losses::default(), 0);
+                    rows.push(window.row(&model, &val, done, stage.level, train_seconds, progress)?);
+                    window = Window::default();
                     next_eval += cfg.eval_every;
                 }
                 let b = cfg.batch.min(stage.episodes - stage_done);
-                let drawn: Vec<CachedScene> = (0..b)
-                    .map(|_| {
-                        let s = scenes[rng.gen_range(0..scenes.len())];
-                        if cfg.requery {
-                            s.requeried(&ids, &mut rng)
-                        } else {
-                            s.clone()
-                        }
-                    })
-                    .collect();
+                let drawn = self.draw(&scenes, b, &ids, &mut rng);
                 let batch: Vec<&CachedScene> = drawn.iter().collect();
                 let t1 = Instant::now();
                 let (stats, losses) = match cfg.algo {
@@ -528,21 +589,29 @@ impl<'g, 'c> Trainer<'g, 'c> {
                     Algo::Ppo => self.ppo(&model, &mut opt, &batch, stage.alpha, &mut rng)?,
                 };
                 train_seconds += t1.elapsed().as_secs_f64();
-                acc_r += stats.0;
-                acc_c += stats.1;
-                acc_m += stats.2;
-                acc_n += b;
-                acc_l.p += losses.p;
-                acc_l.a += losses.a;
-                acc_l.b += losses.b;
-                acc_u += 1;
+                window.add(stats, losses, b);
                 stage_done += b;
                 done += b;
-                progress(Progress::Episodes { done, total });
+                progress(Progress::Episodes { done, total: cfg.episodes });
             }
         }
-        log_row(&model, done, last_level, train_seconds, &mut rows, (acc_r, acc_c, acc_m, acc_n, acc_l, acc_u), progress)?;
+        rows.push(window.row(&model, &val, done, last_level, train_seconds, progress)?);
         Ok(TrainOutcome { model, rows, train_seconds, pool_seconds })
+    }
+
+    /// `b` scenes drawn with replacement from `scenes`, each asked about a fresh object when
+    /// the config requeries.
+    fn draw(&self, scenes: &[&CachedScene], b: usize, ids: &[u32], rng: &mut ChaCha8Rng) -> Vec<CachedScene> {
+        (0..b)
+            .map(|_| {
+                let s = scenes[rng.gen_range(0..scenes.len())];
+                if self.config.requery {
+                    s.requeried(ids, rng)
+                } else {
+                    s.clone()
+                }
+            })
+            .collect()
     }
 
     /// Terminal rewards and (sum reward, correct count, moves) of a rollout.

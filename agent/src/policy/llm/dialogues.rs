@@ -46,7 +46,10 @@ pub enum Source {
 /// One training dialogue.
 #[derive(Debug, Clone, Serialize)]
 pub struct Dialogue {
+    /// Where its scene (or size question) came from.
     pub source: Source,
+    /// The conversation: the system message, then a user and an assistant turn per step (one of
+    /// each for a size question).
     pub messages: Vec<Message>,
 }
 
@@ -112,7 +115,9 @@ pub fn action_text(d: Decision) -> &'static str {
 /// What dialogues to make.
 #[derive(Debug, Clone)]
 pub struct DialogueConfig {
+    /// How many episode dialogues to make (indices `0..episodes`); size questions come on top.
     pub episodes: usize,
+    /// Seeds the scenes, phrasings and perception; each dialogue mixes its index in.
     pub seed: u64,
     /// Pairs that must never appear (table 5.5's held-out split).
     pub holdout: Option<Holdout>,
@@ -121,8 +126,10 @@ pub struct DialogueConfig {
 /// Why a dialogue could not be made.
 #[derive(Debug, thiserror::Error)]
 pub enum DialogueError {
+    /// Running the teacher's episode failed.
     #[error(transparent)]
     Episode(#[from] crate::episode::EpisodeError),
+    /// The simulated robot could not be set up for the scene.
     #[error(transparent)]
     Robot(#[from] crate::robot::RobotError),
 }

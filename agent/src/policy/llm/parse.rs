@@ -8,12 +8,16 @@ use roep_sim::world::Direction;
 
 use crate::policy::Decision;
 
+/// Why no decision could be read from a reply.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ParseError {
+    /// The reply names none of the three actions.
     #[error("no action named")]
     NoAction,
+    /// It names different actions, and those written after "action" do not agree either.
     #[error("more than one action named")]
     Ambiguous,
+    /// `stop_and_predict` with no yes or no after it.
     #[error("stop_and_predict without a yes or no answer")]
     MissingAnswer,
 }

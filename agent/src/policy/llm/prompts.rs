@@ -26,12 +26,20 @@ pub const STOP_SEQUENCES: [&str; 3] = ["Observation:", "Question:", "\nExample"]
 /// The templates of both chains.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct PromptSet {
+    /// `task.txt`: the setting and the task (part A of appendix A's initial prompt).
     pub task: String,
+    /// `actions.txt`: the three actions and the move limit (part B).
     pub actions: String,
+    /// `examples.txt`: the three examples (part C).
     pub examples: String,
+    /// `constraints.txt`: the model's role and the reply's form (part D).
     pub constraints: String,
+    /// `correction.txt`: the re-ask after a reply without a readable action (`{problem}`).
     pub correction: String,
+    /// `structured_target.txt`: the structured chain's target question (`{question}`).
     pub structured_target: String,
+    /// `structured_size.txt`: the structured chain's size question (`{hint}`, `{target}`,
+    /// `{object}`).
     pub structured_size: String,
     /// Where the files were read from; `None` when every template is the embedded copy.
     pub source: Option<PathBuf>,

@@ -22,7 +22,7 @@ pub const SYSTEM: &str =
 /// Moves after which the space behind an occluder counts as looked into (the ideal's).
 pub const REVEAL_MOVES: usize = 2;
 
-/// Image width the side of the picture is judged against (the camera's 256 pixels).
+/// The picture's horizontal centre the side is judged against, pixels (half the camera's 256).
 const IMAGE_CENTRE: f32 = 128.0;
 
 /// A size category as the replies write it.

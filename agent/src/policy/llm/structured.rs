@@ -24,12 +24,16 @@ use crate::policy::{answer_from_sightings, Decision, EpisodeView, PolicyError, P
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Relation {
+    /// Larger than the target: it could hide it.
     Larger,
+    /// About the same size.
     Similar,
+    /// Smaller than the target.
     Smaller,
 }
 
 impl Relation {
+    /// Every relation, in the order of [`SizeJudgement::scores`].
     pub const ALL: [Relation; 3] = [Relation::Larger, Relation::Similar, Relation::Smaller];
     /// The answer the model is scored on.
     pub fn word(self) -> &'static str {
@@ -51,7 +55,9 @@ impl Relation {
 /// One size comparison: the object in view against the target.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct SizeJudgement {
+    /// The catalog name of the object in view.
     pub object: String,
+    /// How it compares: from the catalog's categories, or the model's highest-scored answer.
     pub relation: Relation,
     /// Log-probabilities of [`Relation::ALL`] when the model was asked.
     pub scores: Option<[f64; 3]>,
