@@ -37,6 +37,9 @@ for p in mesa-vulkan-drivers libvulkan1 libegl1 libgl1-mesa-dri libgles2; do nee
 # llm (roep-llm): llama.cpp is built from source by cargo (llama-cpp-sys-2): cmake, and
 # libclang for its bindings.
 for p in cmake libclang-dev; do need_apt "$p"; done
+# serve (roep-web): the browser test (tests/cli/serve.rs) drives Debian's headless Chromium
+# over the DevTools protocol; the headless shell is the browser without its desktop parts.
+need_apt chromium-headless-shell
 if [ ${#apt_pkgs[@]} -gt 0 ]; then
   log "installing system packages: ${apt_pkgs[*]}"
   export DEBIAN_FRONTEND=noninteractive

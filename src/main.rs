@@ -42,6 +42,9 @@ enum Command {
     Replay(cli::replay::Args),
     /// Show the LLM prompts as the agent assembles them.
     Prompt(cli::prompt::Args),
+    Mcp(cli::mcp::Args),
+    /// Serve the robot in a browser: live episodes, a trace viewer, evaluations.
+    Serve(cli::serve::Args),
 }
 
 fn main() -> std::process::ExitCode {
@@ -77,6 +80,8 @@ fn main() -> std::process::ExitCode {
         Command::Chat(a) => cli::chat::run(a),
         Command::Replay(a) => cli::replay::run(a),
         Command::Prompt(a) => cli::prompt::run(a),
+        Command::Mcp(a) => cli::mcp::run(a),
+        Command::Serve(a) => cli::serve::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -15,6 +15,7 @@ use crate::episode::{run_episode, EpisodeError, Trace};
 use crate::perception::Perception;
 use crate::policy::llm::LlmStatsSnapshot;
 use crate::policy::{BuildContext, Policy, PolicyMaker, PolicySpec, Question, SpecError};
+use crate::report::{EpisodeSummary, Shard};
 use crate::robot::{Robot, RobotError};
 use crate::sim_robot::SimRobot;
 
@@ -27,35 +28,58 @@ pub type RobotFactory<'a> = dyn Fn(Scene) -> Result<Box<dyn Robot + 'a>, RobotEr
 /// One scored episode.
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct EpisodeRecord {
+    /// The level the episode was drawn from.
     pub level: Level,
+    /// The episode's number within its level (with the run's seed, it fixes the scene).
     pub index: u64,
+    /// What kind of scene the generator drew.
     pub scene_type: SceneType,
+    /// Catalog name of the object asked about.
     pub query: String,
+    /// Whether that object is on the table.
     pub truth: bool,
+    /// Whether the answer matched `truth`.
     pub correct: bool,
+    /// The episode as the robot lived it.
     pub trace: Trace,
 }
 
 /// Accuracy and moves on one level.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 pub struct LevelResult {
+    /// The level scored.
     pub level: Level,
+    /// Episodes scored.
     pub episodes: usize,
+    /// Episodes answered correctly.
     pub correct: usize,
+    /// `correct / episodes` (0 without episodes).
     pub accuracy: f64,
     /// Wilson 95% interval of the accuracy.
     pub ci95: [f64; 2],
+    /// Mean moves per episode.
     pub mean_moves: f64,
     /// Episodes where the runner had to stop an over-long policy.
     pub interventions: usize,
 }
 
 impl LevelResult {
+    /// Scores `records`, all of `level`.
     pub fn from_records(level: Level, records: &[EpisodeRecord]) -> Self {
-        let n = records.len();
-        let correct = records.iter().filter(|r| r.correct).count();
-        let moves: usize = records.iter().map(|r| r.trace.moves).sum();
-        let interventions = records.iter().filter(|r| !r.trace.interventions.is_empty()).count();
+        let summaries: Vec<EpisodeSummary> = records.iter().map(EpisodeSummary::of).collect();
+        Self::from_summaries(level, summaries.iter())
+    }
+
+    /// Scores `episodes`, all of `level`: what [`Self::from_records`] gives for their records,
+    /// so a merge of shards scores as one run does.
+    pub fn from_summaries<'e>(level: Level, episodes: impl Iterator<Item = &'e EpisodeSummary>) -> Self {
+        let (mut n, mut correct, mut moves, mut interventions) = (0, 0, 0, 0);
+        for e in episodes {
+            n += 1;
+            correct += e.correct as usize;
+            moves += e.moves;
+            interventions += e.intervened as usize;
+        }
         LevelResult {
             level,
             episodes: n,
@@ -68,7 +92,8 @@ impl LevelResult {
     }
 }
 
-/// Wilson score interval at 95%.
+/// Wilson score interval at 95% of `k` successes in `n` trials, as `[low, high]` (`[0, 1]`
+/// for `n = 0`).
 pub fn wilson(k: usize, n: usize) -> [f64; 2] {
     if n == 0 {
         return [0.0, 1.0];
@@ -83,23 +108,39 @@ pub fn wilson(k: usize, n: usize) -> [f64; 2] {
 /// Why an evaluation stopped.
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
+    /// A policy could not be built from its spec.
     #[error(transparent)]
     Spec(#[from] SpecError),
+    /// An episode failed (robot or policy).
     #[error(transparent)]
     Episode(#[from] EpisodeError),
+    /// An error while evaluating one policy on one set, with both named.
     #[error("policy {policy} on {set}")]
     In {
+        /// The policy's kind name.
         policy: String,
+        /// A level's name or `scenario FILE`.
         set: String,
+        /// What went wrong there.
         #[source]
         source: Box<EvalError>,
     },
+    /// The observer could not write a record (the traces file, say).
     #[error("writing the records")]
     Records(#[source] std::io::Error),
+    /// A policy that built on the calling thread failed to build on a worker thread.
     #[error("building the policy on a worker thread: {0}")]
     Worker(String),
+    /// The run was stopped before the plan was done; the reports hold what finished.
     #[error("interrupted: {done} of {planned} episodes finished")]
-    Interrupted { done: u64, planned: u64 },
+    Interrupted {
+        /// Episodes and scenarios finished (reused ones included).
+        done: u64,
+        /// Episodes and scenarios this run planned ([`Plan::total`]).
+        planned: u64,
+    },
+    /// The traces file of an earlier run could not be read back, or does not belong to this
+    /// plan.
     #[error("resuming: {0}")]
     Resume(String),
 }
@@ -120,7 +161,7 @@ pub fn run_level<'a>(
         Ok(())
     };
     let stop = AtomicBool::new(false);
-    let control = LevelControl { stop: &stop, done: &HashMap::new(), on_record: &on_record };
+    let control = LevelControl { stop: &stop, done: &HashMap::new(), on_record: &on_record, shard: Shard::WHOLE };
     run_level_with(generator, level, n, seed, policy, robot, &control)
 }
 
@@ -128,9 +169,14 @@ pub fn run_level<'a>(
 /// set), episodes finished by an earlier run (reused, not rerun), and a callback for each newly
 /// finished record (called on the worker thread, as soon as the episode ends).
 pub struct LevelControl<'s> {
+    /// Once set, episodes not yet started are skipped.
     pub stop: &'s AtomicBool,
+    /// Episodes finished by an earlier run, by index: reused, not rerun.
     pub done: &'s HashMap<u64, EpisodeRecord>,
+    /// Called on the worker thread with each newly finished record; an error ends the level.
     pub on_record: &'s (dyn Fn(&EpisodeRecord) -> std::io::Result<()> + Sync),
+    /// The part of the level's episodes to run ([`Shard::WHOLE`] for all of them).
+    pub shard: Shard,
 }
 
 /// [`run_level`] under `control`. The records come back in episode order; after a stop they
@@ -147,7 +193,9 @@ pub fn run_level_with<'a>(
     let catalog = generator.catalog();
     // Built once here first, so that a policy that cannot be built is reported as such.
     drop(policy()?);
-    let records: Vec<Option<EpisodeRecord>> = (0..n)
+    let shard = control.shard;
+    let indices: Vec<u64> = (0..n).filter(|&i| shard.holds(i)).collect();
+    let records: Vec<Option<EpisodeRecord>> = indices
         .into_par_iter()
         .map_init(policy, |pol, index| {
             if let Some(r) = control.done.get(&index) {
@@ -198,16 +246,25 @@ pub fn sim_robot<'c>(
 /// The result of one hand-written scenario.
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct ScenarioResult {
+    /// The scenario's file.
     pub file: String,
+    /// The scenario's title.
     pub title: String,
+    /// The question as the scenario asks it.
     pub question: String,
+    /// The right answer.
     pub truth: bool,
+    /// The policy's answer.
     pub answer: bool,
+    /// Whether `answer` is `truth`.
     pub correct: bool,
+    /// Moves made before answering.
     pub moves: usize,
+    /// The episode as the robot lived it.
     pub trace: Trace,
 }
 
+/// Runs one scenario's scene and question with `policy` on a robot from `robot`.
 pub fn run_scenario<'a>(
     catalog: &Catalog,
     scenario: &Scenario,
@@ -234,26 +291,42 @@ pub fn run_scenario<'a>(
 /// What to evaluate: every policy on every level (episodes `0..episodes` from `seed`) and every
 /// scenario.
 pub struct Plan {
+    /// The policies, evaluated in this order.
     pub policies: Vec<PolicySpec>,
+    /// The generated levels, in this order.
     pub levels: Vec<Level>,
+    /// Episodes per level, `0..episodes` before any sharding.
     pub episodes: u64,
+    /// Seeds the generated scenes and the episodes' policies.
     pub seed: u64,
+    /// Hand-written scenarios, run after the levels.
     pub scenarios: Vec<Scenario>,
+    /// The part of the episodes and scenarios to run ([`Shard::WHOLE`] for all).
+    pub shard: Shard,
 }
 
 impl Plan {
     /// Episodes in the whole plan, for a progress bar.
     pub fn total(&self) -> u64 {
-        (self.episodes * self.levels.len() as u64 + self.scenarios.len() as u64) * self.policies.len() as u64
+        (self.level_episodes() * self.levels.len() as u64 + self.shard.size_of(self.scenarios.len() as u64)) * self.policies.len() as u64
+    }
+
+    /// Episodes of each level this plan's shard runs.
+    pub fn level_episodes(&self) -> u64 {
+        self.shard.size_of(self.episodes)
     }
 }
 
 /// One policy's results.
 #[derive(Debug, Clone)]
 pub struct PolicyReport {
+    /// The policy's name in reports.
     pub name: String,
+    /// The spec it was built from.
     pub spec: PolicySpec,
+    /// One result per level run, in plan order.
     pub levels: Vec<LevelResult>,
+    /// One result per scenario run, in plan order.
     pub scenarios: Vec<ScenarioResult>,
     /// LLM counters per level (and `scenarios`), for LLM policies.
     pub llm: Vec<(String, LlmStatsSnapshot)>,
@@ -265,13 +338,29 @@ pub struct PolicyReport {
     /// The structured chain's size judgements against the catalog's categories, per level
     /// (when the model was asked).
     pub sizes: Vec<(String, SizeConfusion)>,
+    /// Every episode run, by level in plan order, then by index.
+    pub episodes: Vec<EpisodeSummary>,
 }
 
 /// Size judgements by the model (rows: the catalog's answer, columns: the model's), in the
 /// order larger, similar, smaller.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct SizeConfusion {
+    /// `counts[catalog][model]`, each index 0 larger, 1 similar, 2 smaller.
     pub counts: [[usize; 3]; 3],
+}
+
+impl std::ops::Add for SizeConfusion {
+    type Output = SizeConfusion;
+    /// Both tables' judgements together.
+    fn add(mut self, other: SizeConfusion) -> SizeConfusion {
+        for (row, o) in self.counts.iter_mut().zip(other.counts) {
+            for (c, x) in row.iter_mut().zip(o) {
+                *c += x;
+            }
+        }
+        self
+    }
 }
 
 impl SizeConfusion {
@@ -320,12 +409,18 @@ pub fn size_confusion<'t>(catalog: &Catalog, traces: impl IntoIterator<Item = &'
 
 /// The median over decisions of the model time behind each (its calls' time summed).
 pub fn median_decision_ms<'t>(traces: impl IntoIterator<Item = &'t Trace>) -> f64 {
-    let mut v: Vec<f64> = traces
-        .into_iter()
-        .flat_map(|t| t.steps.iter())
-        .filter(|s| !s.output.calls.is_empty())
-        .map(|s| s.output.calls.iter().map(|c| c.ms()).sum())
-        .collect();
+    median(
+        traces
+            .into_iter()
+            .flat_map(|t| t.steps.iter())
+            .filter(|s| !s.output.calls.is_empty())
+            .map(|s| s.output.calls.iter().map(|c| c.ms()).sum())
+            .collect(),
+    )
+}
+
+/// The upper median of `v` (0 for none): the value a merge of shards recomputes the same way.
+pub fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
         return 0.0;
     }
@@ -334,9 +429,11 @@ pub fn median_decision_ms<'t>(traces: impl IntoIterator<Item = &'t Trace>) -> f6
 }
 
 /// Decisions whose reasoning was checked against their action, and how many it supported.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct Consistency {
+    /// Decisions checked.
     pub decisions: usize,
+    /// Of those, decisions whose reasoning supported their action.
     pub consistent: usize,
 }
 
@@ -402,7 +499,9 @@ pub trait Observer: Sync {
 #[derive(Debug, Clone, Serialize, serde::Deserialize)]
 #[serde(untagged)]
 pub enum TraceLine {
+    /// A generated episode.
     Episode(EpisodeRecord),
+    /// A hand-written scenario.
     Scenario(ScenarioResult),
 }
 
@@ -470,6 +569,7 @@ impl Finished {
         self.episodes.values().map(|m| m.len()).sum::<usize>() + self.scenarios.len()
     }
 
+    /// Whether no record was read.
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
@@ -480,7 +580,7 @@ impl Finished {
     fn level(&self, policy: &str, level: Level, generator: &Generator, plan: &Plan) -> Result<HashMap<u64, EpisodeRecord>, EvalError> {
         let Some(done) = self.episodes.get(&(policy.to_string(), level)) else { return Ok(HashMap::new()) };
         let mut out = HashMap::new();
-        for (&index, r) in done.iter().filter(|(&i, _)| i < plan.episodes) {
+        for (&index, r) in done.iter().filter(|(&i, _)| i < plan.episodes && plan.shard.holds(i)) {
             let sample = generator.sample(plan.seed, level, index);
             let query = &generator.catalog().get(sample.query).name;
             if *query != r.query || sample.truth != r.truth || r.trace.seed != episode_seed(plan.seed, index) {
@@ -527,6 +627,7 @@ pub fn evaluate<'c>(
                 reasoning: Vec::new(),
                 decision_ms: Vec::new(),
                 sizes: Vec::new(),
+                episodes: Vec::new(),
             });
             let report = reports.last_mut().expect("just pushed");
             let is_llm = matches!(spec, PolicySpec::Llm { .. });
@@ -543,12 +644,13 @@ pub fn evaluate<'c>(
                     let before = ctx.stats.snapshot();
                     let obs: &dyn Observer = &*observer;
                     let on_record = |r: &EpisodeRecord| obs.episode(r);
-                    let control = LevelControl { stop, done: &reuse, on_record: &on_record };
+                    let control = LevelControl { stop, done: &reuse, on_record: &on_record, shard: plan.shard };
                     let records = run_level_with(generator, level, plan.episodes, plan.seed, &factory(&maker), robot, &control)
                         .map_err(|e| within(level.name(), e))?;
                     done += records.len() as u64;
                     observer.level(&records).map_err(EvalError::Records)?;
                     report.levels.push(LevelResult::from_records(level, &records));
+                    report.episodes.extend(records.iter().map(EpisodeSummary::of));
                     if is_llm {
                         report.llm.push((level.name().to_string(), ctx.stats.snapshot() - before));
                         report.decision_ms.push((level.name().to_string(), median_decision_ms(records.iter().map(|r| &r.trace))));
@@ -562,7 +664,7 @@ pub fn evaluate<'c>(
                             .reasoning
                             .push((level.name().to_string(), reasoning_consistency(generator.catalog(), records.iter().map(|r| &r.trace))));
                     }
-                    if (records.len() as u64) < plan.episodes {
+                    if (records.len() as u64) < plan.level_episodes() {
                         return Err(EvalError::Interrupted { done, planned: plan.total() });
                     }
                 }
@@ -570,7 +672,7 @@ pub fn evaluate<'c>(
             if !plan.scenarios.is_empty() {
                 let maker = spec.clone().with_max_objects(None).prepare(ctx)?;
                 let before = ctx.stats.snapshot();
-                for s in &plan.scenarios {
+                for s in plan.scenarios.iter().enumerate().filter(|(j, _)| plan.shard.holds(*j as u64)).map(|(_, s)| s) {
                     if stop.load(Ordering::Relaxed) {
                         return Err(EvalError::Interrupted { done, planned: plan.total() });
                     }

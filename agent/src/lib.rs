@@ -1,6 +1,8 @@
 //! Policies (rule baselines, the LLM chains, the RL agent), the robot interface, episodes,
 //! their evaluation and replay, and locomotion control.
 
+#![warn(missing_docs)]
+
 pub mod detect_eval;
 pub mod drive_robot;
 pub mod episode;
@@ -9,6 +11,7 @@ pub mod locomotion;
 pub mod perception;
 pub mod policy;
 pub mod replay;
+pub mod report;
 pub mod rl;
 pub mod robot;
 pub mod sim_robot;

@@ -6,10 +6,8 @@ use serde::Serialize;
 use std::io::Write;
 use std::path::PathBuf;
 
-use roep_agent::eval::{
-    evaluate, EpisodeRecord, EvalError, Finished, LevelResult, Observer, Plan, PolicyReport, RobotFactory, ScenarioResult,
-};
-use roep_agent::policy::llm::LlmStatsSnapshot;
+use roep_agent::eval::{evaluate, EpisodeRecord, EvalError, Finished, Observer, Plan, RobotFactory, ScenarioResult};
+use roep_agent::report::{merge, read_document, PolicyDocument, RunSpec, Shard};
 use roep_sim::generator::Level;
 use roep_sim::{Generator, Scenario};
 
@@ -27,14 +25,23 @@ use super::common::{parse_count, parse_seed, Motion, WorldArgs};
 ///   roep eval --policy llm --backend http --base-url http://127.0.0.1:8080 --model smollm2
 ///   roep eval --policy ideal --detector gt --perception mask --level L4 --episodes 200
 ///   roep eval --policy ideal --miss-rate 0.1 --confusion-rate 0.05 --level L4
+///   roep eval --policy ideal --level all --episodes 10000 --shard 0/4 --json s0.json
+///   roep eval merge s0.json s1.json s2.json s3.json --json all.json
+///
+/// `--shard K/N` runs the K-th (from 0) of N disjoint parts of the run, episode i of every
+/// level (and scenario i) going to part i mod N; `roep eval merge` turns the parts' JSON into
+/// the table and JSON of the whole run (docs/scale.md runs them as a Kubernetes indexed job or
+/// a Slurm array).
 ///
 /// Ctrl-C (or SIGTERM) lets the episodes in flight finish, prints and writes what is done
 /// (marked partial) and exits with status 130; a second Ctrl-C ends it at once. Every trace
 /// line is written as its episode ends, so `--resume t.jsonl` with the same flags continues
 /// the run and ends with the table an uninterrupted run gives.
 #[derive(clap::Args, Debug)]
-#[command(verbatim_doc_comment)]
+#[command(verbatim_doc_comment, args_conflicts_with_subcommands = true)]
 pub struct Args {
+    #[command(subcommand)]
+    pub command: Option<EvalCommand>,
     /// Policy or comma-separated policies: passive, random, exhaustive, ideal, rl (see
     /// --checkpoint), llm (see --chain, --sizes, --backend).
     #[arg(long, default_value = "ideal")]
@@ -64,8 +71,14 @@ pub struct Args {
     /// finished episodes are reused and the new ones are appended to it.
     #[arg(long, value_name = "PATH", conflicts_with = "traces")]
     pub resume: Option<PathBuf>,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
+    /// Run only part K (from 0) of N of the episodes and scenarios, e.g. `0/4`; merge the
+    /// parts' --json documents with `roep eval merge`.
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<Shard>,
+    /// Episodes in flight at once, one worker thread each (default: all cores). With
+    /// `--backend http` this is the number of requests the run keeps in flight
+    /// (`--concurrency`); the server's own parallel slots decide how many it serves at once.
+    #[arg(long, visible_alias = "concurrency")]
     pub threads: Option<usize>,
     /// No progress bar.
     #[arg(long)]
@@ -82,42 +95,22 @@ pub struct Args {
     pub policies: PolicyArgs,
 }
 
-#[derive(Serialize)]
-struct PolicyJson {
-    policy: String,
-    /// The run was interrupted: some levels hold fewer episodes than asked for.
-    partial: bool,
-    levels: Vec<LevelResult>,
-    scenarios: Vec<ScenarioSummary>,
-    /// LLM counters per level (and `scenarios`), for `--policy llm`.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    llm: Vec<(String, LlmStatsSnapshot)>,
-    /// Decisions whose reasoning supported the action (roep's prompt), per level.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    reasoning: Vec<(String, roep_agent::eval::Consistency)>,
-    /// Median model time per decision, ms, per level.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    decision_ms: Vec<(String, f64)>,
-    /// The structured chain's size judgements against the catalog, per level.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    sizes: Vec<(String, roep_agent::eval::SizeConfusion)>,
+#[derive(clap::Subcommand, Debug)]
+pub enum EvalCommand {
+    /// Merge the --json documents of every shard of one run (`--shard K/N`) into the table and
+    /// JSON the whole run gives; shards of different runs, partial, overlapping or missing ones
+    /// are refused by name.
+    Merge(MergeArgs),
 }
 
-#[derive(Serialize)]
-struct ScenarioSummary {
-    file: String,
-    correct: bool,
-    moves: usize,
-    answer: &'static str,
-    truth: &'static str,
-}
-
-fn yes_no(b: bool) -> &'static str {
-    if b {
-        "yes"
-    } else {
-        "no"
-    }
+#[derive(clap::Args, Debug)]
+pub struct MergeArgs {
+    /// The shards' JSON documents, in any order.
+    #[arg(required = true, value_name = "SHARD.json")]
+    pub documents: Vec<PathBuf>,
+    /// Write the merged document here.
+    #[arg(long, value_name = "PATH")]
+    pub json: Option<PathBuf>,
 }
 
 pub fn parse_levels(s: &str) -> anyhow::Result<Vec<Level>> {
@@ -194,6 +187,9 @@ impl Observer for Progress {
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(EvalCommand::Merge(m)) = args.command {
+        return run_merge(m);
+    }
     let catalog = args.world.catalog()?;
     let config = args.world.generator_config(catalog)?;
     let thresholds = config.thresholds;
@@ -207,6 +203,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         levels,
         episodes: args.episodes,
         seed: args.seed,
+        shard: args.shard.unwrap_or(Shard::WHOLE),
         scenarios: match &args.scenarios {
             Some(dir) => {
                 let all = Scenario::load_dir(dir, catalog).with_context(|| format!("loading scenarios from {}", dir.display()))?;
@@ -264,33 +261,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         };
         eprintln!("the evaluation {how}; what finished follows, marked partial{resume}");
     }
-    print_table(&reports, args.episodes, args.seed, &args.world, args.motion, &detector.describe());
+    let run = RunSpec {
+        levels: plan.levels.clone(),
+        episodes: args.episodes,
+        seed: args.seed,
+        scenarios: plan.scenarios.iter().map(|s| s.file.clone()).collect(),
+        setup: format!("objects {:?}, {}, {} motion", args.world.objects, detector.describe(), format!("{:?}", args.motion).to_lowercase()),
+        shard: args.shard,
+    };
+    let docs: Vec<PolicyDocument> = reports.iter().map(|r| PolicyDocument::of(r, &run, partial)).collect();
+    print_table(&docs);
     if let Some(path) = &args.json {
-        let json: Vec<PolicyJson> = reports
-            .iter()
-            .map(|r| PolicyJson {
-                policy: r.name.clone(),
-                partial,
-                levels: r.levels.clone(),
-                llm: r.llm.clone(),
-                reasoning: r.reasoning.clone(),
-                decision_ms: r.decision_ms.clone(),
-                sizes: r.sizes.clone(),
-                scenarios: r
-                    .scenarios
-                    .iter()
-                    .map(|r| ScenarioSummary {
-                        file: r.file.clone(),
-                        correct: r.correct,
-                        moves: r.moves,
-                        answer: yes_no(r.answer),
-                        truth: yes_no(r.truth),
-                    })
-                    .collect(),
-            })
-            .collect();
-        let text = if json.len() == 1 { serde_json::to_string_pretty(&json[0])? } else { serde_json::to_string_pretty(&json)? };
-        super::common::write_atomic(path, (text + "\n").as_bytes())?;
+        write_documents(path, &docs)?;
     }
     match outcome {
         Ok(()) => Ok(()),
@@ -302,17 +284,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
 }
 
-fn print_table(reports: &[PolicyReport], episodes: u64, seed: u64, world: &WorldArgs, motion: Motion, perception: &str) {
+/// One policy's document, or an array of them when a run has several (as it always was).
+fn write_documents(path: &std::path::Path, docs: &[PolicyDocument]) -> anyhow::Result<()> {
+    let text = if docs.len() == 1 { serde_json::to_string_pretty(&docs[0])? } else { serde_json::to_string_pretty(docs)? };
+    super::common::write_atomic(path, (text + "\n").as_bytes())
+}
+
+fn run_merge(args: MergeArgs) -> anyhow::Result<()> {
+    let docs = args.documents.iter().map(|p| Ok((p.clone(), read_document(p)?))).collect::<anyhow::Result<Vec<_>>>()?;
+    let merged = merge(&docs)?;
+    eprintln!("merged {} shards", docs.len());
+    print_table(&merged);
+    if let Some(path) = &args.json {
+        write_documents(path, &merged)?;
+    }
+    Ok(())
+}
+
+fn print_table(reports: &[PolicyDocument]) {
     if reports.iter().any(|r| !r.levels.is_empty()) {
-        println!(
-            "Accuracy (95% interval) and mean moves; {episodes} episodes per level, seed {seed}, objects {:?}, {perception}, {} motion",
-            world.objects,
-            format!("{motion:?}").to_lowercase()
-        );
+        let run = &reports[0].run;
+        let part = match run.shard {
+            Some(s) => format!("shard {s} of "),
+            None => String::new(),
+        };
+        println!("Accuracy (95% interval) and mean moves; {part}{} episodes per level, seed {}, {}", run.episodes, run.seed, run.setup);
         let mut header = format!("| {:<11} |", "Test data");
         let mut rule = format!("|{}|", "-".repeat(13));
         for r in reports {
-            header += &format!(" {:^30} |", r.name);
+            header += &format!(" {:^30} |", r.policy);
             rule += &format!("{}|", "-".repeat(32));
         }
         println!("{header}\n{rule}");
@@ -336,8 +336,9 @@ fn print_table(reports: &[PolicyReport], episodes: u64, seed: u64, world: &World
             println!("{row}");
         }
         for rep in reports {
-            for r in rep.levels.iter().filter(|r| (r.episodes as u64) < episodes) {
-                println!("partial: {} {} holds {} of {episodes} episodes", rep.name, r.level.name(), r.episodes);
+            let expected = rep.run.shard.unwrap_or(Shard::WHOLE).size_of(rep.run.episodes);
+            for r in rep.levels.iter().filter(|r| (r.episodes as u64) < expected) {
+                println!("partial: {} {} holds {} of {expected} episodes", rep.policy, r.level.name(), r.episodes);
             }
         }
     }
@@ -345,7 +346,7 @@ fn print_table(reports: &[PolicyReport], episodes: u64, seed: u64, world: &World
         if rep.llm.is_empty() {
             continue;
         }
-        println!("\nLLM calls, policy {} ({}):", rep.name, describe_backend(&rep.spec));
+        println!("\nLLM calls, policy {} ({}):", rep.policy, describe_backend(&rep.spec));
         println!("| {:<11} | decisions | completions | scorings | cached | invalid | fallbacks | ms/decision mean | median | tokens/s | reasoning matches action |", "set");
         println!("|-------------|-----------|-------------|----------|--------|---------|-----------|------------------|--------|----------|--------------------------|");
         for (set, st) in &rep.llm {
@@ -375,7 +376,7 @@ fn print_table(reports: &[PolicyReport], episodes: u64, seed: u64, world: &World
         for (set, c) in &rep.sizes {
             println!(
                 "\nSize judgements of {} on {set} against the catalog's categories: {:.1}% of {} agree",
-                rep.name,
+                rep.policy,
                 100.0 * c.agreement(),
                 c.total()
             );
@@ -390,19 +391,18 @@ fn print_table(reports: &[PolicyReport], episodes: u64, seed: u64, world: &World
         if rep.scenarios.is_empty() {
             continue;
         }
-        let p = &rep.name;
+        let p = &rep.policy;
         println!("\nScenarios, policy {p}:");
         for r in &rep.scenarios {
-            let actions: Vec<&str> = r.trace.steps.iter().map(|s| s.output.decision.action_name()).collect();
             println!(
                 "  {} {:<26} \"{}\" -> {} (truth {}), {} move(s): {}",
                 if r.correct { "ok  " } else { "MISS" },
                 std::path::Path::new(&r.file).file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_default(),
                 r.question,
-                yes_no(r.answer),
-                yes_no(r.truth),
+                r.answer,
+                r.truth,
                 r.moves,
-                actions.join(" -> ")
+                r.actions.join(" -> ")
             );
         }
     }

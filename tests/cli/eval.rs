@@ -154,3 +154,52 @@ fn a_failing_policy_stops_the_run_but_what_finished_is_written() {
     assert_eq!(v[0]["levels"][0]["episodes"], 20);
     assert!(String::from_utf8_lossy(&out.stdout).contains("ideal"));
 }
+
+#[test]
+fn three_shards_merge_into_the_document_and_table_of_one_run() {
+    use super::support::ok;
+    let common = ["eval", "--policy", "ideal,random", "--detector", "gt", "--level", "all", "--episodes", "50", "--seed", "4", "--quiet"];
+    fn with<'a>(common: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
+        [common, &["--scenarios", "scenarios"], extra].concat()
+    }
+    let whole = tmp("whole.json");
+    let whole_table = ok(&roep(&with(&common, &["--json", whole.to_str().unwrap()])));
+    let shards: Vec<std::path::PathBuf> = (0..3).map(|k| tmp(&format!("shard{k}.json"))).collect();
+    for (k, path) in shards.iter().enumerate() {
+        let part = format!("{k}/3");
+        let table = ok(&roep(&with(&common, &["--shard", &part, "--json", path.to_str().unwrap()])));
+        assert!(table.contains(&format!("shard {part} of 50 episodes per level")), "{table}");
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        // Shard k holds episodes k, k+3, ...: 17, 17 and 16 of each level's 50.
+        assert_eq!(v[0]["levels"][0]["episodes"], [17, 17, 16][k], "{}", v[0]["levels"]);
+    }
+    let merged = tmp("merged.json");
+    let paths: Vec<&str> = shards.iter().rev().map(|p| p.to_str().unwrap()).collect();
+    let out = roep(&[&["eval", "merge"][..], &paths, &["--json", merged.to_str().unwrap()]].concat());
+    let merged_table = ok(&out);
+    // Episode for episode, interval for interval: the same bytes as the unsharded run.
+    assert_eq!(std::fs::read_to_string(&merged).unwrap(), std::fs::read_to_string(&whole).unwrap());
+    assert_eq!(merged_table, whole_table);
+
+    let refused = |args: &[&str], needle: &str| {
+        let out = roep(&[&["eval", "merge"][..], args].concat());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{err}");
+        assert!(err.contains(needle), "expected `{needle}` in: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    };
+    let [s0, s1, s2] = [0, 1, 2].map(|k| shards[k].to_str().unwrap());
+    refused(&[s0, s1], "shards 2 of 3 are missing");
+    refused(&[s0, s1, s1, s2], "both hold shard 1/3");
+    refused(&[s0, whole.to_str().unwrap()], "is a whole run, not a shard");
+    let other_seed = tmp("other_seed.json");
+    let mut seeded = with(&common, &["--shard", "2/3", "--json", other_seed.to_str().unwrap()]);
+    seeded[10] = "5";
+    ok(&roep(&seeded));
+    refused(&[s0, s1, other_seed.to_str().unwrap()], "the seed (4 vs 5)");
+    let bad = tmp("not_json.json");
+    std::fs::write(&bad, "{\"policy\": 3").unwrap();
+    refused(&[s0, bad.to_str().unwrap()], "not a `roep eval --json` document");
+    let bad_shard = roep(&[&common[..], &["--shard", "3/3"]].concat());
+    assert!(String::from_utf8_lossy(&bad_shard.stderr).contains("expected K/N with 0 <= K < N"));
+}

@@ -4,7 +4,9 @@
 mod agent;
 mod eval;
 mod hardening;
+mod mcp;
 mod rl;
 mod ros2;
+mod serve;
 mod support;
 mod vision;

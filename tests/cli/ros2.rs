@@ -83,3 +83,106 @@ fn two_processes_answer_a_question_that_needs_a_move() {
     agent.0.stdout.take().expect("piped").read_to_string(&mut out).expect("agent output");
     assert!(out.contains("Is there an eraser on the table?\tyes\t"), "{out}");
 }
+
+fn sim_args(domain: &str) -> Vec<String> {
+    ["ros2", "sim", "--domain-id", domain, "--scenario", "scenarios/table_a1_2.toml", "--no-jitter", "--seed", "1", "--duration", "90"]
+        .map(String::from)
+        .to_vec()
+}
+
+/// A node that listens to what the agent says and commands: its statuses and `/cmd_vel`.
+struct Listener {
+    node: roep_ros2::Ros2Node,
+    status: roep_ros2::Topic<ros2_client::Subscription<roep_msgs::StringMsg>>,
+    cmd_vel: roep_ros2::Topic<ros2_client::Subscription<roep_msgs::Twist>>,
+}
+
+impl Listener {
+    fn new(cfg: &Ros2Config) -> Listener {
+        let mut node = roep_ros2::Ros2Node::new("fault_listener", &cfg.network).expect("listener node");
+        let status = node.subscription(&cfg.topics.status, roep_msgs::type_names::STRING, &cfg.qos.text).expect("status");
+        let cmd_vel = node.subscription(&cfg.topics.cmd_vel, roep_msgs::type_names::TWIST, &cfg.qos.command).expect("cmd_vel");
+        Listener { node, status, cmd_vel }
+    }
+
+    /// Waits for a status containing `needle`; every `/cmd_vel` heard on the way lands in `cmds`.
+    fn wait_status(&mut self, needle: &str, limit: Duration, cmds: &mut Vec<roep_msgs::Twist>) -> Option<String> {
+        let t0 = Instant::now();
+        while t0.elapsed() < limit {
+            self.node.wait(Duration::from_millis(10));
+            cmds.extend(self.cmd_vel.drain());
+            if let Some(s) = self.status.drain().into_iter().map(|m| m.data).find(|s| s.contains(needle)) {
+                return Some(s);
+            }
+        }
+        None
+    }
+}
+
+fn is_zero(t: &roep_msgs::Twist) -> bool {
+    t.linear.x == 0.0 && t.linear.y == 0.0 && t.angular.z == 0.0
+}
+
+#[test]
+fn a_sim_node_killed_mid_move_stops_the_base_and_the_agent_answers_once_it_is_back() {
+    let t0 = Instant::now();
+    let limit = Duration::from_secs(90);
+    let domain = "95";
+    let args = sim_args(domain);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let mut sim = roep(&args);
+    let mut agent = roep(&["ros2", "agent", "--domain-id", domain, "--policy", "ideal", "--questions", "2"]);
+    let mut cfg = Ros2Config::default();
+    cfg.network.domain_id = 95;
+    let mut listener = Listener::new(&cfg);
+    let question = "Is there an eraser on the table?";
+
+    // The first question: the sim process dies (SIGKILL, no goodbye) while the base drives.
+    let c = cfg.clone();
+    let asking = std::thread::spawn(move || {
+        let mut client = AskClient::new(&c).expect("client node");
+        client.ask(question, Duration::from_secs(60))
+    });
+    let mut cmds = Vec::new();
+    let moving = listener.wait_status("\"state\":\"moving\"", Duration::from_secs(45), &mut cmds);
+    assert!(moving.is_some(), "the agent never started to move");
+    // Kill it only once the controller commands real motion.
+    let t_move = Instant::now();
+    while !cmds.iter().any(|c| !is_zero(c)) {
+        assert!(t_move.elapsed() < Duration::from_secs(15), "the agent never drove the base: {} zero commands heard", cmds.len());
+        let _ = listener.wait_status("never", Duration::from_millis(50), &mut cmds);
+    }
+    sim.0.kill().expect("kill the sim");
+    let _ = sim.0.wait();
+    let reply = asking.join().expect("asking thread").expect("a reply, not a timeout");
+    assert_eq!(reply.answer, None, "no answer without a robot: {reply:?}");
+    let error = reply.error.clone().expect("the failure is reported");
+    assert!(error.contains("scan") || error.contains("odometry"), "names the silent sensor: {error}");
+    // The last word to the base was zero.
+    let _ = listener.wait_status("never", Duration::from_millis(300), &mut cmds);
+    let last = cmds.last().expect("commands heard");
+    assert!(is_zero(last), "the agent's last command stops the base: {last:?}");
+
+    // The node comes back: the agent answers the next question from its new start pose.
+    let _sim = roep(&args);
+    let mut client = AskClient::new(&cfg).expect("client node");
+    let truth = client.ground_truth(Duration::from_secs(20)).expect("the restarted sim publishes its ground truth");
+    assert_eq!(truth["answer"], "yes", "{truth}");
+    let reply = client.ask(question, limit.saturating_sub(t0.elapsed())).expect("an answer after the restart");
+    assert_eq!(reply.error, None, "{reply:?}");
+    assert_eq!(reply.answer.as_deref(), Some("yes"), "{reply:?}");
+
+    let status = loop {
+        if let Some(s) = agent.0.try_wait().expect("wait on the agent") {
+            break s;
+        }
+        assert!(t0.elapsed() < limit, "the agent did not exit after its two questions");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut out = String::new();
+    use std::io::Read;
+    agent.0.stdout.take().expect("piped").read_to_string(&mut out).expect("agent output");
+    assert!(out.contains("Is there an eraser on the table?\tyes\t"), "the second question was answered: {out}");
+    // One of its two questions failed, and the exit status says so.
+    assert!(!status.success(), "agent exit status {status}: {out}");
+}

@@ -1,7 +1,7 @@
 """Serve a GGUF on loopback with llama.cpp's OpenAI-compatible server (the prebuilt
 `xllamacpp` wheel), for roep-llm's HTTP integration tests and bench.
 
-usage: llama_server.py MODEL.gguf PORT [THREADS]
+usage: llama_server.py MODEL.gguf PORT [THREADS [PARALLEL]]
 
 Prints `READY http://127.0.0.1:PORT` once the model is loaded, then serves until its standard
 input closes (the test process exiting closes it) or it is killed.
@@ -17,8 +17,10 @@ params = xlc.CommonParams()
 params.model.path = model
 params.hostnames = ["127.0.0.1"]
 params.port = port
-params.n_ctx = 2048
-params.n_parallel = 1
+# Each parallel slot gets n_ctx / n_parallel tokens of context.
+params.n_ctx = 2048 * (int(sys.argv[4]) if len(sys.argv) > 4 else 1)
+# Parallel slots: requests served at once (the scale bench sends several).
+params.n_parallel = int(sys.argv[4]) if len(sys.argv) > 4 else 1
 params.cpuparams.n_threads = threads
 params.cpuparams_batch.n_threads = threads
 params.warmup = False

@@ -25,7 +25,9 @@ pub use structured::{Relation, SizeJudgement};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Chain {
+    /// Appendix A's loop: free reasoning, then one action per reply ([`paper`]).
     Paper,
+    /// Choices scored by log-probability, then table 5.2's rule ([`structured`]).
     Structured,
 }
 
@@ -53,9 +55,12 @@ pub enum Sizes {
     Catalog,
 }
 
+/// The settings of an LLM policy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LlmConfig {
+    /// Which prompt chain decides.
     pub chain: Chain,
+    /// Where the structured chain's size comparisons come from.
     pub sizes: Sizes,
     /// Re-asks after a reply without a readable action, before the fallback (paper chain).
     pub max_retries: usize,
@@ -80,6 +85,8 @@ pub struct LlmConfig {
 }
 
 impl LlmConfig {
+    /// `chain` with sizes asked, two retries, 96 tokens, greedy replies, appendix A's prompt and
+    /// no grammar.
     pub fn new(chain: Chain) -> Self {
         LlmConfig {
             chain,
@@ -99,10 +106,12 @@ impl LlmConfig {
     pub fn embedded_default() -> Self {
         LlmConfig { prompt: PromptStyle::Roep, constrained: true, ..LlmConfig::new(Chain::Paper) }
     }
+    /// This config with `sizes`.
     pub fn sizes(mut self, sizes: Sizes) -> Self {
         self.sizes = sizes;
         self
     }
+    /// This config with the table's capacity `m` (`None`: unknown).
     pub fn max_objects(mut self, m: Option<usize>) -> Self {
         self.max_objects = m;
         self
@@ -135,8 +144,11 @@ impl LlmConfig {
 /// Counters over every episode a policy (and its clones sharing the same [`Arc`]) decided.
 #[derive(Debug, Default)]
 pub struct LlmStats {
+    /// Decisions asked for.
     pub decisions: AtomicU64,
+    /// Completions the backend returned, cached ones included (paper chain).
     pub completions: AtomicU64,
+    /// Choice scorings the backend returned (structured chain).
     pub scorings: AtomicU64,
     /// Replies the parser rejected (each one led to a re-ask or the fallback).
     pub invalid_replies: AtomicU64,
@@ -146,26 +158,56 @@ pub struct LlmStats {
     pub model_targets: AtomicU64,
     /// Completions answered from the response cache instead of the model.
     pub cached: AtomicU64,
+    /// Prompt tokens read over every completion.
     pub prompt_tokens: AtomicU64,
+    /// Tokens generated over every completion.
     pub completion_tokens: AtomicU64,
     /// Time spent in the backend, microseconds.
     pub model_micros: AtomicU64,
 }
 
 /// A copy of [`LlmStats`] for reports.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, serde::Deserialize, Default)]
 pub struct LlmStatsSnapshot {
+    /// Decisions asked for.
     pub decisions: u64,
+    /// Completions, cached ones included.
     pub completions: u64,
+    /// Choice scorings.
     pub scorings: u64,
+    /// Replies the parser rejected.
     pub invalid_replies: u64,
+    /// Decisions taken by the fallback.
     pub fallbacks: u64,
+    /// Targets found by asking the model.
     pub model_targets: u64,
     /// Completions answered from the response cache.
     pub cached: u64,
+    /// Prompt tokens read.
     pub prompt_tokens: u64,
+    /// Tokens generated.
     pub completion_tokens: u64,
+    /// Time spent in the backend, microseconds.
     pub model_micros: u64,
+}
+
+impl std::ops::Add for LlmStatsSnapshot {
+    type Output = LlmStatsSnapshot;
+    /// The counts of two runs together (the shards of one evaluation).
+    fn add(self, o: LlmStatsSnapshot) -> LlmStatsSnapshot {
+        LlmStatsSnapshot {
+            decisions: self.decisions + o.decisions,
+            completions: self.completions + o.completions,
+            scorings: self.scorings + o.scorings,
+            invalid_replies: self.invalid_replies + o.invalid_replies,
+            fallbacks: self.fallbacks + o.fallbacks,
+            model_targets: self.model_targets + o.model_targets,
+            cached: self.cached + o.cached,
+            prompt_tokens: self.prompt_tokens + o.prompt_tokens,
+            completion_tokens: self.completion_tokens + o.completion_tokens,
+            model_micros: self.model_micros + o.model_micros,
+        }
+    }
 }
 
 impl std::ops::Sub for LlmStatsSnapshot {
@@ -204,6 +246,7 @@ impl LlmStatsSnapshot {
 }
 
 impl LlmStats {
+    /// The counters' current values.
     pub fn snapshot(&self) -> LlmStatsSnapshot {
         let g = |a: &AtomicU64| a.load(Ordering::Relaxed);
         LlmStatsSnapshot {
@@ -249,6 +292,8 @@ pub struct LlmPolicy<'c> {
 }
 
 impl<'c> LlmPolicy<'c> {
+    /// A policy finding objects in `catalog`, with its own counters, the templates of
+    /// [`PromptSet::load`], and `backend`'s own spec (the default spec without one).
     pub fn new(catalog: &'c Catalog, backend: Option<Box<dyn LlmBackend + 'c>>, config: LlmConfig) -> Self {
         let name = config.policy_name();
         let backend_spec = backend.as_ref().map(|b| b.spec()).unwrap_or_default();
@@ -287,10 +332,12 @@ impl<'c> LlmPolicy<'c> {
         self
     }
 
+    /// The counters this policy adds to.
     pub fn stats(&self) -> &Arc<LlmStats> {
         &self.stats
     }
 
+    /// The settings it decides with.
     pub fn config(&self) -> &LlmConfig {
         &self.config
     }
