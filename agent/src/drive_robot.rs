@@ -8,7 +8,7 @@ use roep_sim::{Catalog, Scene};
 
 use crate::locomotion::{DriveConfig, DriveError, DriveSim, MoveRecord};
 use crate::perception::{Perception, ScenePerception};
-use crate::robot::{MoveAccuracy, MoveReport, Observation, Robot, RobotError};
+use crate::robot::{Motion, MoveAccuracy, MoveReport, Observation, Robot, RobotError};
 
 /// A simulated robot that drives. Same seed, same scene, same config: same episode.
 pub struct DriveRobot<'c> {
@@ -26,7 +26,8 @@ impl<'c> DriveRobot<'c> {
     /// invalid `cfg` or perception that cannot be had is an error.
     pub fn new(catalog: &'c Catalog, scene: Scene, perception: &Perception<'c>, cfg: DriveConfig, seed: u64) -> Result<Self, DriveError> {
         let world = SceneWorld::new(catalog, &scene);
-        let sim = DriveSim::new(cfg, world, PoseIndex::START.base_pose(), seed)?;
+        let mut sim = DriveSim::new(cfg, world, PoseIndex::START.base_pose(), seed)?;
+        sim.record(perception.recording());
         let perception = perception.for_scene(&scene).map_err(|e| DriveError::Perception(e.to_string()))?;
         Ok(DriveRobot { scene, sim, pose: PoseIndex::START, camera: CameraModel::default(), perception, moves: Vec::new() })
     }
@@ -64,12 +65,21 @@ impl Robot for DriveRobot<'_> {
             scan: self.sim.last_scan().cloned(),
             image_path: look.image_path,
             features: look.features,
+            frame: look.frame,
         })
     }
 
     fn execute(&mut self, direction: Direction) -> Result<MoveReport, RobotError> {
+        let (ticks_before, scans_before, t0) = (self.sim.trajectory().len(), self.sim.recorded_scans().len(), self.sim.time());
         let record = self.sim.run_move(direction);
         let seconds = record.seconds;
+        let motion = self.sim.recording().then(|| Motion {
+            ticks: self.sim.trajectory()[ticks_before..].iter().map(|s| (s.t - t0, s.truth, s.command)).collect(),
+            scans: self.sim.recorded_scans()[scans_before..]
+                .iter()
+                .map(|(pose, scan)| (scan.header.stamp.as_secs_f64() - t0, *pose, scan.clone()))
+                .collect(),
+        });
         let accuracy = MoveAccuracy {
             arc_error_deg: record.arc_error.to_degrees(),
             radius_error_m: record.radius_error,
@@ -80,7 +90,7 @@ impl Robot for DriveRobot<'_> {
         match outcome {
             Ok(_) => {
                 self.pose = self.pose.after(direction);
-                Ok(MoveReport { direction, pose: self.pose, seconds, accuracy: Some(accuracy) })
+                Ok(MoveReport { direction, pose: self.pose, seconds, accuracy: Some(accuracy), motion })
             }
             Err(e) => Err(RobotError::MoveFailed { direction, reason: e.to_string() }),
         }

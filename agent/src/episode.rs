@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::policy::{Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec, Question};
-use crate::robot::{Observation, Robot, RobotError};
+use crate::robot::{MoveReport, Observation, Robot, RobotError};
 use roep_sim::world::{PoseIndex, MAX_MOVES};
 use roep_sim::Catalog;
 
@@ -47,6 +47,21 @@ pub struct Trace {
     pub final_pose: PoseIndex,
     /// Where the runner stepped in (empty for a policy that kept to the rules).
     pub interventions: Vec<Intervention>,
+    /// The robot's report of each move, in order: what recordings draw the drive from. Not
+    /// in trace files.
+    #[serde(skip)]
+    pub move_reports: Vec<MoveReport>,
+}
+
+impl Trace {
+    /// Drops the bulky data kept for recordings (camera frames, each move's ticks and scans),
+    /// so that a run holding many traces does not hold their pixels.
+    pub fn drop_recorded_data(&mut self) {
+        for s in &mut self.steps {
+            s.observation.frame = None;
+        }
+        self.move_reports.clear();
+    }
 }
 
 /// Why an episode could not be finished.
@@ -75,6 +90,7 @@ pub fn run_episode(
     let mut observations = vec![robot.observe()?];
     let mut steps = Vec::new();
     let mut interventions = Vec::new();
+    let mut move_reports = Vec::new();
     let mut moves = 0;
     loop {
         let view = EpisodeView { question, observations: &observations, moves, moves_left: MAX_MOVES - moves };
@@ -108,10 +124,11 @@ pub fn run_episode(
                     moves,
                     final_pose,
                     interventions,
+                    move_reports,
                 });
             }
             Decision::Rotate(d) => {
-                robot.execute(d)?;
+                move_reports.push(robot.execute(d)?);
                 moves += 1;
                 observations.push(robot.observe()?);
             }

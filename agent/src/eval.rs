@@ -4,7 +4,8 @@
 use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::HashMap;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 use roep_sim::generator::{mix, Generator, Level, SceneType};
 use roep_sim::scene::Scenario;
@@ -195,34 +196,55 @@ pub fn run_level_with<'a>(
     drop(policy()?);
     let shard = control.shard;
     let indices: Vec<u64> = (0..n).filter(|&i| shard.holds(i)).collect();
-    let records: Vec<Option<EpisodeRecord>> = indices
-        .into_par_iter()
-        .map_init(policy, |pol, index| {
-            if let Some(r) = control.done.get(&index) {
-                return Ok(Some(r.clone()));
+    // Workers take the next episode from one counter, so episodes finish close to their order
+    // (a recording that writes them in sequence buffers only a few), and each worker builds
+    // its policy once.
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let slots: Vec<Mutex<Option<EpisodeRecord>>> = indices.iter().map(|_| Mutex::new(None)).collect();
+    let workers = rayon::current_num_threads().clamp(1, indices.len().max(1));
+    let run_one = |pol: &mut Result<Box<dyn Policy + Send + 'a>, SpecError>, index: u64| -> Result<Option<EpisodeRecord>, EvalError> {
+        if let Some(r) = control.done.get(&index) {
+            return Ok(Some(r.clone()));
+        }
+        if control.stop.load(Ordering::Relaxed) {
+            return Ok(None);
+        }
+        let pol = pol.as_mut().map_err(|e| EvalError::Worker(e.to_string()))?;
+        let sample = generator.sample(seed, level, index);
+        let question = Question::about(catalog.get(sample.query));
+        let mut bot = robot(sample.scene).map_err(EpisodeError::from)?;
+        let trace = run_episode(bot.as_mut(), pol.as_mut(), &question, catalog, episode_seed(seed, index))?;
+        let mut record = EpisodeRecord {
+            level,
+            index,
+            scene_type: sample.scene_type,
+            query: catalog.get(sample.query).name.clone(),
+            truth: sample.truth,
+            correct: trace.answer == sample.truth,
+            trace,
+        };
+        (control.on_record)(&record).map_err(EvalError::Records)?;
+        record.trace.drop_recorded_data();
+        Ok(Some(record))
+    };
+    (0..workers).into_par_iter().try_for_each(|_| {
+        let mut pol = policy();
+        loop {
+            let k = next.fetch_add(1, Ordering::Relaxed);
+            if k >= indices.len() || failed.load(Ordering::Relaxed) {
+                return Ok(());
             }
-            if control.stop.load(Ordering::Relaxed) {
-                return Ok(None);
+            match run_one(&mut pol, indices[k]) {
+                Ok(r) => *slots[k].lock().unwrap_or_else(|p| p.into_inner()) = r,
+                Err(e) => {
+                    failed.store(true, Ordering::Relaxed);
+                    return Err(e);
+                }
             }
-            let pol = pol.as_mut().map_err(|e| EvalError::Worker(e.to_string()))?;
-            let sample = generator.sample(seed, level, index);
-            let question = Question::about(catalog.get(sample.query));
-            let mut bot = robot(sample.scene).map_err(EpisodeError::from)?;
-            let trace = run_episode(bot.as_mut(), pol.as_mut(), &question, catalog, episode_seed(seed, index))?;
-            let record = EpisodeRecord {
-                level,
-                index,
-                scene_type: sample.scene_type,
-                query: catalog.get(sample.query).name.clone(),
-                truth: sample.truth,
-                correct: trace.answer == sample.truth,
-                trace,
-            };
-            (control.on_record)(&record).map_err(EvalError::Records)?;
-            Ok(Some(record))
-        })
-        .collect::<Result<_, EvalError>>()?;
-    Ok(records.into_iter().flatten().collect())
+        }
+    })?;
+    Ok(slots.into_iter().filter_map(|m| m.into_inner().unwrap_or_else(|p| p.into_inner())).collect())
 }
 
 /// The seed episode `index` of a run seeded `seed` gives its policy.
@@ -684,9 +706,10 @@ pub fn evaluate<'c>(
                         }
                         None => {
                             let mut pol = maker.build()?;
-                            let r = run_scenario(generator.catalog(), s, pol.as_mut(), robot, plan.seed)
+                            let mut r = run_scenario(generator.catalog(), s, pol.as_mut(), robot, plan.seed)
                                 .map_err(|e| within(&format!("scenario {}", s.file), e.into()))?;
                             observer.scenario(&r).map_err(EvalError::Records)?;
+                            r.trace.drop_recorded_data();
                             r
                         }
                     };

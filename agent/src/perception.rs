@@ -25,6 +25,8 @@ pub struct Perception<'c> {
     renderers: Option<&'c RendererPool<'c>>,
     /// Seeds detector errors, mixed with the scene's fingerprint and the view's number.
     seed: u64,
+    /// Whether each look hands back its rendered frame (for recordings).
+    capture: bool,
 }
 
 impl<'c> Perception<'c> {
@@ -38,12 +40,18 @@ impl<'c> Perception<'c> {
         if detectors.needs().rendering() && renderers.is_none() {
             return Err(RobotError::Perception("this detector reads rendered views, and no renderer was given".into()));
         }
-        Ok(Perception { catalog, detectors, renderers, seed: 0 })
+        Ok(Perception { catalog, detectors, renderers, seed: 0, capture: false })
     }
 
     /// Ground truth from ray casts: no renderer, no model.
     pub fn ray_cast(catalog: &'c Catalog, detector: GroundTruthDetector) -> Self {
-        Perception { catalog, detectors: Arc::new(GroundTruth { detector, visibility: Visibility::RayCast }), renderers: None, seed: 0 }
+        Perception {
+            catalog,
+            detectors: Arc::new(GroundTruth { detector, visibility: Visibility::RayCast }),
+            renderers: None,
+            seed: 0,
+            capture: false,
+        }
     }
 
     /// Perfect ground truth from ray casts at `thresholds`.
@@ -58,6 +66,7 @@ impl<'c> Perception<'c> {
             detectors: Arc::new(GroundTruth { detector, visibility: Visibility::Masks }),
             renderers: Some(renderers),
             seed: 0,
+            capture: false,
         }
     }
 
@@ -65,6 +74,24 @@ impl<'c> Perception<'c> {
     pub fn seed(mut self, seed: u64) -> Self {
         self.seed = seed;
         self
+    }
+
+    /// Every look renders its view (when there is a renderer) and hands back the colour and
+    /// depth as [`Look::frame`], whatever the detector reads: what a recording stores.
+    pub fn capture(mut self, on: bool) -> Self {
+        self.capture = on;
+        self
+    }
+
+    /// Whether the robot is recorded ([`Perception::capture`]): driving robots then keep each
+    /// move's ticks and scans too.
+    pub fn recording(&self) -> bool {
+        self.capture
+    }
+
+    /// Whether looks hand back their frames: capture is on and views can be rendered.
+    pub fn captures(&self) -> bool {
+        self.capture && self.renderers.is_some()
     }
 
     /// The catalog the detectors report labels from.
@@ -81,7 +108,7 @@ impl<'c> Perception<'c> {
     pub fn for_scene(&self, scene: &Scene) -> Result<ScenePerception<'c>, RobotError> {
         let detector = self.detectors.take().map_err(|e| RobotError::Perception(format!("loading the detector: {e}")))?;
         let renderer = match self.renderers {
-            Some(pool) if detector.needs().rendering() => Some(prepare(pool, scene)?),
+            Some(pool) if detector.needs().rendering() || self.capture => Some(prepare(pool, scene)?),
             _ => None,
         };
         Ok(ScenePerception {
@@ -93,6 +120,7 @@ impl<'c> Perception<'c> {
             scene_seed: scene.fingerprint(),
             looks: 0,
             keep: None,
+            capture: self.captures(),
             seen: HashMap::new(),
         })
     }
@@ -112,6 +140,8 @@ pub struct Look {
     pub image_path: Option<String>,
     /// The detector's features of the view (roep's trained detector only).
     pub features: Option<Vec<f32>>,
+    /// The rendered view, when perception captures frames.
+    pub frame: Option<std::sync::Arc<crate::robot::CameraFrame>>,
 }
 
 /// One robot's perception of its scene: its detector, its renderer when views are rendered,
@@ -125,6 +155,7 @@ pub struct ScenePerception<'c> {
     scene_seed: u64,
     looks: u64,
     keep: Option<(PathBuf, String)>,
+    capture: bool,
     /// Detections of views seen before, by camera pose (image detectors are deterministic).
     seen: HashMap<[u32; 12], Detected>,
 }
@@ -151,18 +182,21 @@ impl<'c> ScenePerception<'c> {
         let keep = self.keep.as_ref().map(|(dir, prefix)| dir.join(format!("{prefix}{k:02}.png")));
         let needs = self.detector.needs();
         let key = camera_key(camera);
+        let render = keep.is_some() || self.capture;
         // A view seen before (the robot came back to a pose) gives the same detections from an
-        // image model; it is only rendered again when views are kept.
-        if needs.image && keep.is_none() {
+        // image model; it is only rendered again when views are kept or captured.
+        if needs.image && !render {
             if let Some(d) = self.seen.get(&key) {
-                return Ok(Look { detections: d.detections.clone(), image_path: None, features: d.features.clone() });
+                return Ok(Look { detections: d.detections.clone(), image_path: None, features: d.features.clone(), frame: None });
             }
         }
         let masks = needs.visibility == Some(Visibility::Masks);
         let (frame, alone) = match &mut self.renderer {
-            Some((renderer, prepared)) if needs.rendering() || keep.is_some() => {
-                let rendered = if masks {
-                    renderer.render_with_alone(prepared, camera, needs.image || keep.is_some()).map(|(f, a)| (f, Some(a)))
+            Some((renderer, prepared)) if needs.rendering() || render => {
+                let rendered = if masks && self.capture {
+                    renderer.render_all_with_alone(prepared, camera).map(|(f, a)| (f, Some(a)))
+                } else if masks {
+                    renderer.render_with_alone(prepared, camera, needs.image || render).map(|(f, a)| (f, Some(a)))
                 } else {
                     renderer.render(prepared, camera).map(|f| (f, None))
                 };
@@ -185,6 +219,15 @@ impl<'c> ScenePerception<'c> {
             (Some(Visibility::Masks), Some(f), Some(a)) => Some(roep_render::views_from(&f.mask, a, camera.model.width)),
             _ => None,
         };
+        let captured = match (&frame, self.capture) {
+            (Some(f), true) => Some(std::sync::Arc::new(crate::robot::CameraFrame {
+                width: f.width,
+                height: f.height,
+                rgb: f.rgb.clone(),
+                depth: f.depth.clone(),
+            })),
+            _ => None,
+        };
         let image = match frame {
             Some(f) if needs.image => Some(RgbImage::new(f.width, f.height, f.rgb).map_err(|e| RobotError::Perception(e.to_string()))?),
             _ => None,
@@ -200,7 +243,7 @@ impl<'c> ScenePerception<'c> {
         if needs.image {
             self.seen.insert(key, detected.clone());
         }
-        Ok(Look { detections: detected.detections, image_path, features: detected.features })
+        Ok(Look { detections: detected.detections, image_path, features: detected.features, frame: captured })
     }
 }
 

@@ -35,7 +35,7 @@ impl Robot for ReplayRobot {
     }
     fn execute(&mut self, direction: Direction) -> Result<MoveReport, RobotError> {
         let pose = self.observations.get(self.next).map(|o| o.pose).unwrap_or(PoseIndex::START);
-        Ok(MoveReport { direction, pose, seconds: 0.0, accuracy: None })
+        Ok(MoveReport { direction, pose, seconds: 0.0, accuracy: None, motion: None })
     }
 }
 

@@ -1,6 +1,8 @@
 //! The one narrow interface between the agent and a robot, simulated or real.
 
-use roep_msgs::LaserScan;
+use std::sync::Arc;
+
+use roep_msgs::{LaserScan, Twist};
 use roep_sim::world::{BasePose, Direction, PoseIndex};
 use roep_vision::Detection;
 use serde::{Deserialize, Serialize};
@@ -26,6 +28,33 @@ pub struct Observation {
     /// Traces keep it only for policies that read it (the RL agent), so that they replay.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub features: Option<Vec<f32>>,
+    /// The rendered camera view, when the robot was asked to capture its views (for
+    /// recordings). Never in a trace file; evaluation drops it once the episode is recorded.
+    #[serde(skip)]
+    pub frame: Option<Arc<CameraFrame>>,
+}
+
+/// One rendered view: colour and depth, pixel for pixel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraFrame {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Row-major RGB, 3 bytes per pixel, top row first.
+    pub rgb: Vec<u8>,
+    /// Metres along the camera's forward axis, one per pixel, same order.
+    pub depth: Vec<f32>,
+}
+
+/// What the body did during one move, for recordings: every control tick and every scan, with
+/// times in seconds from the start of the move.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Motion {
+    /// Each tick: time, the base's true pose after it, the command it ran.
+    pub ticks: Vec<(f64, BasePose, Twist)>,
+    /// Each scan taken during the move: time, the pose it was taken at, the scan.
+    pub scans: Vec<(f64, BasePose, LaserScan)>,
 }
 
 /// How a move went.
@@ -41,6 +70,9 @@ pub struct MoveReport {
     /// (the driving simulator).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub accuracy: Option<MoveAccuracy>,
+    /// The ticks and scans of the move, when the robot drives and was asked to keep them.
+    #[serde(skip)]
+    pub motion: Option<Motion>,
 }
 
 /// A driven move against its target: the 30-degree step, the circle's radius, facing the centre.

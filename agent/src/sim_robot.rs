@@ -66,11 +66,12 @@ impl Robot for SimRobot<'_> {
             scan: None,
             image_path: look.image_path,
             features: look.features,
+            frame: look.frame,
         })
     }
 
     fn execute(&mut self, direction: Direction) -> Result<MoveReport, RobotError> {
         self.pose = self.pose.after(direction);
-        Ok(MoveReport { direction, pose: self.pose, seconds: 0.0, accuracy: None })
+        Ok(MoveReport { direction, pose: self.pose, seconds: 0.0, accuracy: None, motion: None })
     }
 }

@@ -7,6 +7,9 @@
 
 use serde::{Deserialize, Serialize};
 
+pub mod definitions;
+pub use definitions::RosMessage;
+
 /// `builtin_interfaces/msg/Time`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
 pub struct Time {
@@ -322,6 +325,33 @@ pub struct Detection2DArray {
     pub detections: Vec<Detection2D>,
 }
 
+/// `geometry_msgs/msg/Transform`: where a child frame sits in its parent.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Transform {
+    /// The child frame's origin in the parent frame, metres.
+    pub translation: Vector3,
+    /// The child frame's orientation in the parent frame.
+    pub rotation: Quaternion,
+}
+
+/// `geometry_msgs/msg/TransformStamped`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TransformStamped {
+    /// Header with the time stamp and the parent frame's id.
+    pub header: Header,
+    /// The frame this transform places.
+    pub child_frame_id: String,
+    /// The child frame in the parent frame.
+    pub transform: Transform,
+}
+
+/// `tf2_msgs/msg/TFMessage`: what ROS publishes on `/tf`.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct TfMessage {
+    /// The transforms, each stamped.
+    pub transforms: Vec<TransformStamped>,
+}
+
 /// ROS's `uint8[]` is a CDR sequence of octets; serde's default for `Vec<u8>` is the same
 /// sequence, written out here so that the intent survives a change of serializer.
 mod bytes_as_seq {
@@ -385,6 +415,8 @@ pub mod type_names {
     pub const ODOMETRY: &str = "nav_msgs::msg::dds_::Odometry_";
     /// DDS type name of `vision_msgs/msg/Detection2DArray`.
     pub const DETECTION_2D_ARRAY: &str = "vision_msgs::msg::dds_::Detection2DArray_";
+    /// DDS type name of `tf2_msgs/msg/TFMessage`.
+    pub const TF_MESSAGE: &str = "tf2_msgs::msg::dds_::TFMessage_";
 }
 
 #[cfg(test)]

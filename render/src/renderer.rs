@@ -298,6 +298,11 @@ impl Renderer {
         self.pass(scene, camera, Only::All, Reads { color: rgb, depth: false, id: true }, true)
     }
 
+    /// [`Renderer::render_with_alone`] with RGB and depth read back too (for recordings).
+    pub fn render_all_with_alone(&mut self, scene: &PreparedScene, camera: &Camera) -> Result<(Frame, Vec<u32>), RenderError> {
+        self.pass(scene, camera, Only::All, Reads { color: true, depth: true, id: true }, true)
+    }
+
     /// Pixels object `i` covers when it stands alone on the table.
     pub fn alone_pixels(&mut self, scene: &PreparedScene, camera: &Camera, i: usize) -> Result<u32, RenderError> {
         if i >= scene.n_objects {

@@ -38,7 +38,11 @@ pub struct AgentNode<'c> {
     status: Topic<Publisher<StringMsg>>,
     seed: u64,
     episodes: u64,
+    on_outcome: Option<OnOutcome<'c>>,
 }
+
+/// What [`AgentNode::on_outcome`] calls.
+pub type OnOutcome<'c> = Box<dyn FnMut(&Outcome) + 'c>;
 
 /// One answered (or failed) question.
 #[derive(Debug)]
@@ -59,7 +63,12 @@ impl<'c> AgentNode<'c> {
         let answer = node.publisher(&t.answer, type_names::STRING, &q.text)?;
         let reasoning = node.publisher(&t.reasoning, type_names::STRING, &q.text)?;
         let status = node.publisher(&t.status, type_names::STRING, &q.text)?;
-        Ok(AgentNode { robot, policy, catalog, question, answer, reasoning, status, seed, episodes: 0 })
+        Ok(AgentNode { robot, policy, catalog, question, answer, reasoning, status, seed, episodes: 0, on_outcome: None })
+    }
+
+    /// Calls `f` with each question's outcome as soon as it is known (to record it).
+    pub fn on_outcome(&mut self, f: OnOutcome<'c>) {
+        self.on_outcome = Some(f);
     }
 
     /// The ROS 2 robot the episodes drive.
@@ -90,6 +99,9 @@ impl<'c> AgentNode<'c> {
             let text = text.trim().to_string();
             tracing::info!(question = %text, "question");
             let outcome = self.answer_one(&text);
+            if let Some(f) = &mut self.on_outcome {
+                f(&outcome);
+            }
             last_status = Some(Instant::now());
             outcomes.push(outcome);
         }

@@ -26,5 +26,5 @@ pub use client::{AskClient, Reply};
 pub use error::Ros2Error;
 pub use node::{Ros2Node, Topic};
 pub use robot::Ros2Robot;
-pub use sim_node::{ImageSource, SchematicImage, SimNode, SimOptions, SimScene, SimStats};
+pub use sim_node::{ImageSource, Published, SchematicImage, SimNode, SimOptions, SimScene, SimStats};
 pub use topics::{NetworkConfig, QosConfig, QosSpec, Rates, Ros2Config, SafetyConfig, Topics};

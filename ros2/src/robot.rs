@@ -346,6 +346,7 @@ impl Robot for Ros2Robot {
                         scan: self.last_scan.clone(),
                         image_path: None,
                         features: None,
+                        frame: None,
                     });
                 }
             }
@@ -371,7 +372,7 @@ impl Robot for Ros2Robot {
                 tracing::info!(?direction, arc_deg = summary.arc.to_degrees(), seconds, "move done");
                 self.last_move = Some(summary);
                 self.pose = self.pose.after(direction);
-                Ok(MoveReport { direction, pose: self.pose, seconds, accuracy: None })
+                Ok(MoveReport { direction, pose: self.pose, seconds, accuracy: None, motion: None })
             }
             Err(reason) => {
                 tracing::warn!(?direction, "move failed: {reason}");

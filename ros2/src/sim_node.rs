@@ -138,6 +138,26 @@ pub struct SimNode<'c> {
     command: Option<(Twist, f64)>,
     stale: bool,
     stats: SimStats,
+    tap: Option<Tap<'c>>,
+}
+
+/// What [`SimNode::tap`] calls: simulated time and the message.
+pub type Tap<'c> = Box<dyn FnMut(f64, Published<'_>) + 'c>;
+
+/// A message the simulator node published or received, handed to its tap ([`SimNode::tap`])
+/// with the simulated time: what a recording of the node stores.
+#[derive(Debug, Clone, Copy)]
+pub enum Published<'a> {
+    /// The base's odometry.
+    Odometry(&'a Odometry),
+    /// A LiDAR scan.
+    Scan(&'a LaserScan),
+    /// A camera image.
+    Image(&'a Image),
+    /// The detections of a camera frame.
+    Detections(&'a Detection2DArray),
+    /// A velocity command received on /cmd_vel (before the node's limits clamp it).
+    Command(&'a Twist),
 }
 
 fn every(rate_hz: f64, of_hz: f64) -> u64 {
@@ -198,7 +218,20 @@ impl<'c> SimNode<'c> {
             command: None,
             stale: false,
             stats: SimStats::default(),
+            tap: None,
         })
+    }
+
+    /// Hands every message the node publishes, and every command it receives, to `tap` with the
+    /// simulated time (for a recording).
+    pub fn tap(&mut self, tap: Tap<'c>) {
+        self.tap = Some(tap);
+    }
+
+    fn tapped(&mut self, t: f64, p: Published<'_>) {
+        if let Some(f) = &mut self.tap {
+            f(t, p);
+        }
     }
 
     /// The base's true pose in the world frame (metres, radians), free of odometry drift.
@@ -261,6 +294,7 @@ impl<'c> SimNode<'c> {
         }
         self.stats.estop_trips = self.estop.trips;
         if let Some(cmd) = self.cmd_vel.latest() {
+            self.tapped(now, Published::Command(&cmd));
             self.stats.commands += 1;
             let clamped = clamp_twist(&cmd, &self.cfg.limits);
             if clamped != cmd {
@@ -304,10 +338,13 @@ impl<'c> SimNode<'c> {
 
     fn publish_sensors(&mut self, scan: bool, frame: bool) {
         let t = self.base.time();
-        self.odom.publish_or_warn(self.base.odometry());
+        let odom = self.base.odometry();
+        self.tapped(t, Published::Odometry(&odom));
+        self.odom.publish_or_warn(odom);
         let pose = self.base.true_pose();
         if scan {
             let s = self.lidar.scan(&self.world, Some(&self.room), pose, t);
+            self.tapped(t, Published::Scan(&s));
             self.scan.publish_or_warn(s);
             self.stats.scans += 1;
         }
@@ -318,7 +355,7 @@ impl<'c> SimNode<'c> {
             match self.image_source.render(&camera, &dets) {
                 Ok(data) => {
                     let m = camera.model;
-                    self.image.publish_or_warn(Image {
+                    let image = Image {
                         header: header.clone(),
                         height: m.height,
                         width: m.width,
@@ -326,11 +363,15 @@ impl<'c> SimNode<'c> {
                         is_bigendian: 0,
                         step: 3 * m.width,
                         data,
-                    });
+                    };
+                    self.tapped(t, Published::Image(&image));
+                    self.image.publish_or_warn(image);
                 }
                 Err(e) => tracing::warn!("camera image: {e}"),
             }
-            self.detections.publish_or_warn(to_msg(header, &dets));
+            let msg = to_msg(header, &dets);
+            self.tapped(t, Published::Detections(&msg));
+            self.detections.publish_or_warn(msg);
             self.stats.frames += 1;
         }
     }

@@ -1,5 +1,6 @@
 //! `roep ask`: one question, one episode, for people and scripts.
 
+use anyhow::Context;
 use roep_agent::policy::Question;
 use serde::Serialize;
 
@@ -80,7 +81,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => format!("{}-", p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()),
         None => format!("{}-s{}-i{}-", args.scene.level, args.scene.seed, args.scene.index),
     };
-    let (trace, moves_driven) = runner.run(&picked.scene, &question, &prefix, args.episode_seed)?;
+    let (mut trace, moves_driven) = runner.run(&picked.scene, &question, &prefix, args.episode_seed)?;
+    if let Some(path) = &args.session.record {
+        let mut rec = super::narrate::open_recording(path)?;
+        let info = roep_record::EpisodeInfo {
+            label: prefix.trim_end_matches('-').to_string(),
+            truth: super::narrate::scene_truth(catalog, &picked.scene, &question),
+        };
+        rec.add(&trace, &info).with_context(|| format!("recording to {}", path.display()))?;
+        super::narrate::finish_recording(rec, path, args.json)?;
+    }
+    trace.drop_recorded_data();
     // A question the file did not ask has no known truth.
     let truth_known = args.question.is_none()
         || question.target(catalog).map(|t| t.id) == roep_agent::Question::new(picked.question.clone()).target(catalog).map(|t| t.id);

@@ -43,6 +43,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let pool = senses.renderers.as_ref().context("chat renders every view")?;
     let runner = args.session.runner(catalog, &senses, true)?;
     println!("roep chat: {} ({}). {HELP}", picked.title, args.session.policy);
+    let mut recording = match &args.session.record {
+        Some(path) => Some((super::narrate::open_recording(path)?, path.clone())),
+        None => None,
+    };
+    let outcome = session(&args, catalog, &runner, pool, &mut picked, &mut seed, &mut recording);
+    if let Some((rec, path)) = recording {
+        super::narrate::finish_recording(rec, &path, false)?;
+    }
+    outcome
+}
+
+/// The conversation, until /quit or the end of input.
+fn session<'c>(
+    args: &Args,
+    catalog: &'c roep_sim::Catalog,
+    runner: &super::narrate::Runner<'c>,
+    pool: &roep_render::RendererPool<'_>,
+    picked: &mut super::scene_pick::Picked,
+    seed: &mut u64,
+    recording: &mut Option<(roep_record::EpisodeRecorder, std::path::PathBuf)>,
+) -> anyhow::Result<()> {
     let stdin = std::io::stdin();
     let mut asked = 0u64;
     loop {
@@ -65,7 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "/quit" | "/exit" => return Ok(()),
             "/help" => println!("{HELP}"),
             "/new" => {
-                seed = match words.next() {
+                *seed = match words.next() {
                     Some(s) => match super::common::parse_seed(s) {
                         Ok(v) => v,
                         Err(e) => {
@@ -75,7 +96,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     },
                     None => seed.wrapping_add(1),
                 };
-                picked = generated(catalog, seed, Level::L4, 0)?;
+                *picked = generated(catalog, *seed, Level::L4, 0)?;
                 println!("New scene: {}", picked.title);
             }
             "/scene" => {
@@ -102,7 +123,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 }
                 asked += 1;
                 match runner.run(&picked.scene, &question, &format!("chat-{asked:03}-"), asked) {
-                    Ok((t, _)) => println!("robot> {} (after {} move(s))", if t.answer { "Yes." } else { "No." }, t.moves),
+                    Ok((t, _)) => {
+                        println!("robot> {} (after {} move(s))", if t.answer { "Yes." } else { "No." }, t.moves);
+                        if let Some((rec, path)) = recording.as_mut() {
+                            let truth = super::narrate::scene_truth(catalog, &picked.scene, &question);
+                            let info = roep_record::EpisodeInfo { label: format!("question {asked}"), truth };
+                            rec.add(&t, &info).with_context(|| format!("recording to {}", path.display()))?;
+                        }
+                    }
                     Err(e) => println!("robot> something went wrong: {e:#}"),
                 }
             }

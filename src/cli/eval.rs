@@ -80,6 +80,11 @@ pub struct Args {
     /// (`--concurrency`); the server's own parallel slots decide how many it serves at once.
     #[arg(long, visible_alias = "concurrency")]
     pub threads: Option<usize>,
+    /// Record every episode to this MCAP file, one after another on one clock (docs/viewer.md):
+    /// detections, poses, LiDAR and commands (when driving), the camera and depth when the
+    /// perception renders (`--detector roep` or `--perception mask`), and each decision.
+    #[arg(long, value_name = "FILE.mcap", conflicts_with = "resume")]
+    pub record: Option<PathBuf>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -154,10 +159,38 @@ impl TraceFile {
     }
 }
 
-/// The progress bar and the traces file, fed by the evaluation as it goes.
+/// The progress bar, the traces file and the recording, fed by the evaluation as it goes.
 struct Progress {
     bar: ProgressBar,
     traces: Option<std::sync::Mutex<TraceFile>>,
+    recording: Option<std::sync::Mutex<Recording>>,
+}
+
+/// `--record`: episodes written in their order within each level, a few waiting at most.
+struct Recording {
+    out: roep_record::EpisodeRecorder,
+    order: roep_record::InOrder<(roep_agent::Trace, roep_record::EpisodeInfo)>,
+    /// The first error, reported when the run ends (a failed write must not stop the workers
+    /// mid-episode, nor be lost).
+    error: Option<anyhow::Error>,
+}
+
+impl Recording {
+    fn write(&mut self, items: Vec<(roep_agent::Trace, roep_record::EpisodeInfo)>) {
+        for (trace, info) in items {
+            if self.error.is_none() {
+                if let Err(e) = self.out.add(&trace, &info) {
+                    self.error = Some(e.into());
+                }
+            }
+        }
+    }
+}
+
+impl Progress {
+    fn recording(&self) -> Option<std::sync::MutexGuard<'_, Recording>> {
+        self.recording.as_ref().map(|r| r.lock().unwrap_or_else(|p| p.into_inner()))
+    }
 }
 
 impl Progress {
@@ -172,9 +205,18 @@ impl Progress {
 impl Observer for Progress {
     fn set(&self, policy: &str, set: &str) {
         self.bar.set_message(format!("{policy} {set}"));
+        if let Some(mut r) = self.recording() {
+            let left = r.order.drain(0);
+            r.write(left);
+        }
     }
     fn episode(&self, record: &EpisodeRecord) -> std::io::Result<()> {
         self.bar.inc(1);
+        if let Some(mut r) = self.recording() {
+            let info = roep_record::EpisodeInfo { label: format!("{} #{}", record.level.name(), record.index), truth: Some(record.truth) };
+            let ready = r.order.push(record.index, (record.trace.clone(), info));
+            r.write(ready);
+        }
         self.record(record)
     }
     fn reused(&self, n: u64) {
@@ -182,6 +224,12 @@ impl Observer for Progress {
     }
     fn scenario(&mut self, result: &ScenarioResult) -> std::io::Result<()> {
         self.bar.inc(1);
+        if let Some(mut r) = self.recording() {
+            let left = r.order.drain(0);
+            r.write(left);
+            let info = roep_record::EpisodeInfo { label: result.file.clone(), truth: Some(result.truth) };
+            r.write(vec![(result.trace.clone(), info)]);
+        }
         self.record(result)
     }
 }
@@ -225,7 +273,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let generator = Generator::new(catalog, config);
     // Episodes run on every core, one inference thread each.
     let senses = Senses::new(&detector, catalog, thresholds, 1, false)?;
-    let perception = senses.perception(catalog, args.seed)?;
+    let perception = senses.perception(catalog, args.seed)?.capture(args.record.is_some());
+    if args.record.is_some() && !perception.captures() && !args.quiet {
+        eprintln!("note: this perception renders no views, so the recording holds no camera images (--detector roep or --perception mask renders them)");
+    }
+    let recording = match &args.record {
+        Some(path) => {
+            let window = 2 * rayon::current_num_threads();
+            let out = super::narrate::open_recording(path)?;
+            Some(std::sync::Mutex::new(Recording { out, order: roep_record::InOrder::new(0, window), error: None }))
+        }
+        None => None,
+    };
     let robot: Box<RobotFactory> = match args.motion {
         Motion::Teleport => Box::new(roep_agent::eval::sim_robot(catalog, perception)),
         Motion::Drive => Box::new(
@@ -248,10 +307,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .expect("static template")
             .progress_chars("=> "),
     );
-    let mut progress = Progress { bar, traces: traces.map(std::sync::Mutex::new) };
+    let mut progress = Progress { bar, traces: traces.map(std::sync::Mutex::new), recording };
     let stop = super::common::stop_on_signals();
     let (reports, outcome) = evaluate(&plan, &ctx, &generator, robot.as_ref(), &mut progress, &stop, &finished);
     progress.bar.finish_and_clear();
+    if let (Some(r), Some(path)) = (progress.recording.take(), &args.record) {
+        let mut r = r.into_inner().unwrap_or_else(|p| p.into_inner());
+        let left = r.order.drain(0);
+        r.write(left);
+        if let Some(e) = r.error {
+            return Err(e.context(format!("recording to {}", path.display())));
+        }
+        super::narrate::finish_recording(r.out, path, args.quiet)?;
+    }
     let partial = outcome.is_err();
     if let Err(e) = &outcome {
         let how = if matches!(e, EvalError::Interrupted { .. }) { "was interrupted" } else { "stopped early" };

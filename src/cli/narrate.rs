@@ -42,6 +42,11 @@ pub struct SessionArgs {
     /// `teleport` between the 12 poses.
     #[arg(long, value_enum, default_value = "drive")]
     pub motion: Motion,
+    /// Record the episode(s) to this MCAP file for Foxglove and ROS 2 tools: camera, depth,
+    /// detections, LiDAR, odometry, commands, TF, and the question, prompts, replies and
+    /// decisions (docs/viewer.md). `roep replay FILE.mcap` re-runs it.
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 impl SessionArgs {
@@ -58,13 +63,35 @@ impl SessionArgs {
         let maker = spec.prepare(&self.policies.context(catalog, &detector)?)?;
         Ok(Runner {
             catalog,
-            perception: senses.perception(catalog, 0)?,
+            perception: senses.perception(catalog, 0)?.capture(self.record.is_some()),
             maker,
             views: self.views.clone(),
             show: Show { live, preview: !self.no_preview, speak: self.speak },
             motion: self.motion,
         })
     }
+}
+
+/// Opens a `--record` file.
+pub fn open_recording(path: &Path) -> anyhow::Result<roep_record::EpisodeRecorder> {
+    let r = roep_record::Recorder::create(path).with_context(|| format!("opening the recording {}", path.display()))?;
+    Ok(roep_record::EpisodeRecorder::new(r))
+}
+
+/// Whether the object `question` asks about is in `scene` (`None` for a question without a
+/// catalog object).
+pub fn scene_truth(catalog: &Catalog, scene: &Scene, question: &Question) -> Option<bool> {
+    question.target(catalog).map(|t| scene.objects.iter().any(|o| o.id == t.id))
+}
+
+/// Closes a `--record` file and says what it holds.
+pub fn finish_recording(rec: roep_record::EpisodeRecorder, path: &Path, quiet: bool) -> anyhow::Result<()> {
+    let episodes = rec.episodes();
+    let w = rec.finish().with_context(|| format!("finishing the recording {}", path.display()))?;
+    if !quiet {
+        println!("Recorded {episodes} episode(s), {} messages on {} topics, to {}", w.messages, w.channels, path.display());
+    }
+    Ok(())
 }
 
 /// How an episode is shown.

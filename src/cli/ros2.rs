@@ -147,6 +147,10 @@ pub struct AgentArgs {
     /// Use a catalog file instead of the embedded one.
     #[arg(long, value_name = "TOML")]
     pub catalog: Option<PathBuf>,
+    /// Record each answered question's episode to this MCAP file as it ends (detections,
+    /// scans, the question, prompts, replies, decisions and answer; docs/viewer.md).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 /// The simulator as a ROS 2 robot: publishes image, scan, odometry, detections and the ground
@@ -192,6 +196,10 @@ pub struct SimArgs {
     pub backend: String,
     #[command(flatten)]
     pub world: WorldArgs,
+    /// Record what the node publishes (odometry, TF, scans, images, detections) and the
+    /// commands it receives to this MCAP file, on the simulated clock (docs/viewer.md).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -223,11 +231,40 @@ fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     let policy = args.policies.spec(&args.policy)?.prepare(&ctx)?.build()?;
     let (domain, topics) = (cfg.network.domain_id, cfg.topics.clone());
     let mut agent = AgentNode::new(cfg, policy, catalog, args.seed).context("starting the ROS 2 agent node")?;
+    let recording = match &args.record {
+        Some(path) => Some(std::rc::Rc::new(std::cell::RefCell::new((super::narrate::open_recording(path)?, None::<anyhow::Error>)))),
+        None => None,
+    };
+    if let Some(rec) = &recording {
+        let rec = rec.clone();
+        let mut asked = 0u64;
+        agent.on_outcome(Box::new(move |o| {
+            asked += 1;
+            if let Ok(trace) = &o.result {
+                let mut r = rec.borrow_mut();
+                let (out, error) = &mut *r;
+                if error.is_none() {
+                    let info = roep_record::EpisodeInfo { label: format!("question {asked}"), truth: None };
+                    if let Err(e) = out.add(trace, &info) {
+                        *error = Some(e.into());
+                    }
+                }
+            }
+        }));
+    }
     eprintln!(
         "roep agent on DDS domain {domain}: ask on {} (std_msgs/String), answers on {}, reasoning on {}",
         topics.question, topics.answer, topics.reasoning
     );
     let outcomes = agent.run(super::common::stop_on_signals(), args.questions);
+    drop(agent);
+    if let (Some(rec), Some(path)) = (recording, &args.record) {
+        let (out, error) = std::rc::Rc::try_unwrap(rec).map_err(|_| anyhow::anyhow!("the recording is still in use"))?.into_inner();
+        if let Some(e) = error {
+            return Err(e.context(format!("recording to {}", path.display())));
+        }
+        super::narrate::finish_recording(out, path, false)?;
+    }
     for o in &outcomes {
         match &o.result {
             Ok(t) => println!("{}\t{}\t{} moves", o.question, if t.answer { "yes" } else { "no" }, t.moves),
@@ -296,7 +333,23 @@ fn run_sim(args: SimArgs) -> anyhow::Result<()> {
     let mut sim =
         SimNode::new(cfg, catalog, scene, opts, RayCastPerception::new(thresholds), image).context("starting the ROS 2 simulator node")?;
     eprintln!("roep sim on DDS domain {domain}: {source}; its question: {}", question.unwrap_or_default());
+    let recording = match &args.record {
+        Some(path) => {
+            let r = roep_record::Recorder::create(path).with_context(|| format!("opening the recording {}", path.display()))?;
+            let rec = std::rc::Rc::new(std::cell::RefCell::new(roep_record::NodeRecorder::new(r)));
+            let tap = rec.clone();
+            sim.tap(Box::new(move |t, m| tap.borrow_mut().message(t, m)));
+            Some(rec)
+        }
+        None => None,
+    };
     let stats = sim.run(&super::common::stop_on_signals());
+    drop(sim);
+    if let (Some(rec), Some(path)) = (recording, &args.record) {
+        let rec = std::rc::Rc::try_unwrap(rec).map_err(|_| anyhow::anyhow!("the recording is still in use"))?.into_inner();
+        let w = rec.finish().with_context(|| format!("recording to {}", path.display()))?;
+        eprintln!("recorded {} messages on {} topics to {}", w.messages, w.channels, path.display());
+    }
     eprintln!("{}", serde_json::to_string(&stats).unwrap_or_default());
     Ok(())
 }

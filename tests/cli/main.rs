@@ -5,6 +5,7 @@ mod agent;
 mod eval;
 mod hardening;
 mod mcp;
+mod record;
 mod rl;
 mod ros2;
 mod serve;

@@ -5,12 +5,12 @@
 //! ros2 sim` over DDS) while its e-stop is engaged.
 
 use std::io::{BufRead, BufReader, Write};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use super::support::tmp;
+use super::support::{python, tmp};
 
 /// Every test here finishes well inside this, or fails.
 const LIMIT: Duration = Duration::from_secs(60);
@@ -27,16 +27,6 @@ impl Drop for Proc {
 
 fn root() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// The .venv's Python, or `None` (the test says it is skipped) when setup has not made one.
-fn python() -> Option<PathBuf> {
-    let p = root().join(".venv/bin/python");
-    if !p.exists() {
-        eprintln!("SKIPPED: {} is missing; run scripts/setup.sh to create it with the mcp package", p.display());
-        return None;
-    }
-    Some(p)
 }
 
 /// The client's checks and exit status. `on_line` sees each line as it arrives, with the

@@ -38,9 +38,10 @@ fn two_processes_answer_a_question_that_needs_a_move() {
     let t0 = Instant::now();
     let limit = Duration::from_secs(60);
     let domain = "93";
+    let (sim_file, agent_file) = (super::support::tmp("ros2", "sim.mcap"), super::support::tmp("ros2", "agent.mcap"));
     // No start jitter: from the nominal pose the laptop is right of the image centre, `ideal`
     // turns right, and the eraser behind the laptop comes into view after one move.
-    let _sim = roep(&[
+    let mut sim = roep(&[
         "ros2",
         "sim",
         "--domain-id",
@@ -52,8 +53,11 @@ fn two_processes_answer_a_question_that_needs_a_move() {
         "1",
         "--duration",
         "90",
+        "--record",
+        sim_file.to_str().unwrap(),
     ]);
-    let mut agent = roep(&["ros2", "agent", "--domain-id", domain, "--policy", "ideal", "--questions", "1"]);
+    let mut agent =
+        roep(&["ros2", "agent", "--domain-id", domain, "--policy", "ideal", "--questions", "1", "--record", agent_file.to_str().unwrap()]);
 
     let mut cfg = Ros2Config::default();
     cfg.network.domain_id = 93;
@@ -82,6 +86,28 @@ fn two_processes_answer_a_question_that_needs_a_move() {
     use std::io::Read;
     agent.0.stdout.take().expect("piped").read_to_string(&mut out).expect("agent output");
     assert!(out.contains("Is there an eraser on the table?\tyes\t"), "{out}");
+
+    // Both nodes' recordings, read by the independent Python readers: the sim's on Ctrl-C.
+    // SAFETY: kill(2) on our own child's pid.
+    unsafe { libc::kill(sim.0.id() as i32, libc::SIGINT) };
+    let status = loop {
+        if let Some(s) = sim.0.try_wait().expect("wait on the sim") {
+            break s;
+        }
+        assert!(t0.elapsed() < limit + Duration::from_secs(10), "the sim did not stop on SIGINT");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert!(status.success(), "sim exit status {status}");
+    let Some(py) = super::support::python() else { return };
+    let a = super::support::read_mcap(&py, &agent_file, serde_json::json!({}));
+    assert_eq!(a["answers"], serde_json::json!(["yes"]), "{a}");
+    assert!(a["decisions"].as_array().unwrap().len() >= 2, "{a}");
+    let s = super::support::read_mcap(&py, &sim_file, serde_json::json!({}));
+    for topic in ["/odom", "/tf", "/scan", "/camera/image", "/camera/detections", "/cmd_vel"] {
+        assert!(s["counts"][topic].as_u64().unwrap_or(0) > 0, "{topic}: {s}");
+    }
+    let replayed = super::support::ok(&super::support::roep(&["replay", agent_file.to_str().unwrap()]));
+    assert!(replayed.contains("1 the same"), "{replayed}");
 }
 
 fn sim_args(domain: &str) -> Vec<String> {

@@ -25,3 +25,31 @@ pub fn ok(out: &Output) -> String {
     assert!(out.status.success(), "stdout:\n{}\nstderr:\n{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
+
+/// The repository's .venv Python, or `None` (the caller skips, saying so) when setup has not
+/// made one.
+pub fn python() -> Option<PathBuf> {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(".venv/bin/python");
+    if !p.exists() {
+        eprintln!("SKIPPED: {} is missing; run scripts/setup.sh to create it", p.display());
+        return None;
+    }
+    Some(p)
+}
+
+/// Reads a recording with the independent Python MCAP readers (record/tests/read_mcap.py) and
+/// returns their summary: message counts per topic, episodes, answers, decisions, checks made.
+/// `expect` is handed to the script (see its docstring); a failed check fails the test.
+pub fn read_mcap(python: &std::path::Path, mcap: &std::path::Path, expect: serde_json::Value) -> serde_json::Value {
+    let expect_path = mcap.with_extension("expect.json");
+    std::fs::write(&expect_path, expect.to_string()).unwrap();
+    let out = Command::new(python)
+        .arg(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("record/tests/read_mcap.py"))
+        .arg(mcap)
+        .arg(&expect_path)
+        .output()
+        .expect("python runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "read_mcap.py {}:\n{stdout}\n{}", mcap.display(), String::from_utf8_lossy(&out.stderr));
+    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("read_mcap.py printed {stdout}: {e}"))
+}

@@ -199,6 +199,11 @@ impl DriveSim {
         self.recording = on;
     }
 
+    /// Whether ticks and scans are being kept ([`DriveSim::record`]).
+    pub fn recording(&self) -> bool {
+        self.recording
+    }
+
     /// Every tick recorded so far (see [`DriveSim::record`]).
     pub fn trajectory(&self) -> &[Sample] {
         &self.trajectory

@@ -327,6 +327,7 @@ mod tests {
             scan: None,
             image_path: None,
             features: Some(vec![0.0, 1.0, 2.0, 3.0, 10.0, 11.0, 12.0, 13.0]),
+            frame: None,
         };
         let (mut f, mut m) = (vec![9.0; enc.per_view()], vec![0.0; enc.slots()]);
         enc.encode(catalog, &obs, &mut f, &mut m).unwrap();

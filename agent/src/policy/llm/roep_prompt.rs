@@ -184,7 +184,7 @@ mod tests {
     }
 
     fn obs(pose: i64, d: Vec<Detection>) -> Observation {
-        Observation { pose: PoseIndex::new(pose), detections: d, base: None, scan: None, image_path: None, features: None }
+        Observation { pose: PoseIndex::new(pose), detections: d, base: None, scan: None, image_path: None, features: None, frame: None }
     }
 
     #[test]
