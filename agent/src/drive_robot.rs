@@ -37,6 +37,12 @@ impl<'c> DriveRobot<'c> {
         self.perception.keep_views(&self.scene, dir, prefix)
     }
 
+    /// Keeps every control tick and scan of the moves from now on ([`DriveSim::trajectory`]),
+    /// for a drawing of the true path; a recording asks for this through its perception.
+    pub fn keep_ticks(&mut self) {
+        self.sim.record(true);
+    }
+
     /// The pose the robot believes it is at: the start plus the moves that succeeded.
     pub fn pose(&self) -> PoseIndex {
         self.pose

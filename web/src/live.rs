@@ -353,10 +353,13 @@ impl<'c> Body<'c> {
         Ok(match motion {
             Motion::Teleport => Body::Teleport(Box::new(SimRobot::new(catalog, scene.clone(), perception).map_err(|e| chain(&e))?)),
             // Seeded as `roep ask` seeds it, so the same question drives the same way there.
-            Motion::Drive => Body::Drive(Box::new(
-                DriveRobot::new(catalog, scene.clone(), perception, DriveConfig::default(), seed ^ scene.fingerprint())
-                    .map_err(|e| chain(&e))?,
-            )),
+            Motion::Drive => {
+                let mut r = DriveRobot::new(catalog, scene.clone(), perception, DriveConfig::default(), seed ^ scene.fingerprint())
+                    .map_err(|e| chain(&e))?;
+                // The drawing follows the base's true path, tick by tick.
+                r.keep_ticks();
+                Body::Drive(Box::new(r))
+            }
         })
     }
 
