@@ -219,12 +219,14 @@ impl<'c> ScenePerception<'c> {
             (Some(Visibility::Masks), Some(f), Some(a)) => Some(roep_render::views_from(&f.mask, a, camera.model.width)),
             _ => None,
         };
-        let captured = match (&frame, self.capture) {
+        let mut frame = frame;
+        // Depth is read by nobody else, and colour only by an image detector: move, not copy.
+        let captured = match (&mut frame, self.capture) {
             (Some(f), true) => Some(std::sync::Arc::new(crate::robot::CameraFrame {
                 width: f.width,
                 height: f.height,
-                rgb: f.rgb.clone(),
-                depth: f.depth.clone(),
+                rgb: if needs.image { f.rgb.clone() } else { std::mem::take(&mut f.rgb) },
+                depth: std::mem::take(&mut f.depth),
             })),
             _ => None,
         };

@@ -9,6 +9,7 @@ use std::collections::BTreeMap;
 /// the end writes what is left, in order.
 #[derive(Debug)]
 pub struct InOrder<T> {
+    first: u64,
     next: u64,
     window: usize,
     pending: BTreeMap<u64, T>,
@@ -17,7 +18,7 @@ pub struct InOrder<T> {
 impl<T> InOrder<T> {
     /// Expects keys from `first` on; at most `window` items wait (at least one).
     pub fn new(first: u64, window: usize) -> Self {
-        InOrder { next: first, window: window.max(1), pending: BTreeMap::new() }
+        InOrder { first, next: first, window: window.max(1), pending: BTreeMap::new() }
     }
 
     /// Adds `item` under `key` and returns what can be written now, in order.
@@ -35,9 +36,9 @@ impl<T> InOrder<T> {
         out
     }
 
-    /// Everything still waiting, in key order; the next key expected is `next` after it.
-    pub fn drain(&mut self, next: u64) -> Vec<T> {
-        self.next = next;
+    /// Everything still waiting, in key order; keys start again from the first (a new level).
+    pub fn drain(&mut self) -> Vec<T> {
+        self.next = self.first;
         std::mem::take(&mut self.pending).into_values().collect()
     }
 }
@@ -58,7 +59,7 @@ mod tests {
         assert_eq!(o.push(5, "f"), vec!["d", "e", "f"]);
         assert_eq!(o.push(2, "c"), vec!["c"]);
         assert!(o.push(7, "h").is_empty());
-        assert_eq!(o.drain(0), vec!["h"]);
+        assert_eq!(o.drain(), vec!["h"]);
         assert_eq!(o.push(0, "x"), vec!["x"]);
     }
 }

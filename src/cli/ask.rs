@@ -81,7 +81,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(p) => format!("{}-", p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()),
         None => format!("{}-s{}-i{}-", args.scene.level, args.scene.seed, args.scene.index),
     };
-    let (mut trace, moves_driven) = runner.run(&picked.scene, &question, &prefix, args.episode_seed)?;
+    let mut trace = runner.run(&picked.scene, &question, &prefix, args.episode_seed)?;
     if let Some(path) = &args.session.record {
         let mut rec = super::narrate::open_recording(path)?;
         let info = roep_record::EpisodeInfo {
@@ -91,6 +91,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         rec.add(&trace, &info).with_context(|| format!("recording to {}", path.display()))?;
         super::narrate::finish_recording(rec, path, args.json)?;
     }
+    let moves_driven = std::mem::take(&mut trace.move_reports);
     trace.drop_recorded_data();
     // A question the file did not ask has no known truth.
     let truth_known = args.question.is_none()

@@ -123,7 +123,7 @@ fn session<'c>(
                 }
                 asked += 1;
                 match runner.run(&picked.scene, &question, &format!("chat-{asked:03}-"), asked) {
-                    Ok((t, _)) => {
+                    Ok(t) => {
                         println!("robot> {} (after {} move(s))", if t.answer { "Yes." } else { "No." }, t.moves);
                         if let Some((rec, path)) = recording.as_mut() {
                             let truth = super::narrate::scene_truth(catalog, &picked.scene, &question);

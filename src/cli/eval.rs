@@ -206,7 +206,7 @@ impl Observer for Progress {
     fn set(&self, policy: &str, set: &str) {
         self.bar.set_message(format!("{policy} {set}"));
         if let Some(mut r) = self.recording() {
-            let left = r.order.drain(0);
+            let left = r.order.drain();
             r.write(left);
         }
     }
@@ -225,7 +225,7 @@ impl Observer for Progress {
     fn scenario(&mut self, result: &ScenarioResult) -> std::io::Result<()> {
         self.bar.inc(1);
         if let Some(mut r) = self.recording() {
-            let left = r.order.drain(0);
+            let left = r.order.drain();
             r.write(left);
             let info = roep_record::EpisodeInfo { label: result.file.clone(), truth: Some(result.truth) };
             r.write(vec![(result.trace.clone(), info)]);
@@ -313,7 +313,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     progress.bar.finish_and_clear();
     if let (Some(r), Some(path)) = (progress.recording.take(), &args.record) {
         let mut r = r.into_inner().unwrap_or_else(|p| p.into_inner());
-        let left = r.order.drain(0);
+        let left = r.order.drain();
         r.write(left);
         if let Some(e) = r.error {
             return Err(e.context(format!("recording to {}", path.display())));

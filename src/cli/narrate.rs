@@ -116,8 +116,8 @@ pub struct Runner<'c> {
 }
 
 impl<'c> Runner<'c> {
-    /// One episode, and the report of each move.
-    pub fn run(&self, scene: &Scene, question: &Question, prefix: &str, seed: u64) -> anyhow::Result<(Trace, Vec<MoveReport>)> {
+    /// One episode (each move's report is in its `move_reports`).
+    pub fn run(&self, scene: &Scene, question: &Question, prefix: &str, seed: u64) -> anyhow::Result<Trace> {
         let perception = self.perception.clone().seed(seed);
         let mut robot: Box<dyn Robot + 'c> = match self.motion {
             Motion::Teleport => {
@@ -134,9 +134,8 @@ impl<'c> Runner<'c> {
         };
         let mut policy = self.maker.build()?;
         let mut told = Observed { inner: policy.as_mut(), observer: Told { show: self.show, streamed: false } };
-        let mut narrated = Narrated { inner: robot.as_mut(), catalog: self.catalog, show: self.show, moves: Vec::new() };
-        let trace = run_episode(&mut narrated, &mut told, question, self.catalog, seed)?;
-        Ok((trace, narrated.moves))
+        let mut narrated = Narrated { inner: robot.as_mut(), catalog: self.catalog, show: self.show };
+        Ok(run_episode(&mut narrated, &mut told, question, self.catalog, seed)?)
     }
 }
 
@@ -145,7 +144,6 @@ struct Narrated<'a, 'c> {
     inner: &'a mut (dyn Robot + 'c),
     catalog: &'c Catalog,
     show: Show,
-    moves: Vec<MoveReport>,
 }
 
 impl Robot for Narrated<'_, '_> {
@@ -180,7 +178,6 @@ impl Robot for Narrated<'_, '_> {
                 None => println!("  [robot: {} -> pose {}]", direction.action_name(), r.pose.index()),
             }
         }
-        self.moves.push(r.clone());
         Ok(r)
     }
 }
