@@ -141,4 +141,20 @@ for rl_dir in "$root"/agent/models/rl-*; do
   fi
 done
 
+# --- record: Foxglove's own MCAP and ROS 2 decoders (record/tests/foxglove, tests only) ----
+# The recording tests read every file a second time with the npm packages Foxglove opens
+# recordings with (@mcap/core, @foxglove/rosmsg, @foxglove/rosmsg2-serialization, the published
+# foxglove schemas); versions pinned by package-lock.json. Reinstalled when the lock changes.
+fox_dir="$root/record/tests/foxglove"
+fox_want="$(sha256sum "$fox_dir/package-lock.json" | cut -d' ' -f1)"
+if [ "$(cat "$fox_dir/node_modules/.lock.sha256" 2>/dev/null)" != "$fox_want" ]; then
+  if ! command -v npm >/dev/null; then
+    log "npm is missing: the MCAP tests read recordings with Foxglove's npm packages (install Node.js 18 or later)"
+    exit 1
+  fi
+  log "installing Foxglove's MCAP readers (npm ci in record/tests/foxglove)"
+  (cd "$fox_dir" && npm ci --silent --no-audit --no-fund >/dev/null)
+  echo "$fox_want" >"$fox_dir/node_modules/.lock.sha256"
+fi
+
 log "ready"

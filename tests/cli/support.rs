@@ -39,7 +39,9 @@ pub fn python() -> Option<PathBuf> {
 
 /// Reads a recording with the independent Python MCAP readers (record/tests/read_mcap.py) and
 /// returns their summary: message counts per topic, episodes, answers, decisions, checks made.
-/// `expect` is handed to the script (see its docstring); a failed check fails the test.
+/// `expect` is handed to the script (see its docstring); a failed check fails the test. The
+/// file is then read a second time with the npm packages Foxglove opens recordings with
+/// (record/tests/foxglove/read_mcap.mjs), which must decode everything and agree on the summary.
 pub fn read_mcap(python: &std::path::Path, mcap: &std::path::Path, expect: serde_json::Value) -> serde_json::Value {
     let expect_path = mcap.with_extension("expect.json");
     std::fs::write(&expect_path, expect.to_string()).unwrap();
@@ -51,5 +53,29 @@ pub fn read_mcap(python: &std::path::Path, mcap: &std::path::Path, expect: serde
         .expect("python runs");
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "read_mcap.py {}:\n{stdout}\n{}", mcap.display(), String::from_utf8_lossy(&out.stderr));
-    serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("read_mcap.py printed {stdout}: {e}"))
+    let py: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("read_mcap.py printed {stdout}: {e}"));
+    let fox = read_mcap_foxglove(mcap, &expect_path);
+    for key in ["counts", "episodes", "answers", "decisions"] {
+        assert_eq!(py[key], fox[key], "{key}: the Python readers and Foxglove's disagree on {}", mcap.display());
+    }
+    py
+}
+
+/// The summary of record/tests/foxglove/read_mcap.mjs (Foxglove's @mcap/core, @foxglove/rosmsg
+/// and @foxglove/rosmsg2-serialization, installed by scripts/setup.sh).
+pub fn read_mcap_foxglove(mcap: &std::path::Path, expect: &std::path::Path) -> serde_json::Value {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("record/tests/foxglove");
+    assert!(dir.join("node_modules/@mcap/core").is_dir(), "{}/node_modules is missing: run scripts/setup.sh", dir.display());
+    let out = Command::new("node")
+        .arg(dir.join("read_mcap.mjs"))
+        .arg(mcap)
+        .arg(expect)
+        .current_dir(&dir)
+        .output()
+        .expect("node runs (scripts/setup.sh checks for it)");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "read_mcap.mjs {}:\n{stdout}\n{}", mcap.display(), String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap_or_else(|e| panic!("read_mcap.mjs printed {stdout}: {e}"));
+    assert!(v["checks"].as_array().is_some_and(|c| c.iter().any(|c| c == "indexed and decoded as Foxglove does")), "{v}");
+    v
 }
