@@ -20,5 +20,11 @@ if [ -z "$driver" ]; then
 fi
 export RUSTC_WORKSPACE_WRAPPER="$driver"
 export CLIPPY_ARGS="-D__CLIPPY_HACKERY__warnings__CLIPPY_HACKERY__"
+# A first build (CI's fresh clone) gains nothing from incremental caches and pays for writing
+# them. Only when there are none yet: a target directory that already has them (any plain
+# `cargo build` or `cargo test` makes them) keeps building incrementally.
+if [ ! -d "${CARGO_TARGET_DIR:-$root/target}/debug/incremental" ]; then
+  export CARGO_INCREMENTAL=0
+fi
 cargo test --workspace --all-targets --no-run --quiet
 cargo test --workspace --no-fail-fast "$@"
