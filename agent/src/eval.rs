@@ -655,8 +655,14 @@ pub fn evaluate<'c>(
             let is_llm = matches!(spec, PolicySpec::Llm { .. });
             let checkable = matches!(spec, PolicySpec::Llm { config, .. } if config.chain == crate::policy::llm::Chain::Paper && config.prompt == crate::policy::llm::PromptStyle::Roep);
             if !plan.levels.is_empty() {
-                let maker = spec.clone().with_max_objects(Some(2)).prepare(ctx)?;
+                // One maker per table capacity the levels state (two for the thesis's, six for clutter).
+                let mut makers: Vec<(usize, PolicyMaker)> = Vec::new();
                 for &level in &plan.levels {
+                    let cap = level.max_objects();
+                    if !makers.iter().any(|(c, _)| *c == cap) {
+                        makers.push((cap, spec.clone().with_max_objects(Some(cap)).prepare(ctx)?));
+                    }
+                    let maker = &makers.iter().find(|(c, _)| *c == cap).expect("just made").1;
                     if stop.load(Ordering::Relaxed) {
                         return Err(EvalError::Interrupted { done, planned: plan.total() });
                     }
@@ -667,7 +673,7 @@ pub fn evaluate<'c>(
                     let obs: &dyn Observer = &*observer;
                     let on_record = |r: &EpisodeRecord| obs.episode(r);
                     let control = LevelControl { stop, done: &reuse, on_record: &on_record, shard: plan.shard };
-                    let records = run_level_with(generator, level, plan.episodes, plan.seed, &factory(&maker), robot, &control)
+                    let records = run_level_with(generator, level, plan.episodes, plan.seed, &factory(maker), robot, &control)
                         .map_err(|e| within(level.name(), e))?;
                     done += records.len() as u64;
                     observer.level(&records).map_err(EvalError::Records)?;

@@ -25,6 +25,9 @@ pub enum SceneType {
     TwoVisible,
     /// Two objects, the smaller occluded by the larger from the start pose.
     TwoOccluded,
+    /// Three to six objects (L5-clutter): several possible occluders, up to three objects hidden
+    /// from the start pose, sometimes behind an occluder that is itself partly hidden.
+    Clutter,
 }
 
 /// Test levels of table 5.3/5.4.
@@ -42,11 +45,22 @@ pub enum Level {
     /// L4-overall: an even mix of the three scene types.
     #[serde(rename = "L4-overall")]
     L4,
+    /// L5-clutter: three to six objects (scene type `Clutter`). Not in the thesis.
+    #[serde(rename = "L5-clutter")]
+    L5,
+    /// L6-overall: an even mix of L4's three scene types and L5's cluttered tables. Not in the
+    /// thesis.
+    #[serde(rename = "L6-overall")]
+    L6,
 }
 
 impl Level {
-    /// The four levels, L1 first.
+    /// The thesis's four levels, L1 first (what `all` means on the command line).
     pub const ALL: [Level; 4] = [Level::L1, Level::L2, Level::L3, Level::L4];
+    /// The levels beyond the thesis: cluttered tables.
+    pub const BEYOND: [Level; 2] = [Level::L5, Level::L6];
+    /// All six levels.
+    pub const EVERY: [Level; 6] = [Level::L1, Level::L2, Level::L3, Level::L4, Level::L5, Level::L6];
 
     /// The level's name as the thesis's tables write it, e.g. `L3-2-occ`.
     pub fn name(self) -> &'static str {
@@ -55,6 +69,17 @@ impl Level {
             Level::L2 => "L2-2-vis",
             Level::L3 => "L3-2-occ",
             Level::L4 => "L4-overall",
+            Level::L5 => "L5-clutter",
+            Level::L6 => "L6-overall",
+        }
+    }
+
+    /// How many objects the level's tables hold at most: the task's stated capacity that
+    /// policies may use (two in the thesis's levels).
+    pub fn max_objects(self) -> usize {
+        match self {
+            Level::L1 | Level::L2 | Level::L3 | Level::L4 => 2,
+            Level::L5 | Level::L6 => *CLUTTER_OBJECTS.end(),
         }
     }
 
@@ -64,7 +89,20 @@ impl Level {
             Level::L1 => Some(SceneType::One),
             Level::L2 => Some(SceneType::TwoVisible),
             Level::L3 => Some(SceneType::TwoOccluded),
-            Level::L4 => None,
+            Level::L4 | Level::L6 => None,
+            Level::L5 => Some(SceneType::Clutter),
+        }
+    }
+
+    /// A `--level` value: `all` (the thesis's four), `beyond` (L5 and L6), `every` (all six),
+    /// `none`, or a comma-separated list of names.
+    pub fn parse_list(s: &str) -> Result<Vec<Level>, String> {
+        match s.trim() {
+            "all" => Ok(Level::ALL.to_vec()),
+            "beyond" => Ok(Level::BEYOND.to_vec()),
+            "every" => Ok(Level::EVERY.to_vec()),
+            "none" | "" => Ok(Vec::new()),
+            list => list.split(',').map(|l| l.trim().parse::<Level>()).collect(),
         }
     }
 
@@ -83,10 +121,9 @@ impl FromStr for Level {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         let l = s.to_ascii_lowercase();
-        Level::ALL
-            .into_iter()
-            .find(|lv| lv.name().to_ascii_lowercase() == l || lv.name()[..2].to_ascii_lowercase() == l)
-            .ok_or_else(|| format!("unknown level `{s}`: expected one of L1-1-vis, L2-2-vis, L3-2-occ, L4-overall (or L1..L4)"))
+        Level::EVERY.into_iter().find(|lv| lv.name().to_ascii_lowercase() == l || lv.name()[..2].to_ascii_lowercase() == l).ok_or_else(
+            || format!("unknown level `{s}`: expected one of L1-1-vis, L2-2-vis, L3-2-occ, L4-overall, L5-clutter, L6-overall (or L1..L6)"),
+        )
     }
 }
 
@@ -211,6 +248,9 @@ pub struct Generator<'c> {
     camera: Camera,
 }
 
+/// How many objects an L5-clutter table holds.
+pub const CLUTTER_OBJECTS: std::ops::RangeInclusive<usize> = 3..=6;
+
 /// Placement attempts for one pair before another pair is drawn.
 const PLACEMENT_TRIES: usize = 60;
 /// Pair draws before the whole sample (query and answer included) is drawn again.
@@ -241,11 +281,14 @@ impl<'c> Generator<'c> {
         loop {
             let query = *self.ids.choose(&mut rng).expect("the object set is never empty");
             let truth = rng.gen_bool(0.5);
-            let scene_type =
-                level.scene_type().unwrap_or_else(|| [SceneType::One, SceneType::TwoVisible, SceneType::TwoOccluded][rng.gen_range(0..3)]);
+            let scene_type = level.scene_type().unwrap_or_else(|| match level {
+                Level::L6 => [SceneType::One, SceneType::TwoVisible, SceneType::TwoOccluded, SceneType::Clutter][rng.gen_range(0..4)],
+                _ => [SceneType::One, SceneType::TwoVisible, SceneType::TwoOccluded][rng.gen_range(0..3)],
+            });
             let scene = match scene_type {
                 SceneType::One => Some(self.one(&mut rng, query, truth)),
                 SceneType::TwoVisible | SceneType::TwoOccluded => self.two(&mut rng, query, truth, scene_type),
+                SceneType::Clutter => self.clutter(&mut rng, query, truth),
             };
             if let Some(scene) = scene {
                 return Sample { scene, query, truth, scene_type };
@@ -349,23 +392,7 @@ impl<'c> Generator<'c> {
     /// line of sight behind it, then accepted only if the ray casts agree.
     fn place_occluded(&self, rng: &mut ChaCha8Rng, big: ObjectId, small: ObjectId) -> Option<Scene> {
         let a = self.uniform_place(rng, big);
-        let eye = self.camera.eye;
-        let (dx, dy) = (a.x - eye[0], a.y - eye[1]);
-        let dist = dx.hypot(dy);
-        let (ux, uy) = (dx / dist, dy / dist);
-        let (rb, rs) = (self.catalog.get(big).footprint_radius(), self.catalog.get(small).footprint_radius());
-        // How far behind the occluder its top still hides the small object's top.
-        let drop = (CAMERA_HEIGHT - crate::world::TABLE_HEIGHT - self.catalog.get(big).height()).max(0.01);
-        let reach = (self.catalog.get(big).height() - self.catalog.get(small).height()).max(0.0) * dist / drop;
-        let behind = rng.gen_range(0.0..=(reach.min(0.5) + 0.02));
-        let side = rng.gen_range(-1.0..=1.0) * rb;
-        let along = rb + rs + GAP + behind;
-        let b = PlacedObject {
-            id: small,
-            x: a.x + ux * along - uy * side,
-            y: a.y + uy * along + ux * side,
-            yaw: rng.gen_range(0.0..std::f32::consts::TAU),
-        };
+        let b = self.behind(rng, &a, small, |rng, rb, _| rng.gen_range(-1.0..=1.0) * rb);
         if b.x.hypot(b.y) > PLACEMENT_RADIUS || !apart(self.catalog, &a, &b, GAP) {
             return None;
         }
@@ -378,6 +405,169 @@ impl<'c> Generator<'c> {
         // Active perception must be able to succeed: some other pose shows it.
         let seen_elsewhere = PoseIndex::all().skip(1).any(|p| w.view_of(1, &Camera::of_pose(p, self.camera.model)).fraction >= t.visible);
         seen_elsewhere.then_some(scene)
+    }
+}
+
+impl Generator<'_> {
+    /// `id` proposed in the shadow of `occluder` as the start camera sees it: along the line
+    /// of sight behind it, no farther than the occluder's top still hides `id`'s top, offset
+    /// `side(rng, occluder's radius, id's radius)` metres across the line of sight. Not checked
+    /// against the table's edge or the other objects.
+    fn behind(
+        &self,
+        rng: &mut ChaCha8Rng,
+        occluder: &PlacedObject,
+        id: ObjectId,
+        side: impl FnOnce(&mut ChaCha8Rng, f32, f32) -> f32,
+    ) -> PlacedObject {
+        let eye = self.camera.eye;
+        let (dx, dy) = (occluder.x - eye[0], occluder.y - eye[1]);
+        let dist = dx.hypot(dy);
+        let (ux, uy) = (dx / dist, dy / dist);
+        let (big, small) = (self.catalog.get(occluder.id), self.catalog.get(id));
+        let drop = (CAMERA_HEIGHT - crate::world::TABLE_HEIGHT - big.height()).max(0.01);
+        let reach = (big.height() - small.height()).max(0.0) * dist / drop;
+        let behind = rng.gen_range(0.0..=(reach.min(0.5) + 0.02));
+        let side = side(rng, big.footprint_radius(), small.footprint_radius());
+        let along = big.footprint_radius() + small.footprint_radius() + GAP + behind;
+        PlacedObject {
+            id,
+            x: occluder.x + ux * along - uy * side,
+            y: occluder.y + uy * along + ux * side,
+            yaw: rng.gen_range(0.0..std::f32::consts::TAU),
+        }
+    }
+
+    /// An L5-clutter table: [`CLUTTER_OBJECTS`] distinct objects (the query among them for a
+    /// yes). In half the yes scenes the target starts hidden behind a larger object, and then in
+    /// a third of them that occluder is itself partly hidden behind a still larger one; up to two
+    /// other objects start hidden too. Every hidden or partly hidden object is visible from some
+    /// other pose, and every other object is visible from the start. `None` when the draw cannot
+    /// be placed (the caller draws again).
+    fn clutter(&self, rng: &mut ChaCha8Rng, query: ObjectId, truth: bool) -> Option<Scene> {
+        let cat = |i: ObjectId| self.catalog.get(i).category;
+        let n = rng.gen_range(CLUTTER_OBJECTS);
+        let mut ids = if truth { vec![query] } else { Vec::new() };
+        while ids.len() < n {
+            let mut not = ids.clone();
+            if !truth {
+                not.push(query);
+            }
+            if not.len() >= self.ids.len() {
+                return None;
+            }
+            ids.push(self.other_than(rng, &not));
+        }
+        // Roles, by index into `ids`: who hides behind whom from the start pose.
+        let mut role = vec![Role::Free; n];
+        let larger = |role: &[Role], of: usize, rng: &mut ChaCha8Rng| {
+            let c: Vec<usize> = (0..n).filter(|&j| role[j] == Role::Free && cat(ids[j]) > cat(ids[of])).collect();
+            c.choose(rng).copied()
+        };
+        let mut hidden = 0;
+        if truth && rng.gen_bool(0.5) {
+            // For a chain, the occluder must itself have a larger object to stand behind.
+            let chain = rng.gen_bool(1.0 / 3.0);
+            let bigger = |a: usize, b: usize| cat(ids[a]) > cat(ids[b]);
+            let chainable: Vec<usize> = (0..n).filter(|&o| bigger(o, 0) && (0..n).any(|b| bigger(b, o))).collect();
+            let occluder = match chainable.choose(rng) {
+                Some(&o) if chain => Some(o),
+                _ => larger(&role, 0, rng),
+            };
+            if let Some(o) = occluder {
+                role[0] = Role::Hidden { behind: o };
+                hidden += 1;
+                if chain {
+                    if let Some(b) = larger(&role, o, rng) {
+                        role[o] = Role::Partly { behind: b };
+                    }
+                }
+            }
+        }
+        let extra = rng.gen_range(0..=2usize.saturating_sub(hidden));
+        for _ in 0..extra {
+            let free: Vec<usize> = (0..n).filter(|&k| role[k] == Role::Free && !(truth && k == 0)).collect();
+            let Some(&k) = free.choose(rng) else { break };
+            // An object something hides cannot hide another, so occluders stay Free.
+            if role.iter().any(|r| r.behind() == Some(k)) {
+                continue;
+            }
+            if let Some(o) = larger(&role, k, rng) {
+                role[k] = Role::Hidden { behind: o };
+            }
+        }
+        // Free objects first, then the partly hidden, then the hidden, each in its occluder's shadow.
+        let order: Vec<usize> = (0..n)
+            .filter(|&k| role[k] == Role::Free)
+            .chain((0..n).filter(|&k| matches!(role[k], Role::Partly { .. })))
+            .chain((0..n).filter(|&k| matches!(role[k], Role::Hidden { .. })))
+            .collect();
+        // A chain (hidden behind the partly hidden) is a narrow target: give it more tries, or
+        // the redraws would all but remove it.
+        let chained = role.iter().any(|r| matches!(r, Role::Partly { .. }));
+        let tries = if chained { 8 * PLACEMENT_TRIES } else { PLACEMENT_TRIES };
+        'placement: for _ in 0..tries {
+            let mut placed: Vec<Option<PlacedObject>> = vec![None; n];
+            for &k in &order {
+                let p = match role[k] {
+                    Role::Free => self.uniform_place(rng, ids[k]),
+                    Role::Hidden { behind } | Role::Partly { behind } => {
+                        let occ = placed[behind].expect("occluders are placed first");
+                        let partly = matches!(role[k], Role::Partly { .. });
+                        self.behind(rng, &occ, ids[k], |rng, rb, rs| {
+                            // Partly hidden: the edge of the shadow; hidden: anywhere across it.
+                            let off = if partly { rng.gen_range((rb - rs).max(0.0)..=rb + rs) } else { rng.gen_range(0.0..=rb) };
+                            if rng.gen_bool(0.5) {
+                                off
+                            } else {
+                                -off
+                            }
+                        })
+                    }
+                };
+                if p.x.hypot(p.y) > PLACEMENT_RADIUS || !placed.iter().flatten().all(|o| apart(self.catalog, o, &p, GAP)) {
+                    continue 'placement;
+                }
+                placed[k] = Some(p);
+            }
+            let scene = Scene { objects: placed.into_iter().map(|p| p.expect("every object placed")).collect() };
+            let w = SceneWorld::new(self.catalog, &scene);
+            let t = self.config.thresholds;
+            let ok = (0..n).all(|k| {
+                let f = w.view_of(k, &self.camera).fraction;
+                let shown_elsewhere =
+                    || PoseIndex::all().skip(1).any(|p| w.view_of(k, &Camera::of_pose(p, self.camera.model)).fraction >= t.visible);
+                match role[k] {
+                    Role::Free => f >= t.visible,
+                    Role::Partly { .. } => f >= t.occluded && f < t.visible && shown_elsewhere(),
+                    Role::Hidden { .. } => f < t.occluded && shown_elsewhere(),
+                }
+            });
+            if ok {
+                return Some(scene);
+            }
+        }
+        None
+    }
+}
+
+/// What a clutter object is from the start pose; `behind` indexes its occluder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Role {
+    /// Visible.
+    Free,
+    /// Partly hidden behind a larger object.
+    Partly { behind: usize },
+    /// Hidden behind a larger object.
+    Hidden { behind: usize },
+}
+
+impl Role {
+    fn behind(self) -> Option<usize> {
+        match self {
+            Role::Free => None,
+            Role::Partly { behind } | Role::Hidden { behind } => Some(behind),
+        }
     }
 }
 
@@ -405,6 +595,25 @@ mod tests {
         assert_ne!(serde_json::to_string(&g.sample(7, Level::L4, 0)).unwrap(), serde_json::to_string(&g.sample(8, Level::L4, 0)).unwrap());
     }
 
+    /// The thesis's levels stay exactly as they were before L5 and L6 were added: a digest of
+    /// the first 300 samples of each. Taken when `roep scene --json` gave the same 400 L1-L4
+    /// scenes before and after the change, and `roep eval --policy ideal --detector gt` the
+    /// same 40,000 episodes.
+    #[test]
+    fn thesis_levels_are_unchanged() {
+        let g = Generator::new(Catalog::embedded(), GeneratorConfig::default());
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for level in Level::ALL {
+            for i in 0..300 {
+                for b in serde_json::to_string(&g.sample(2024, level, i)).unwrap().bytes() {
+                    h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+                }
+            }
+        }
+        assert_eq!(h, GOLDEN, "a thesis level's samples changed");
+    }
+    const GOLDEN: u64 = 463_513_883_551_926_445;
+
     #[test]
     fn holdouts_have_seven_or_fourteen_pairs_per_combination() {
         let c = Catalog::embedded();
@@ -431,7 +640,12 @@ mod tests {
     fn levels_parse_by_full_and_short_name() {
         assert_eq!("L3-2-occ".parse::<Level>().unwrap(), Level::L3);
         assert_eq!("l4".parse::<Level>().unwrap(), Level::L4);
-        let e = "L5".parse::<Level>().unwrap_err();
-        assert!(e.contains("L1-1-vis") && e.contains("L4-overall"));
+        assert_eq!("L5".parse::<Level>().unwrap(), Level::L5);
+        assert_eq!("L6-overall".parse::<Level>().unwrap(), Level::L6);
+        let e = "L7".parse::<Level>().unwrap_err();
+        assert!(e.contains("L1-1-vis") && e.contains("L5-clutter"));
+        assert_eq!(Level::parse_list("all").unwrap(), Level::ALL);
+        assert_eq!(Level::parse_list("L5, l2").unwrap(), vec![Level::L5, Level::L2]);
+        assert!(Level::parse_list("L2,L9").is_err());
     }
 }

@@ -40,6 +40,7 @@ fn thirty_thousand_samples_follow_the_thesis_rules() {
                 let (big, small) = (c.get(s.scene.objects[0].id), c.get(s.scene.objects[1].id));
                 assert!(big.category > small.category, "sample {i}: the larger object occludes");
             }
+            SceneType::Clutter => panic!("sample {i}: L4 holds no cluttered tables"),
         }
     }
     for (k, &cnt) in counts.iter().enumerate() {
@@ -49,4 +50,82 @@ fn thirty_thousand_samples_follow_the_thesis_rules() {
     let rate = yes as f64 / n as f64;
     assert!((rate - 0.5).abs() < 0.015, "yes rate {rate}");
     eprintln!("type shares {:?}, yes rate {rate:.4}", counts.map(|c| c as f64 / n as f64));
+}
+
+/// L5-clutter's rules, on 2,000 samples: three to six distinct objects; the truth matches the
+/// scene; every object is visible, partly hidden or hidden from the start pose as the generator
+/// promises (anything not visible from the start is visible from some other pose); the hard
+/// cases occur often enough to measure: a hidden target, several hidden objects, a hidden
+/// target whose occluder is itself partly hidden.
+#[test]
+fn clutter_tables_follow_their_rules() {
+    let c = Catalog::embedded();
+    let config = GeneratorConfig::default();
+    let t = config.thresholds;
+    let g = Generator::new(c, config);
+    let model = CameraModel::default();
+    let start = Camera::of_pose(PoseIndex::START, model);
+    let n = 2_000u64;
+    let (mut yes, mut yes_hidden, mut two_hidden, mut chained) = (0u64, 0u64, 0u64, 0u64);
+    let mut sizes = [0u64; 7];
+    for i in 0..n {
+        let s = g.sample(99, Level::L5, i);
+        assert_eq!(s.scene_type, SceneType::Clutter);
+        let objs = &s.scene.objects;
+        assert!((3..=6).contains(&objs.len()), "sample {i}: {} objects", objs.len());
+        sizes[objs.len()] += 1;
+        let mut ids: Vec<_> = objs.iter().map(|o| o.id).collect();
+        ids.sort();
+        ids.dedup();
+        assert_eq!(ids.len(), objs.len(), "sample {i}: an object twice");
+        assert_eq!(s.scene.contains(s.query), s.truth, "sample {i}: truth must match the scene");
+        let w = SceneWorld::new(c, &s.scene);
+        let frac: Vec<f32> = (0..objs.len()).map(|k| w.view_of(k, &start).fraction).collect();
+        let mut hidden = 0;
+        for (k, &f) in frac.iter().enumerate() {
+            if f < t.visible {
+                let elsewhere = PoseIndex::all().skip(1).any(|p| w.view_of(k, &Camera::of_pose(p, model)).fraction >= t.visible);
+                assert!(elsewhere, "sample {i}: object {k} ({f:.2} from the start) is never visible");
+            }
+            hidden += (f < t.occluded) as u64;
+        }
+        two_hidden += (hidden >= 2) as u64;
+        if s.truth {
+            yes += 1;
+            let k = objs.iter().position(|o| o.id == s.query).unwrap();
+            if frac[k] < t.occluded {
+                yes_hidden += 1;
+                chained += frac.iter().any(|&f| f >= t.occluded && f < t.visible) as u64;
+            }
+        }
+    }
+    let share = |k: u64, of: u64| k as f64 / of.max(1) as f64;
+    eprintln!(
+        "yes {:.3}, hidden target among yes {:.3}, two or more hidden {:.3}, a partly hidden object beside a hidden target {:.3}, sizes {:?}",
+        share(yes, n),
+        share(yes_hidden, yes),
+        share(two_hidden, n),
+        share(chained, yes_hidden),
+        &sizes[3..]
+    );
+    assert!((share(yes, n) - 0.5).abs() < 0.04, "yes rate {}", share(yes, n));
+    assert!(share(yes_hidden, yes) > 0.25, "hidden targets {}", share(yes_hidden, yes));
+    assert!(share(two_hidden, n) > 0.1, "tables with two hidden objects {}", share(two_hidden, n));
+    assert!(share(chained, yes_hidden) > 0.05, "tables with a hidden target and a partly hidden object {}", share(chained, yes_hidden));
+    assert!(sizes[3..].iter().all(|&k| k > n / 10), "object counts {:?}", &sizes[3..]);
+}
+
+/// L6-overall mixes L4's three scene types and clutter evenly.
+#[test]
+fn l6_mixes_four_scene_types() {
+    let g = Generator::new(Catalog::embedded(), GeneratorConfig::default());
+    let mut counts = std::collections::HashMap::new();
+    let n = 2_000;
+    for i in 0..n {
+        *counts.entry(g.sample(5, Level::L6, i).scene_type).or_insert(0u64) += 1;
+    }
+    assert_eq!(counts.len(), 4);
+    for (t, k) in counts {
+        assert!((k as f64 / n as f64 - 0.25).abs() < 0.04, "{t:?}: {k}");
+    }
 }

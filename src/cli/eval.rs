@@ -46,8 +46,9 @@ pub struct Args {
     /// --checkpoint), llm (see --chain, --sizes, --backend).
     #[arg(long, default_value = "ideal")]
     pub policy: String,
-    /// Level: L1-1-vis, L2-2-vis, L3-2-occ, L4-overall (or L1..L4), `all`, or `none` for
-    /// scenarios only.
+    /// Level: L1-1-vis, L2-2-vis, L3-2-occ, L4-overall (the thesis's; `all`), L5-clutter,
+    /// L6-overall (three to six objects; `beyond`), `every` for all six, L1..L6 for short, a
+    /// comma-separated list, or `none` for scenarios only.
     #[arg(long, default_value = "all")]
     pub level: String,
     /// Episodes per level.
@@ -119,11 +120,7 @@ pub struct MergeArgs {
 }
 
 pub fn parse_levels(s: &str) -> anyhow::Result<Vec<Level>> {
-    match s {
-        "all" => Ok(Level::ALL.to_vec()),
-        "none" => Ok(Vec::new()),
-        _ => s.split(',').map(|l| l.trim().parse::<Level>().map_err(anyhow::Error::msg)).collect(),
-    }
+    Level::parse_list(s).map_err(anyhow::Error::msg)
 }
 
 /// The traces file: opened at the first record (a fresh run replaces an older file only then),

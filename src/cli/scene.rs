@@ -49,6 +49,19 @@ struct ObjectOut {
     y: f32,
     yaw_deg: f32,
     size: [f32; 3],
+    /// From the start pose: `visible` (at or above the visible fraction), `partly` (between the
+    /// two thresholds) or `hidden` (below the occluded fraction).
+    start: &'static str,
+    /// The poses from which the object counts as visible.
+    visible_from: Vec<usize>,
+}
+
+#[derive(Serialize)]
+struct CountsOut {
+    objects: usize,
+    visible_from_start: usize,
+    partly_hidden_from_start: usize,
+    hidden_from_start: usize,
 }
 
 #[derive(Serialize)]
@@ -65,6 +78,7 @@ struct SceneOut {
     query: String,
     truth: bool,
     scene_type: Option<String>,
+    counts: CountsOut,
     objects: Vec<ObjectOut>,
     poses: Vec<PoseOut>,
 }
@@ -104,16 +118,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             }
         })
         .collect();
+    let start_state = |i: usize| {
+        let f = poses[0].fractions[i].1;
+        if f >= thresholds.visible {
+            "visible"
+        } else if f >= thresholds.occluded {
+            "partly"
+        } else {
+            "hidden"
+        }
+    };
+    let n_in = |state: &str| (0..scene.objects.len()).filter(|&i| start_state(i) == state).count();
+    let counts = CountsOut {
+        objects: scene.objects.len(),
+        visible_from_start: n_in("visible"),
+        partly_hidden_from_start: n_in("partly"),
+        hidden_from_start: n_in("hidden"),
+    };
     let out = SceneOut {
         source,
         question,
         query: catalog.get(query).name.clone(),
         truth,
         scene_type,
+        counts,
         objects: scene
             .objects
             .iter()
-            .map(|o| {
+            .enumerate()
+            .map(|(i, o)| {
                 let s = catalog.get(o.id);
                 ObjectOut {
                     name: s.name.clone(),
@@ -122,6 +155,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                     y: o.y,
                     yaw_deg: o.yaw.to_degrees(),
                     size: s.size,
+                    start: start_state(i),
+                    visible_from: poses.iter().filter(|p| p.fractions[i].1 >= thresholds.visible).map(|p| p.pose).collect(),
                 }
             })
             .collect(),
@@ -145,10 +180,15 @@ fn print_text(out: &SceneOut) {
     }
     for o in &out.objects {
         println!(
-            "  {:<16} {:<6} at ({:+.3}, {:+.3}) m, yaw {:>6.1} deg, size {:.3} x {:.3} x {:.3} m",
-            o.name, o.category, o.x, o.y, o.yaw_deg, o.size[0], o.size[1], o.size[2]
+            "  {:<16} {:<6} at ({:+.3}, {:+.3}) m, yaw {:>6.1} deg, size {:.3} x {:.3} x {:.3} m, {} from the start, visible from poses {:?}",
+            o.name, o.category, o.x, o.y, o.yaw_deg, o.size[0], o.size[1], o.size[2], o.start, o.visible_from
         );
     }
+    let c = &out.counts;
+    println!(
+        "{} objects: {} visible, {} partly hidden, {} hidden from the start pose",
+        c.objects, c.visible_from_start, c.partly_hidden_from_start, c.hidden_from_start
+    );
     println!("visible fraction per pose:");
     for p in &out.poses {
         let f: Vec<String> = p.fractions.iter().map(|(n, v)| format!("{n} {:.2}", v)).collect();

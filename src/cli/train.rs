@@ -47,7 +47,8 @@ pub struct Args {
     /// ch5 (r_acc + r_lat), accuracy, log, clipped-log, linear or clipped-linear.
     #[arg(long, default_value = "ch5")]
     pub reward: RewardKind,
-    /// thesis (L1 -> L2 -> L3 -> L4, 9:9:4:4) or none (L4 only).
+    /// thesis (L1 -> L2 -> L3 -> L4, 9:9:4:4), none (L4 only) or clutter (the thesis's stages,
+    /// then L5-clutter and L6-overall, 9:9:4:4:4:4; the final evaluation covers all six).
     #[arg(long, default_value = "thesis")]
     pub curriculum: Curriculum,
     /// detections (the detector's output) or pixels (rendered views through the frozen
@@ -100,8 +101,9 @@ pub struct Args {
     /// Seed of the final evaluation's episodes (`roep eval`'s default is 0).
     #[arg(long, default_value = "0", value_parser = parse_seed, allow_hyphen_values = true)]
     pub eval_seed: u64,
-    /// Episodes of the four thesis-curriculum stages, e.g. 20000,20000,100000,140000 (overrides
-    /// the 9:9:4:4 split of --episodes, which then is their sum).
+    /// Episodes of the curriculum's stages, e.g. 20000,20000,100000,140000 for thesis (four) or
+    /// six counts for clutter (overrides the proportional split of --episodes, which then is
+    /// their sum).
     #[arg(long, value_delimiter = ',')]
     pub stage_episodes: Option<Vec<usize>>,
     /// Ask every training episode a fresh question about its cached scene (yes or no with
@@ -239,12 +241,20 @@ fn pixels_input<'c>(args: &Args, catalog: &'c Catalog) -> anyhow::Result<(Option
 /// The trainer's settings from the flags.
 fn train_config(args: &Args) -> anyhow::Result<TrainConfig> {
     let stage_episodes = match &args.stage_episodes {
-        Some(v) if v.len() != 4 => bail!("--stage-episodes needs four counts (L1,L2,L3,L4), got {}", v.len()),
-        Some(v) if args.curriculum == Curriculum::Thesis => Some([v[0], v[1], v[2], v[3]]),
-        Some(_) => bail!("--stage-episodes needs --curriculum thesis"),
+        Some(v) if args.curriculum == Curriculum::Thesis && v.len() != 4 => {
+            bail!("--stage-episodes needs four counts with --curriculum thesis (L1,L2,L3,L4), got {}", v.len())
+        }
+        Some(v) if args.curriculum == Curriculum::Clutter && v.len() != 6 => {
+            bail!("--stage-episodes needs six counts with --curriculum clutter (L1,L2,L3,L4,L5,L6), got {}", v.len())
+        }
+        Some(_) if args.curriculum == Curriculum::None => bail!("--stage-episodes needs --curriculum thesis or clutter"),
+        Some(v) => Some(v.clone()),
+        None if args.one_pool && args.curriculum == Curriculum::Clutter => {
+            bail!("--one-pool draws every stage from one L4 pool, which holds no cluttered tables: leave it out with --curriculum clutter")
+        }
         None => None,
     };
-    let episodes = stage_episodes.map(|s| s.iter().sum::<usize>() as u64).unwrap_or(args.episodes);
+    let episodes = stage_episodes.as_ref().map(|s| s.iter().sum::<usize>() as u64).unwrap_or(args.episodes);
     Ok(TrainConfig {
         algo: args.algo,
         reward: args.reward,
@@ -326,7 +336,8 @@ fn final_evaluation(
         }
         Ok(out)
     };
-    let levels = run(&Generator::new(catalog, GeneratorConfig::default()), &Level::ALL)?;
+    let all: &[Level] = if args.curriculum == Curriculum::Clutter { &Level::EVERY } else { &Level::ALL };
+    let levels = run(&Generator::new(catalog, GeneratorConfig::default()), all)?;
     let hold = match held {
         Some(h) => {
             let n = h.pairs.len();

@@ -123,22 +123,13 @@ pub struct EvalState {
     pub trace_file: Option<String>,
 }
 
-/// `--level`'s values.
-fn parse_levels(s: &str) -> Result<Vec<Level>, WebError> {
-    match s.trim() {
-        "all" => Ok(Level::ALL.to_vec()),
-        "none" | "" => Ok(Vec::new()),
-        list => list.split(',').map(|l| l.trim().parse::<Level>().map_err(WebError::BadRequest)).collect(),
-    }
-}
-
 /// Checks the request and starts the run on a thread of its own; its id.
 pub(crate) fn start(app: &Arc<App>, mut req: EvalRequest) -> Result<u64, WebError> {
     let catalog = Catalog::embedded();
     let choice = req.choice.clone().unwrap_or_else(|| app.agents.defaults());
     req.choice = Some(choice.clone());
     let specs = app.agents.specs(&choice, Purpose::Evaluation).map_err(WebError::BadRequest)?;
-    let levels = parse_levels(&req.level)?;
+    let levels = Level::parse_list(&req.level).map_err(WebError::BadRequest)?;
     let scenarios = if req.scenarios {
         Scenario::load_dir(&app.config.scenarios, catalog).map_err(|e| WebError::Scene(format!("loading the scenarios: {e}")))?
     } else {

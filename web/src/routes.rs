@@ -165,7 +165,7 @@ async fn options(State(app): Shared) -> Json<Options> {
         names: app.agents.names(),
         defaults: app.agents.defaults(),
         scenarios: scenes::list(&app.config.scenarios),
-        levels: Level::ALL.iter().map(|l| l.name()).collect(),
+        levels: Level::EVERY.iter().map(|l| l.name()).collect(),
         traces: app.traces.list(),
         max_body_bytes: MAX_BODY_BYTES,
         max_eval_episodes: app.config.limits.max_eval_episodes,

@@ -43,10 +43,18 @@ pub enum Step<'a> {
     },
 }
 
-/// The rule itself. `could_hide` ranks the first view's detections that could hide the target
-/// (`None`: it cannot); the highest rank is looked behind (the last of equals, as
-/// `Iterator::max_by` picks). `max_objects` is the table's capacity when the task states one,
-/// `reveal_moves` how many moves look into the hidden space.
+/// The rule itself, generalised from the thesis's two-object tables to cluttered ones.
+///
+/// `could_hide` ranks a detection that could hide the target (`None`: it cannot). Every object
+/// seen so far that could hide it is an occluder, first seen in some view; the space behind it
+/// counts as looked into once the robot has made `reveal_moves` moves since that view (circling
+/// one way shifts the viewpoint for every object at once, so one walk looks behind them all).
+/// The robot circles while an occluder's space is still unseen, towards the side of the
+/// picture where more of those occluders stand (by box area; the highest-ranked one's side on a
+/// tie), and keeps that direction once it has moved. `max_objects` is the table's capacity when
+/// the task states one. With one occluder in the first view (every thesis level) this is table
+/// 5.2's rule exactly: the top-ranked (the last of equals, as `Iterator::max_by` picks) is the
+/// one looked behind, for `reveal_moves` moves towards its side.
 pub fn next_step<'a>(
     view: &EpisodeView<'a>,
     target_seen: bool,
@@ -57,26 +65,50 @@ pub fn next_step<'a>(
     if target_seen || view.moves_left == 0 {
         return Step::Answer { seen: target_seen };
     }
-    let first = &view.observations[0].detections;
-    let occluder = first.iter().filter_map(|d| could_hide(d).map(|rank| (d, rank))).max_by(|a, b| a.1.total_cmp(&b.1));
-    let Some((occluder, _)) = occluder else {
-        return Step::NothingCouldHide { empty: first.is_empty() };
+    // (observation index of its first sighting, the detection then, rank), in sighting order.
+    let mut occluders: Vec<(usize, &'a Detection, f64)> = Vec::new();
+    for (i, o) in view.observations.iter().enumerate() {
+        for d in &o.detections {
+            if !occluders.iter().any(|(_, e, _)| e.label == d.label) {
+                if let Some(rank) = could_hide(d) {
+                    occluders.push((i, d, rank));
+                }
+            }
+        }
+    }
+    let top = |set: &[&(usize, &'a Detection, f64)]| set.iter().max_by(|a, b| a.2.total_cmp(&b.2)).map(|o| o.1);
+    let all: Vec<_> = occluders.iter().collect();
+    let Some(highest) = top(&all) else {
+        return Step::NothingCouldHide { empty: view.observations[0].detections.is_empty() };
     };
     let count = view.current().detections.len();
     if max_objects.is_some_and(|m| count >= m) {
         return Step::TableFull { count };
     }
-    if view.moves >= reveal_moves {
-        return Step::LookedBehind { occluder };
-    }
-    // Keep circling the way we started.
+    // Moves since observation i: each move adds one observation.
+    let pending: Vec<_> = occluders.iter().filter(|(i, ..)| view.moves.saturating_sub(*i) < reveal_moves).collect();
+    let Some(occluder) = top(&pending) else {
+        return Step::LookedBehind { occluder: highest };
+    };
     let side = view
         .observations
         .windows(2)
         .find_map(|w| {
             (w[0].pose != w[1].pose).then(|| if w[1].pose == w[0].pose.after(Direction::Left) { Direction::Left } else { Direction::Right })
         })
-        .unwrap_or_else(|| side_for(occluder));
+        .unwrap_or_else(|| {
+            let area = |dir: Direction| -> f32 {
+                pending.iter().filter(|(_, d, _)| side_for(d) == dir).map(|(_, d, _)| d.bbox.map_or(0.0, |b| b.area())).sum()
+            };
+            let (left, right) = (area(Direction::Left), area(Direction::Right));
+            if pending.len() < 2 || left == right {
+                side_for(occluder)
+            } else if left > right {
+                Direction::Left
+            } else {
+                Direction::Right
+            }
+        });
     Step::LookBehind { occluder, side }
 }
 

@@ -57,6 +57,9 @@ pub enum Curriculum {
     Thesis,
     /// L4 only.
     None,
+    /// The thesis's four stages, then L5-clutter and L6-overall, in proportions
+    /// 9 : 9 : 4 : 4 : 4 : 4 (roep's levels beyond the thesis).
+    Clutter,
 }
 
 impl FromStr for Curriculum {
@@ -65,7 +68,8 @@ impl FromStr for Curriculum {
         match s {
             "thesis" => Ok(Curriculum::Thesis),
             "none" => Ok(Curriculum::None),
-            _ => Err(format!("unknown curriculum `{s}`: expected thesis or none")),
+            "clutter" => Ok(Curriculum::Clutter),
+            _ => Err(format!("unknown curriculum `{s}`: expected thesis, none or clutter")),
         }
     }
 }
@@ -75,6 +79,7 @@ impl fmt::Display for Curriculum {
         f.write_str(match self {
             Curriculum::Thesis => "thesis",
             Curriculum::None => "none",
+            Curriculum::Clutter => "clutter",
         })
     }
 }
@@ -133,9 +138,10 @@ pub struct TrainConfig {
     pub ppo: PpoConfig,
     /// Held-out pairs (21 or 42) and their seed; training never sees them.
     pub holdout: Option<(usize, u64)>,
-    /// Episodes of each thesis-curriculum stage, overriding the 9:9:4:4 split of `episodes`.
+    /// Episodes of each curriculum stage (four for `thesis`, six for `clutter`), overriding
+    /// the proportional split of `episodes`. The trainer refuses a count of the wrong length.
     #[serde(default)]
-    pub stage_episodes: Option<[usize; 4]>,
+    pub stage_episodes: Option<Vec<usize>>,
     /// Every training episode asks its cached scene a fresh question (`CachedScene::requeried`);
     /// validation and evaluation keep the generator's questions.
     #[serde(default)]
@@ -192,10 +198,10 @@ impl TrainConfig {
             Curriculum::None => vec![Stage { level: Level::L4, episodes: self.episodes, alpha: self.alpha }],
             Curriculum::Thesis => {
                 // 900k : 900k : 400k : 400k, scaled to `episodes`.
-                if let Some(n) = self.stage_episodes {
+                if let Some(n) = &self.stage_episodes {
                     return Level::ALL
                         .iter()
-                        .zip(n)
+                        .zip(n.iter().copied())
                         .enumerate()
                         .map(|(i, (&level, episodes))| Stage { level, episodes, alpha: if i == 3 { self.alpha_last } else { self.alpha } })
                         .collect();
@@ -210,6 +216,35 @@ impl TrainConfig {
                         let n = if i == 3 { left } else { self.episodes * part / 26 };
                         left -= n;
                         Stage { level, episodes: n, alpha: if i == 3 { self.alpha_last } else { self.alpha } }
+                    })
+                    .collect()
+            }
+            Curriculum::Clutter => {
+                if let Some(n) = &self.stage_episodes {
+                    let last = n.len().saturating_sub(1);
+                    return Level::EVERY
+                        .iter()
+                        .zip(n.iter().copied())
+                        .enumerate()
+                        .map(|(i, (&level, episodes))| Stage {
+                            level,
+                            episodes,
+                            alpha: if i == last { self.alpha_last } else { self.alpha },
+                        })
+                        .collect();
+                }
+                let parts = [9usize, 9, 4, 4, 4, 4];
+                let total: usize = parts.iter().sum();
+                let mut left = self.episodes;
+                let last = parts.len() - 1;
+                Level::EVERY
+                    .iter()
+                    .zip(parts)
+                    .enumerate()
+                    .map(|(i, (&level, part))| {
+                        let n = if i == last { left } else { self.episodes * part / total };
+                        left -= n;
+                        Stage { level, episodes: n, alpha: if i == last { self.alpha_last } else { self.alpha } }
                     })
                     .collect()
             }
@@ -333,8 +368,9 @@ pub struct Validation {
     pub accuracy: f64,
     /// Mean moves per episode.
     pub moves: f64,
-    /// per scene type (one, two visible, two occluded): accuracy, moves
-    pub by_type: [(f64, f64); 3],
+    /// per scene type (one, two visible, two occluded, clutter): accuracy, moves; (0, 0) for a
+    /// type the pool does not hold
+    pub by_type: [(f64, f64); 4],
 }
 
 fn type_index(t: SceneType) -> usize {
@@ -342,13 +378,14 @@ fn type_index(t: SceneType) -> usize {
         SceneType::One => 0,
         SceneType::TwoVisible => 1,
         SceneType::TwoOccluded => 2,
+        SceneType::Clutter => 3,
     }
 }
 
 /// Greedy episodes on every scene of `pool`.
 pub fn validate(model: &RlModel, pool: &ScenePool) -> Result<Validation> {
     let (mut correct, mut moves) = (0usize, 0usize);
-    let mut by = [(0usize, 0usize, 0usize); 3];
+    let mut by = [(0usize, 0usize, 0usize); 4];
     for chunk in pool.scenes.chunks(512) {
         let refs: Vec<&CachedScene> = chunk.iter().collect();
         let r = rollout(model, &refs, Act::Greedy)?;
@@ -364,7 +401,7 @@ pub fn validate(model: &RlModel, pool: &ScenePool) -> Result<Validation> {
     }
     let n = pool.len().max(1) as f64;
     let f = |(k, c, m): (usize, usize, usize)| if k == 0 { (0.0, 0.0) } else { (c as f64 / k as f64, m as f64 / k as f64) };
-    Ok(Validation { accuracy: correct as f64 / n, moves: moves as f64 / n, by_type: [f(by[0]), f(by[1]), f(by[2])] })
+    Ok(Validation { accuracy: correct as f64 / n, moves: moves as f64 / n, by_type: by.map(f) })
 }
 
 /// Loss terms of one update, for the log.
@@ -749,7 +786,7 @@ mod tests {
     #[test]
     fn one_shared_pool_feeds_every_stage_and_must_hold_each_scene_type() {
         let cfg = TrainConfig {
-            stage_episodes: Some([32, 32, 32, 32]),
+            stage_episodes: Some(vec![32, 32, 32, 32]),
             batch: 16,
             pool: 30,
             val_episodes: 4,
@@ -782,7 +819,7 @@ mod tests {
         assert_eq!(s[0].alpha, 1e-2);
         let cfg = TrainConfig { episodes: 1001, ..Default::default() };
         assert_eq!(cfg.stages().iter().map(|s| s.episodes).sum::<usize>(), 1001);
-        let own = TrainConfig { stage_episodes: Some([1, 2, 3, 4]), ..Default::default() };
+        let own = TrainConfig { stage_episodes: Some(vec![1, 2, 3, 4]), ..Default::default() };
         assert_eq!(own.stages().iter().map(|s| s.episodes).collect::<Vec<_>>(), vec![1, 2, 3, 4]);
         let none = TrainConfig { curriculum: Curriculum::None, episodes: 5, ..Default::default() };
         assert_eq!(none.stages(), vec![Stage { level: Level::L4, episodes: 5, alpha: 1e-2 }]);

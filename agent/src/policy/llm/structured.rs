@@ -141,10 +141,17 @@ impl<'c> LlmPolicy<'c> {
             return Ok(PolicyOutput::new(Decision::Answer(seen), chain.join(" ")));
         }
         chain.push(format!("I have not seen {}.", target.phrase));
-        // Table 5.2 reads the first view: what could hide the target from where we started.
-        let first: Vec<&Detection> = view.observations[0].detections.iter().filter(|d| self.catalog.by_name(&d.label).is_some()).collect();
+        // What could hide the target: every known object seen so far (the first view's on a
+        // thesis table; on a cluttered one objects that came into view later count too),
+        // each judged once.
+        let mut known: Vec<&Detection> = Vec::new();
+        for d in view.observations.iter().flat_map(|o| &o.detections) {
+            if self.catalog.by_name(&d.label).is_some() && !known.iter().any(|f| f.label == d.label) {
+                known.push(d);
+            }
+        }
         let mut judged: Vec<(&Detection, SizeJudgement)> = Vec::new();
-        for d in &first {
+        for d in &known {
             let j = match self.memory.sizes.get(&d.label) {
                 Some(j) => j.clone(),
                 None => {
@@ -183,7 +190,7 @@ impl<'c> LlmPolicy<'c> {
         let decision = match step {
             Step::Answer { seen } => Decision::Answer(seen),
             Step::NothingCouldHide { .. } => {
-                let what = if first.is_empty() { "nothing" } else { "nothing larger than it" };
+                let what = if known.is_empty() { "nothing" } else { "nothing larger than it" };
                 chain.push(format!("I see {what} that could hide {}, so the answer is no.", target.phrase));
                 Decision::Answer(false)
             }
