@@ -123,6 +123,11 @@ impl Recorder {
         c.u32(bytes as u32);
         match data {
             PixelData::Bytes(b) => c.out.extend_from_slice(b),
+            // One copy on a little-endian machine; a float at a time elsewhere. Float by float
+            // it was 5% of all instructions of a recorded mask-perception evaluation.
+            #[cfg(target_endian = "little")]
+            PixelData::F32(f) => c.out.extend_from_slice(bytemuck::cast_slice(f)),
+            #[cfg(not(target_endian = "little"))]
             PixelData::F32(f) => f.iter().for_each(|v| c.out.extend_from_slice(&v.to_le_bytes())),
         }
         let written = self.write(channel, t, &c.out);

@@ -619,8 +619,12 @@ fn read_targets(t: &Targets, wanted: &[usize], width: u32, height: u32) -> Resul
                 0 => {
                     rgb.resize(3 * n, 0);
                     for (y, out) in rgb.chunks_exact_mut(3 * w).enumerate() {
+                        // Byte by byte, not `copy_from_slice`: a 3-byte copy is a call per
+                        // pixel at the test profile's opt-level 1.
                         for (d, s) in out.chunks_exact_mut(3).zip(bytes[y * row..y * row + 4 * w].chunks_exact(4)) {
-                            d.copy_from_slice(&s[..3]);
+                            d[0] = s[0];
+                            d[1] = s[1];
+                            d[2] = s[2];
                         }
                     }
                 }
