@@ -174,6 +174,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(Some(shape)) => Encoding::pixels(shape)
             .with_context(|| format!("the detector's `features` output is {shape:?}: --obs pixels needs [channels, n, n] score maps (re-export it with vision/train/train.py)"))?,
         Some(None) => bail!("--obs pixels needs a detector whose features have a fixed shape"),
+        // Cluttered tables hold up to six objects; the thesis's at most two.
+        None if args.curriculum == Curriculum::Clutter => Encoding::detections_with_slots(catalog, *roep_sim::generator::CLUTTER_OBJECTS.end()),
         None => Encoding::detections(catalog),
     };
     let held = args.holdout.map(|n| Holdout::thesis(catalog, ObjectSet::Thesis, n, args.holdout_seed)).transpose()?;

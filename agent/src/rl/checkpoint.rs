@@ -218,7 +218,7 @@ mod tests {
     fn the_shipped_detections_config_still_reads() {
         let (model, cfg) = load(&default_checkpoint_dir(), Catalog::embedded()).unwrap();
         assert_eq!(cfg.obs, ObsKind::Detections);
-        assert!(matches!(model.config.encoding, Encoding::Detections { classes: 27 }));
+        assert!(matches!(model.config.encoding, Encoding::Detections { classes: 27, slots: 4 }));
         assert!(cfg.detector.is_none());
     }
 

@@ -29,16 +29,24 @@ pub const MOVE_FEATURES: usize = 4;
 /// Per-cell scalars after the class evidence: the cell centre's x and y in [0,1].
 pub const CELL_FEATURES: usize = 2;
 
+fn default_slots() -> usize {
+    MAX_DETECTIONS
+}
+
 /// The layout of one view's encoding: `slots` rows of `per_slot` floats, each with a mask bit.
 /// In a checkpoint's config it reads `{"classes": 27}` or `{"channels": 27, "grid": 4}`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(untagged)]
 pub enum Encoding {
-    /// Up to [`MAX_DETECTIONS`] detections, each a class one-hot over the catalog's `classes`
-    /// objects, its box and its score.
+    /// Up to `slots` detections (the highest-scoring), each a class one-hot over the catalog's
+    /// `classes` objects, its box and its score.
     Detections {
         /// Catalog objects: the width of the class one-hot.
         classes: usize,
+        /// Detections read per view; [`MAX_DETECTIONS`] when a config does not say (every
+        /// checkpoint before cluttered tables). The set encoder's weights do not depend on it.
+        #[serde(default = "default_slots")]
+        slots: usize,
     },
     /// The detector's `features` output, `channels` maps of `grid` x `grid` cells (its per-class
     /// score maps max-pooled: no thresholds, boxes or peak suppression), as one row per cell:
@@ -55,7 +63,11 @@ pub enum Encoding {
 impl Encoding {
     /// The `detections` encoding over `catalog`'s objects.
     pub fn detections(catalog: &Catalog) -> Self {
-        Encoding::Detections { classes: catalog.len() }
+        Encoding::Detections { classes: catalog.len(), slots: MAX_DETECTIONS }
+    }
+    /// The `detections` encoding reading up to `slots` detections per view.
+    pub fn detections_with_slots(catalog: &Catalog, slots: usize) -> Self {
+        Encoding::Detections { classes: catalog.len(), slots }
     }
     /// The `pixels` encoding of a detector whose `features` output is `[channels, h, w]`;
     /// `None` unless the grid is square and not empty.
@@ -65,14 +77,14 @@ impl Encoding {
     /// Rows per view.
     pub fn slots(&self) -> usize {
         match *self {
-            Encoding::Detections { .. } => MAX_DETECTIONS,
+            Encoding::Detections { slots, .. } => slots,
             Encoding::Pixels { grid, .. } => grid * grid,
         }
     }
     /// Floats per row.
     pub fn per_slot(&self) -> usize {
         match *self {
-            Encoding::Detections { classes } => classes + BOX_FEATURES,
+            Encoding::Detections { classes, .. } => classes + BOX_FEATURES,
             Encoding::Pixels { channels, .. } => channels + CELL_FEATURES,
         }
     }
@@ -122,14 +134,14 @@ impl Encoding {
     pub fn encode_detections(&self, catalog: &Catalog, detections: &[Detection], feats: &mut [f32], mask: &mut [f32]) {
         feats.fill(0.0);
         mask.fill(0.0);
-        let Encoding::Detections { classes } = *self else { return };
+        let Encoding::Detections { classes, slots } = *self else { return };
         let camera = CameraModel::default();
         let (w, h) = (camera.width as f32, camera.height as f32);
         let mut known: Vec<(usize, &Detection)> =
             detections.iter().filter_map(|d| catalog.by_name(&d.label).map(|o| (o.id.index(), d))).collect();
         known.sort_by(|a, b| b.1.score.total_cmp(&a.1.score));
         let per = self.per_slot();
-        for (slot, (class, d)) in known.into_iter().take(MAX_DETECTIONS).enumerate() {
+        for (slot, (class, d)) in known.into_iter().take(slots).enumerate() {
             let f = &mut feats[slot * per..(slot + 1) * per];
             if class < classes {
                 f[class] = 1.0;
@@ -286,6 +298,39 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
     use roep_vision::BBox;
+
+    /// Checkpoints written before cluttered tables say only `classes`: they read four slots.
+    /// A six-slot encoding round-trips and encodes six of six detections, where four slots
+    /// keep the four highest scores.
+    #[test]
+    fn detection_slots_default_to_four_and_six_encode_six() {
+        let old: Encoding = serde_json::from_str(r#"{"classes": 27}"#).unwrap();
+        assert_eq!(old, Encoding::Detections { classes: 27, slots: 4 });
+        let pixels: Encoding = serde_json::from_str(r#"{"channels": 27, "grid": 4}"#).unwrap();
+        assert_eq!(pixels, Encoding::Pixels { channels: 27, grid: 4 });
+        let c = Catalog::embedded();
+        let six = Encoding::detections_with_slots(c, 6);
+        assert_eq!(serde_json::from_str::<Encoding>(&serde_json::to_string(&six).unwrap()).unwrap(), six);
+        let dets: Vec<Detection> = c.objects()[..6]
+            .iter()
+            .enumerate()
+            .map(|(i, o)| Detection {
+                label: o.name.clone(),
+                score: 0.9 - 0.1 * i as f32,
+                bbox: Some(BBox { x0: 10.0, y0: 10.0, x1: 20.0, y1: 20.0 }),
+            })
+            .collect();
+        for (enc, want) in [(six, 6.0), (Encoding::detections(c), 4.0)] {
+            let (mut f, mut m) = (vec![0.0; enc.per_view()], vec![0.0; enc.slots()]);
+            enc.encode_detections(c, &dets, &mut f, &mut m);
+            assert_eq!(m.iter().sum::<f32>(), want);
+        }
+        // A checkpoint config from outside cannot ask for no rows or an unbounded number.
+        for bad in [0, 65] {
+            let e = crate::rl::model::ModelConfig::thesis(Encoding::Detections { classes: 27, slots: bad }, 10).check().unwrap_err();
+            assert!(e.contains("slots"), "{e}");
+        }
+    }
 
     /// `n` scenes of `level` under `seed`, observed through ray-cast ground truth.
     fn ray_cast_pool(generator: &Generator, level: Level, seed: u64, n: usize) -> ScenePool {

@@ -57,9 +57,10 @@ impl ModelConfig {
     /// Every width in `1..=MAX_WIDTH`, so that building the model neither divides by zero nor
     /// allocates without bound. `Err` names the field.
     pub fn check(&self) -> std::result::Result<(), String> {
-        let (rows, grid) = match self.encoding {
-            Encoding::Detections { classes } => (classes, 1),
-            Encoding::Pixels { channels, grid } => (channels, grid),
+        // Detections per view, or grid cells per side: both bound the rows a view has.
+        let (rows, (side_name, side)) = match self.encoding {
+            Encoding::Detections { classes, slots } => (classes, ("slots", slots)),
+            Encoding::Pixels { channels, grid } => (channels, ("grid", grid)),
         };
         let fields = [
             ("encoding classes/channels", rows),
@@ -75,8 +76,8 @@ impl ModelConfig {
                 return Err(format!("`{name}` is {v}: expected 1 to {MAX_WIDTH}"));
             }
         }
-        if !(1..=64).contains(&grid) {
-            return Err(format!("`grid` is {grid}: expected 1 to 64"));
+        if !(1..=64).contains(&side) {
+            return Err(format!("`{side_name}` is {side}: expected 1 to 64"));
         }
         Ok(())
     }
@@ -292,7 +293,7 @@ mod tests {
 
     fn tiny() -> ModelConfig {
         ModelConfig {
-            encoding: Encoding::Detections { classes: 3 },
+            encoding: Encoding::Detections { classes: 3, slots: MAX_DETECTIONS },
             vocab: 3,
             det_hidden: 4,
             visual: 6,

@@ -163,7 +163,7 @@ mod tests {
 
     #[test]
     fn episodes_stop_within_the_budget_and_replay_reproduces_them() {
-        let enc = Encoding::Detections { classes: 3 };
+        let enc = Encoding::Detections { classes: 3, slots: crate::rl::features::MAX_DETECTIONS };
         let cfg = ModelConfig { encoding: enc, vocab: 3, det_hidden: 8, visual: 8, word: 2, memory: 8, action_hidden: 8 };
         let model = RlModel::new(cfg, 5).unwrap();
         let scenes: Vec<CachedScene> = (0..16).map(|_| scene(enc)).collect();
