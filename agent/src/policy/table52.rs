@@ -76,9 +76,8 @@ pub fn next_step<'a>(
             }
         }
     }
-    let top = |set: &[&(usize, &'a Detection, f64)]| set.iter().max_by(|a, b| a.2.total_cmp(&b.2)).map(|o| o.1);
-    let all: Vec<_> = occluders.iter().collect();
-    let Some(highest) = top(&all) else {
+    let top = |set: &mut dyn Iterator<Item = &(usize, &'a Detection, f64)>| set.max_by(|a, b| a.2.total_cmp(&b.2)).map(|o| o.1);
+    let Some(highest) = top(&mut occluders.iter()) else {
         return Step::NothingCouldHide { empty: view.observations[0].detections.is_empty() };
     };
     let count = view.current().detections.len();
@@ -87,7 +86,7 @@ pub fn next_step<'a>(
     }
     // Moves since observation i: each move adds one observation.
     let pending: Vec<_> = occluders.iter().filter(|(i, ..)| view.moves.saturating_sub(*i) < reveal_moves).collect();
-    let Some(occluder) = top(&pending) else {
+    let Some(occluder) = top(&mut pending.iter().copied()) else {
         return Step::LookedBehind { occluder: highest };
     };
     let side = view

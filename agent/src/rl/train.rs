@@ -139,7 +139,7 @@ pub struct TrainConfig {
     /// Held-out pairs (21 or 42) and their seed; training never sees them.
     pub holdout: Option<(usize, u64)>,
     /// Episodes of each curriculum stage (four for `thesis`, six for `clutter`), overriding
-    /// the proportional split of `episodes`. The trainer refuses a count of the wrong length.
+    /// the proportional split of `episodes`; `roep train` refuses a count of the wrong length.
     #[serde(default)]
     pub stage_episodes: Option<Vec<usize>>,
     /// Every training episode asks its cached scene a fresh question (`CachedScene::requeried`);
@@ -196,59 +196,33 @@ impl TrainConfig {
     pub fn stages(&self) -> Vec<Stage> {
         match self.curriculum {
             Curriculum::None => vec![Stage { level: Level::L4, episodes: self.episodes, alpha: self.alpha }],
-            Curriculum::Thesis => {
-                // 900k : 900k : 400k : 400k, scaled to `episodes`.
-                if let Some(n) = &self.stage_episodes {
-                    return Level::ALL
-                        .iter()
-                        .zip(n.iter().copied())
-                        .enumerate()
-                        .map(|(i, (&level, episodes))| Stage { level, episodes, alpha: if i == 3 { self.alpha_last } else { self.alpha } })
-                        .collect();
-                }
-                let parts = [9usize, 9, 4, 4];
-                let mut left = self.episodes;
-                Level::ALL
-                    .iter()
-                    .zip(parts)
-                    .enumerate()
-                    .map(|(i, (&level, part))| {
-                        let n = if i == 3 { left } else { self.episodes * part / 26 };
-                        left -= n;
-                        Stage { level, episodes: n, alpha: if i == 3 { self.alpha_last } else { self.alpha } }
-                    })
-                    .collect()
-            }
-            Curriculum::Clutter => {
-                if let Some(n) = &self.stage_episodes {
-                    let last = n.len().saturating_sub(1);
-                    return Level::EVERY
-                        .iter()
-                        .zip(n.iter().copied())
-                        .enumerate()
-                        .map(|(i, (&level, episodes))| Stage {
-                            level,
-                            episodes,
-                            alpha: if i == last { self.alpha_last } else { self.alpha },
-                        })
-                        .collect();
-                }
-                let parts = [9usize, 9, 4, 4, 4, 4];
-                let total: usize = parts.iter().sum();
-                let mut left = self.episodes;
-                let last = parts.len() - 1;
-                Level::EVERY
-                    .iter()
-                    .zip(parts)
-                    .enumerate()
-                    .map(|(i, (&level, part))| {
-                        let n = if i == last { left } else { self.episodes * part / total };
-                        left -= n;
-                        Stage { level, episodes: n, alpha: if i == last { self.alpha_last } else { self.alpha } }
-                    })
-                    .collect()
-            }
+            // 900k : 900k : 400k : 400k, scaled to `episodes`.
+            Curriculum::Thesis => self.staged(&Level::ALL, &[9, 9, 4, 4]),
+            Curriculum::Clutter => self.staged(&Level::EVERY, &[9, 9, 4, 4, 4, 4]),
         }
+    }
+
+    /// One stage per level: `stage_episodes` when given, else `episodes` split in proportion
+    /// to `parts`, the last stage taking what rounding leaves; L_a's weight is `alpha_last` in
+    /// the last stage.
+    fn staged(&self, levels: &[Level], parts: &[usize]) -> Vec<Stage> {
+        let last = levels.len() - 1;
+        let alpha = |i: usize| if i == last { self.alpha_last } else { self.alpha };
+        if let Some(n) = &self.stage_episodes {
+            return levels.iter().zip(n).enumerate().map(|(i, (&level, &episodes))| Stage { level, episodes, alpha: alpha(i) }).collect();
+        }
+        let total: usize = parts.iter().sum();
+        let mut left = self.episodes;
+        levels
+            .iter()
+            .zip(parts)
+            .enumerate()
+            .map(|(i, (&level, &part))| {
+                let n = if i == last { left } else { self.episodes * part / total };
+                left -= n;
+                Stage { level, episodes: n, alpha: alpha(i) }
+            })
+            .collect()
     }
 }
 
