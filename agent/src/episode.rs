@@ -103,6 +103,7 @@ pub fn run_episode(
                 decision: Decision::Answer(seen),
                 reasoning: format!("{} (No moves left: answering from what I saw.)", output.reasoning),
                 calls: std::mem::take(&mut output.calls),
+                sizes: std::mem::take(&mut output.sizes),
             };
         }
         let decision = output.decision;

@@ -398,32 +398,17 @@ impl SizeConfusion {
     }
 }
 
-/// The structured chain's size questions in `traces` (its scoring calls over Larger, Similar,
-/// Smaller), each judged against the catalog's categories of the two objects it names.
+/// The size judgements a model made in `traces` (the structured chain's, recorded with each
+/// decision), each against the catalog's categories of the two objects it names.
 pub fn size_confusion<'t>(catalog: &Catalog, traces: impl IntoIterator<Item = &'t Trace>) -> SizeConfusion {
     use crate::policy::llm::structured::Relation;
     let mut c = SizeConfusion::default();
-    let words: Vec<String> = Relation::ALL.iter().map(|r| r.word().to_string()).collect();
+    let index = |r: Relation| Relation::ALL.iter().position(|&x| x == r).unwrap_or(0);
     for t in traces {
-        for call in t.steps.iter().flat_map(|s| s.output.calls.iter()) {
-            let roep_llm::ModelCall::Score { prompt: roep_llm::Prompt::Chat(m), choices, scores, .. } = call else { continue };
-            if *choices != words || scores.len() != 3 {
-                continue;
-            }
-            // "... Compared with {target}, is {object} larger, similar in size, or smaller? ..."
-            let Some(text) = m.last().map(|m| m.content.as_str()) else { continue };
-            let Some(rest) = text.split("Compared with ").nth(1) else { continue };
-            let Some((target, rest)) = rest.split_once(", is ") else { continue };
-            let Some((object, _)) = rest.split_once(" larger, similar") else { continue };
-            let by_phrase = |p: &str| catalog.objects().iter().find(|o| o.phrase == p);
-            let (Some(t), Some(o)) = (by_phrase(target), by_phrase(object)) else { continue };
-            let truth = match o.category.cmp(&t.category) {
-                std::cmp::Ordering::Greater => 0,
-                std::cmp::Ordering::Equal => 1,
-                std::cmp::Ordering::Less => 2,
-            };
-            let said = (0..3).max_by(|&a, &b| scores[a].total_cmp(&scores[b])).unwrap_or(0);
-            c.counts[truth][said] += 1;
+        for j in t.steps.iter().flat_map(|s| s.output.sizes.iter()).filter(|j| j.by_model()) {
+            let (Some(target), Some(object)) = (catalog.by_name(&j.target), catalog.by_name(&j.object)) else { continue };
+            let truth = Relation::of_categories(object.category, target.category);
+            c.counts[index(truth)][index(j.relation)] += 1;
         }
     }
     c

@@ -27,7 +27,9 @@ pub enum ChainArg {
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum SizesArg {
-    /// Ask the model which object is larger, with no hint.
+    /// Ask the model, with no hint: through roep's adapter, the size category of the target
+    /// and of each object in the adapter's own reply format; other models, which object is
+    /// larger.
     Ask,
     /// Ask the model, with the catalog's heights written in the prompt.
     Hint,

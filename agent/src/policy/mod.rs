@@ -128,12 +128,15 @@ pub struct PolicyOutput {
     /// Every model call behind this decision, prompt and output, for traces and replay.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub calls: Vec<roep_llm::ModelCall>,
+    /// Size judgements a model made for this decision (the structured chain), for reports.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sizes: Vec<llm::SizeJudgement>,
 }
 
 impl PolicyOutput {
     /// A decision and its reasoning, with no model calls recorded.
     pub fn new(decision: Decision, reasoning: impl Into<String>) -> Self {
-        PolicyOutput { decision, reasoning: reasoning.into(), calls: Vec::new() }
+        PolicyOutput { decision, reasoning: reasoning.into(), calls: Vec::new(), sizes: Vec::new() }
     }
 }
 

@@ -47,7 +47,8 @@ pub enum PromptStyle {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Sizes {
-    /// Ask the model, with no size information in the prompt.
+    /// Ask the model, with no size information in the prompt (roep's prompt: each object's
+    /// size category; appendix A's: the relation, in one word).
     Ask,
     /// Ask the model, with the catalog's heights and categories written in the prompt.
     Hint,

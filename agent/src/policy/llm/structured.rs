@@ -3,6 +3,12 @@
 //! by log-probability and the decision is table 5.2's rule (as in [`crate::policy::Ideal`]),
 //! written out as a readable reasoning chain.
 //!
+//! Sizes asked of roep's adapter (`--sizes ask` with roep's prompt) are asked in the format
+//! the adapter was trained on: the target's size category and each object's, scored as the
+//! opening of its reply ("Target: eraser (small). In view: laptop (large)."); the relation is
+//! the comparison of the two categories the model chose. The one-word relation question is for
+//! other models: the adapter was never taught it (see docs/llm.md).
+//!
 //! The target: the catalog lookup (`Catalog::find_in_text`) when the question names a catalog
 //! object, since an exact match of a name or synonym is certain and free; the model ranks the
 //! catalog's nouns only when the lookup finds nothing (a paraphrase the catalog lacks).
@@ -10,18 +16,20 @@
 use std::collections::HashMap;
 
 use roep_llm::{Message, Prompt};
+use roep_sim::catalog::Category;
 use roep_sim::ObjectSpec;
 use roep_vision::Detection;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::prompts::fill;
-use super::{LlmPolicy, LlmStats, Sizes};
+use super::roep_prompt::{self, size_word};
+use super::{LlmPolicy, LlmStats, PromptStyle, Sizes};
 use crate::policy::ideal::capitalise;
 use crate::policy::table52::{next_step, Step};
 use crate::policy::{answer_from_sightings, Decision, EpisodeView, PolicyError, PolicyOutput};
 
 /// How an observed object compares in size with the target.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Relation {
     /// Larger than the target: it could hide it.
@@ -50,38 +58,74 @@ impl Relation {
             Relation::Smaller => "smaller",
         }
     }
+    /// How a thing of category `object` compares with one of category `target`.
+    pub fn of_categories(object: Category, target: Category) -> Relation {
+        match object.cmp(&target) {
+            std::cmp::Ordering::Greater => Relation::Larger,
+            std::cmp::Ordering::Equal => Relation::Similar,
+            std::cmp::Ordering::Less => Relation::Smaller,
+        }
+    }
 }
 
-/// One size comparison: the object in view against the target.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// One size comparison: the object in view against the target. Judgements a model made are
+/// recorded in the decision's [`crate::PolicyOutput::sizes`], so that reports can compare them
+/// with the catalog.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SizeJudgement {
+    /// The catalog name of the target.
+    pub target: String,
     /// The catalog name of the object in view.
     pub object: String,
-    /// How it compares: from the catalog's categories, or the model's highest-scored answer.
+    /// How it compares: from the catalog's categories, or the model's answer.
     pub relation: Relation,
-    /// Log-probabilities of [`Relation::ALL`] when the model was asked.
+    /// Log-probabilities of [`Relation::ALL`] when the model was asked the relation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scores: Option<[f64; 3]>,
+    /// The size categories the model gave the target and the object, when it was asked those
+    /// instead (roep's adapter); `relation` is their comparison.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub categories: Option<[Category; 2]>,
 }
+
+impl SizeJudgement {
+    /// Whether a model made this judgement (not the catalog).
+    pub fn by_model(&self) -> bool {
+        self.scores.is_some() || self.categories.is_some()
+    }
+}
+
+/// The three size words in the order scored.
+const SIZE_ORDER: [Category; 3] = [Category::Small, Category::Medium, Category::Large];
 
 /// What the chain remembers within an episode, so the model is asked each thing once.
 #[derive(Debug, Default)]
 pub(super) struct Memory {
     target: Option<String>,
     target_note: Option<String>,
+    /// The size category the model gave the target (roep's adapter), asked once.
+    target_size: Option<Category>,
     sizes: HashMap<String, SizeJudgement>,
 }
 
 impl<'c> LlmPolicy<'c> {
-    /// Compares `object` with `target` as the configured [`Sizes`] say.
-    pub fn judge_size(&mut self, target: &ObjectSpec, object: &ObjectSpec) -> Result<SizeJudgement, PolicyError> {
+    /// Compares the object seen as `seen` with `target` as the configured [`Sizes`] say;
+    /// `question` is the episode's (roep's prompt repeats it).
+    pub fn judge_size(&mut self, question: &str, target: &ObjectSpec, seen: &Detection) -> Result<SizeJudgement, PolicyError> {
+        let catalog = self.catalog;
+        let object = catalog.by_name(&seen.label).ok_or_else(|| PolicyError::UnknownTarget(seen.label.clone()))?;
+        let judgement = |relation, scores, categories| SizeJudgement {
+            target: target.name.clone(),
+            object: object.name.clone(),
+            relation,
+            scores,
+            categories,
+        };
         let hint = match self.config.sizes {
-            Sizes::Catalog => {
-                let relation = match object.category.cmp(&target.category) {
-                    std::cmp::Ordering::Greater => Relation::Larger,
-                    std::cmp::Ordering::Equal => Relation::Similar,
-                    std::cmp::Ordering::Less => Relation::Smaller,
-                };
-                return Ok(SizeJudgement { object: object.name.clone(), relation, scores: None });
+            Sizes::Catalog => return Ok(judgement(Relation::of_categories(object.category, target.category), None, None)),
+            Sizes::Ask if self.config.prompt == PromptStyle::Roep => {
+                let [t, o] = self.ask_categories(question, target, seen)?;
+                return Ok(judgement(Relation::of_categories(o, t), None, Some([t, o])));
             }
             Sizes::Ask => String::new(),
             Sizes::Hint => format!(
@@ -103,7 +147,34 @@ impl<'c> LlmPolicy<'c> {
         let s = self.score(&prompt, &choices)?;
         let scores = [s[0], s[1], s[2]];
         let best = (0..3).max_by(|&a, &b| scores[a].total_cmp(&scores[b])).unwrap_or(0);
-        Ok(SizeJudgement { object: object.name.clone(), relation: Relation::ALL[best], scores: Some(scores) })
+        Ok(judgement(Relation::ALL[best], Some(scores), None))
+    }
+
+    /// The size categories of the target and of the object seen as `seen`, as roep's adapter
+    /// writes them at the start of its reply: the prompt is roep's first turn with that object
+    /// in view, and each choice is the reply's opening with one size word. The target's is
+    /// asked once per episode; the object's then continues the model's own target size.
+    fn ask_categories(&mut self, question: &str, target: &ObjectSpec, seen: &Detection) -> Result<[Category; 2], PolicyError> {
+        let catalog = self.catalog;
+        let object = catalog.by_name(&seen.label).ok_or_else(|| PolicyError::UnknownTarget(seen.label.clone()))?;
+        let prompt = Prompt::Chat(vec![
+            Message::system(roep_prompt::SYSTEM),
+            roep_prompt::first_message(question, std::slice::from_ref(seen), catalog, None),
+        ]);
+        let best = |s: &[f64]| (0..s.len()).max_by(|&a, &b| s[a].total_cmp(&s[b])).unwrap_or(0);
+        let t = match self.memory.target_size {
+            Some(t) => t,
+            None => {
+                let choices: Vec<String> = SIZE_ORDER.iter().map(|&c| format!("Target: {} ({}).", target.noun(), size_word(c))).collect();
+                let t = SIZE_ORDER[best(&self.score(&prompt, &choices)?)];
+                self.memory.target_size = Some(t);
+                t
+            }
+        };
+        let head = format!("Target: {} ({}). In view: {}", target.noun(), size_word(t), object.noun());
+        let choices: Vec<String> = SIZE_ORDER.iter().map(|&c| format!("{head} ({}).", size_word(c))).collect();
+        let o = SIZE_ORDER[best(&self.score(&prompt, &choices)?)];
+        Ok([t, o])
     }
 
     /// The catalog object the question asks about (see the module comment for the order).
@@ -151,13 +222,16 @@ impl<'c> LlmPolicy<'c> {
             }
         }
         let mut judged: Vec<(&Detection, SizeJudgement)> = Vec::new();
+        let mut new_judgements = Vec::new();
         for d in &known {
             let j = match self.memory.sizes.get(&d.label) {
                 Some(j) => j.clone(),
                 None => {
-                    let object = self.catalog.by_name(&d.label).expect("filtered to known labels");
-                    let j = self.judge_size(target, object)?;
+                    let j = self.judge_size(&view.question.text, target, d)?;
                     self.memory.sizes.insert(d.label.clone(), j.clone());
+                    if j.by_model() {
+                        new_judgements.push(j.clone());
+                    }
                     j
                 }
             };
@@ -165,14 +239,25 @@ impl<'c> LlmPolicy<'c> {
         }
         if !judged.is_empty() {
             let mut parts: Vec<String> = Vec::new();
+            let mut target_size = None;
             for (d, j) in &judged {
                 let phrase = &self.catalog.by_name(&d.label).expect("known").phrase;
-                let p = format!("{phrase} is {}", j.relation.prose());
+                let p = match j.categories {
+                    Some([t, o]) => {
+                        target_size = Some(t);
+                        format!("{phrase} ({}) is {}", size_word(o), j.relation.prose())
+                    }
+                    None => format!("{phrase} is {}", j.relation.prose()),
+                };
                 if !parts.contains(&p) {
                     parts.push(p);
                 }
             }
-            chain.push(format!("Compared with {}: {}.", target.phrase, parts.join(", ")));
+            let against = match target_size {
+                Some(t) => format!("{} ({}, as the model sizes them)", target.phrase, size_word(t)),
+                None => target.phrase.clone(),
+            };
+            chain.push(format!("Compared with {against}: {}.", parts.join(", ")));
         }
         let (sizes, catalog) = (self.config.sizes, self.catalog);
         // Which larger object to look behind: the largest by catalog category when sizes come
@@ -180,8 +265,10 @@ impl<'c> LlmPolicy<'c> {
         let sizes_of = &self.memory.sizes;
         let could_hide = |d: &Detection| {
             let j = sizes_of.get(&d.label).filter(|j| j.relation == Relation::Larger)?;
-            Some(match sizes {
-                Sizes::Catalog => catalog.by_name(&d.label).map_or(0.0, |o| o.category as u8 as f64),
+            Some(match (sizes, j.categories) {
+                (Sizes::Catalog, _) => catalog.by_name(&d.label).map_or(0.0, |o| o.category as u8 as f64),
+                // The model's own categories rank the occluders as the catalog's would.
+                (_, Some([_, o])) => o as u8 as f64,
                 _ => score_larger(j),
             })
         };
@@ -216,7 +303,9 @@ impl<'c> LlmPolicy<'c> {
                 Decision::Rotate(side)
             }
         };
-        Ok(PolicyOutput::new(decision, chain.join(" ")))
+        let mut out = PolicyOutput::new(decision, chain.join(" "));
+        out.sizes = new_judgements;
+        Ok(out)
     }
 }
 
