@@ -274,13 +274,14 @@ const ANNOTATIONS_SCHEMA: JsonSchema = JsonSchema {
 };
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use roep_agent::policy::{BuildContext, PolicySpec};
     use roep_agent::{run_episode, Question, SimRobot};
     use roep_sim::Catalog;
 
-    fn episode(c: &'static Catalog, seed: u64) -> Trace {
+    /// Table A.1 scenario 2 played by `ideal` on ray-cast views, with `seed`.
+    pub(crate) fn episode(c: &'static Catalog, seed: u64) -> Trace {
         let scenario =
             roep_sim::Scenario::load(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/table_a1_2.toml")), c)
                 .unwrap();

@@ -11,6 +11,7 @@
 
 use std::path::PathBuf;
 
+pub mod background;
 pub mod episode;
 pub mod node;
 pub mod order;
@@ -18,6 +19,7 @@ pub mod read;
 pub mod topics;
 pub mod writer;
 
+pub use background::BackgroundRecorder;
 pub use episode::{EpisodeInfo, EpisodeRecorder};
 pub use node::NodeRecorder;
 pub use order::InOrder;

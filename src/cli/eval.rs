@@ -160,34 +160,9 @@ impl TraceFile {
 struct Progress {
     bar: ProgressBar,
     traces: Option<std::sync::Mutex<TraceFile>>,
-    recording: Option<std::sync::Mutex<Recording>>,
-}
-
-/// `--record`: episodes written in their order within each level, a few waiting at most.
-struct Recording {
-    out: roep_record::EpisodeRecorder,
-    order: roep_record::InOrder<(roep_agent::Trace, roep_record::EpisodeInfo)>,
-    /// The first error, reported when the run ends (a failed write must not stop the workers
-    /// mid-episode, nor be lost).
-    error: Option<anyhow::Error>,
-}
-
-impl Recording {
-    fn write(&mut self, items: Vec<(roep_agent::Trace, roep_record::EpisodeInfo)>) {
-        for (trace, info) in items {
-            if self.error.is_none() {
-                if let Err(e) = self.out.add(&trace, &info) {
-                    self.error = Some(e.into());
-                }
-            }
-        }
-    }
-}
-
-impl Progress {
-    fn recording(&self) -> Option<std::sync::MutexGuard<'_, Recording>> {
-        self.recording.as_ref().map(|r| r.lock().unwrap_or_else(|p| p.into_inner()))
-    }
+    /// `--record`: episodes written in their order within each level by the recorder's own
+    /// thread, so that workers do not wait for one another's writes.
+    recording: Option<roep_record::BackgroundRecorder>,
 }
 
 impl Progress {
@@ -202,17 +177,15 @@ impl Progress {
 impl Observer for Progress {
     fn set(&self, policy: &str, set: &str) {
         self.bar.set_message(format!("{policy} {set}"));
-        if let Some(mut r) = self.recording() {
-            let left = r.order.drain();
-            r.write(left);
+        if let Some(r) = &self.recording {
+            r.new_set();
         }
     }
     fn episode(&self, record: &EpisodeRecord) -> std::io::Result<()> {
         self.bar.inc(1);
-        if let Some(mut r) = self.recording() {
+        if let Some(r) = &self.recording {
             let info = roep_record::EpisodeInfo { label: format!("{} #{}", record.level.name(), record.index), truth: Some(record.truth) };
-            let ready = r.order.push(record.index, (record.trace.clone(), info));
-            r.write(ready);
+            r.push(record.index, record.trace.clone(), info);
         }
         self.record(record)
     }
@@ -221,11 +194,9 @@ impl Observer for Progress {
     }
     fn scenario(&mut self, result: &ScenarioResult) -> std::io::Result<()> {
         self.bar.inc(1);
-        if let Some(mut r) = self.recording() {
-            let left = r.order.drain();
-            r.write(left);
+        if let Some(r) = &self.recording {
             let info = roep_record::EpisodeInfo { label: result.file.clone(), truth: Some(result.truth) };
-            r.write(vec![(result.trace.clone(), info)]);
+            r.now(result.trace.clone(), info);
         }
         self.record(result)
     }
@@ -278,7 +249,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(path) => {
             let window = 2 * rayon::current_num_threads();
             let out = super::narrate::open_recording(path)?;
-            Some(std::sync::Mutex::new(Recording { out, order: roep_record::InOrder::new(0, window), error: None }))
+            Some(roep_record::BackgroundRecorder::start(out, window).context("starting the recording thread")?)
         }
         None => None,
     };
@@ -309,13 +280,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (reports, outcome) = evaluate(&plan, &ctx, &generator, robot.as_ref(), &mut progress, &stop, &finished);
     progress.bar.finish_and_clear();
     if let (Some(r), Some(path)) = (progress.recording.take(), &args.record) {
-        let mut r = r.into_inner().unwrap_or_else(|p| p.into_inner());
-        let left = r.order.drain();
-        r.write(left);
-        if let Some(e) = r.error {
-            return Err(e.context(format!("recording to {}", path.display())));
-        }
-        super::narrate::finish_recording(r.out, path, args.quiet)?;
+        let out = r.finish().with_context(|| format!("recording to {}", path.display()))?;
+        super::narrate::finish_recording(out, path, args.quiet)?;
     }
     let partial = outcome.is_err();
     if let Err(e) = &outcome {
