@@ -45,3 +45,15 @@ fn without_a_backend_the_model_steps_fail_cleanly() {
     let r = run_level(&g, Level::L2, 20, 5, &asking, &robot, &|| {});
     assert!(r.is_err());
 }
+
+#[test]
+fn a_size_asked_about_a_label_the_catalog_lacks_is_an_error_naming_it() {
+    let c = Catalog::embedded();
+    let mut policy = LlmPolicy::new(c, None, LlmConfig::new(Chain::Structured).sizes(Sizes::Catalog));
+    let seen = roep_vision::Detection { label: "giraffe".into(), score: 0.9, bbox: None };
+    let e = policy.judge_size("Is there an eraser on the table?", c.by_name("eraser").unwrap(), &seen).unwrap_err();
+    assert!(e.to_string().contains("\"giraffe\""), "{e}");
+    let laptop = roep_vision::Detection { label: "laptop".into(), score: 0.9, bbox: None };
+    let j = policy.judge_size("Is there an eraser on the table?", c.by_name("eraser").unwrap(), &laptop).unwrap();
+    assert_eq!((j.relation, j.by_model()), (roep_agent::policy::llm::Relation::Larger, false));
+}

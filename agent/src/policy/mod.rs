@@ -146,6 +146,10 @@ pub enum PolicyError {
     /// The question names no catalog object; holds the question.
     #[error("the question names no object I know: \"{0}\"")]
     UnknownTarget(String),
+    /// A detection's label is not a catalog object (a size cannot be asked about it); holds
+    /// the label.
+    #[error("no catalog object is called \"{0}\"")]
+    UnknownLabel(String),
     /// A call to the LLM backend failed.
     #[error("the LLM backend failed")]
     Backend(#[source] roep_llm::LlmError),

@@ -113,7 +113,7 @@ impl<'c> LlmPolicy<'c> {
     /// `question` is the episode's (roep's prompt repeats it).
     pub fn judge_size(&mut self, question: &str, target: &ObjectSpec, seen: &Detection) -> Result<SizeJudgement, PolicyError> {
         let catalog = self.catalog;
-        let object = catalog.by_name(&seen.label).ok_or_else(|| PolicyError::UnknownTarget(seen.label.clone()))?;
+        let object = catalog.by_name(&seen.label).ok_or_else(|| PolicyError::UnknownLabel(seen.label.clone()))?;
         let judgement = |relation, scores, categories| SizeJudgement {
             target: target.name.clone(),
             object: object.name.clone(),
@@ -156,7 +156,7 @@ impl<'c> LlmPolicy<'c> {
     /// asked once per episode; the object's then continues the model's own target size.
     fn ask_categories(&mut self, question: &str, target: &ObjectSpec, seen: &Detection) -> Result<[Category; 2], PolicyError> {
         let catalog = self.catalog;
-        let object = catalog.by_name(&seen.label).ok_or_else(|| PolicyError::UnknownTarget(seen.label.clone()))?;
+        let object = catalog.by_name(&seen.label).ok_or_else(|| PolicyError::UnknownLabel(seen.label.clone()))?;
         let prompt = Prompt::Chat(vec![
             Message::system(roep_prompt::SYSTEM),
             roep_prompt::first_message(question, std::slice::from_ref(seen), catalog, None),
