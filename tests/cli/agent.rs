@@ -68,6 +68,31 @@ fn ask_drives_by_default_and_finds_the_hidden_eraser_after_one_driven_move() {
 }
 
 #[test]
+fn an_asked_episode_saved_with_traces_replays_and_opens_as_a_scenario_record() {
+    let traces = tmp("ask-traces.jsonl");
+    let views = tmp("ask-traces-views");
+    let args = ["ask", "--scenario", "scenarios/table_a1_2.toml", "--policy", "ideal", "--motion", "teleport", "--json"];
+    let extra = ["--views", views.to_str().unwrap(), "--traces", traces.to_str().unwrap()];
+    let v: serde_json::Value = serde_json::from_str(&ok(&roep(&[&args[..], &extra[..]].concat()))).unwrap();
+    let text = std::fs::read_to_string(&traces).unwrap();
+    assert_eq!(text.lines().count(), 1, "{text}");
+    let r: serde_json::Value = serde_json::from_str(text.trim_end()).unwrap();
+    // The scenario record `roep eval --traces` writes, with the answer the command printed.
+    assert_eq!(r["file"], "scenarios/table_a1_2.toml");
+    assert_eq!((r["truth"].as_bool(), r["correct"].as_bool()), (Some(true), Some(true)));
+    assert_eq!(r["trace"]["answer"].as_bool().map(|a| if a { "yes" } else { "no" }), v["answer"].as_str());
+    assert_eq!(r["moves"], v["moves"]);
+    let replay = ok(&roep(&["replay", traces.to_str().unwrap()]));
+    assert!(replay.contains("1 episodes replayed") && replay.contains("1 the same, 0 different"), "{replay}");
+    // A question of one's own has no known truth: the bare trace is written.
+    let own =
+        ["ask", "Is there a mug on the table?", "--scenario", "scenarios/table_a1_2.toml", "--policy", "ideal", "--motion", "teleport"];
+    ok(&roep(&[&own[..], &extra[..]].concat()));
+    let r: serde_json::Value = serde_json::from_str(std::fs::read_to_string(&traces).unwrap().trim_end()).unwrap();
+    assert!(r.get("truth").is_none() && r["steps"].is_array(), "{r}");
+}
+
+#[test]
 fn ask_states_what_it_can_answer_instead_of_guessing() {
     // The refusal is said on stdout, and the exit status (2) tells scripts it is no answer.
     let out = roep(&["ask", "What colour is the mug?", "--scenario", "scenarios/table_a1_1.toml", "--json"]);
