@@ -205,11 +205,7 @@ pub fn size_dialogues(catalog: &Catalog, holdout: &Option<Holdout>) -> Vec<Dialo
             if t.id == o.id || holdout.as_ref().is_some_and(|h| t.category != o.category && h.contains(Pair::new(t.id, o.id))) {
                 continue;
             }
-            let relation = match o.category.cmp(&t.category) {
-                std::cmp::Ordering::Greater => Relation::Larger,
-                std::cmp::Ordering::Equal => Relation::Similar,
-                std::cmp::Ordering::Less => Relation::Smaller,
-            };
+            let relation = Relation::of_categories(o.category, t.category);
             let text = fill(&prompts.structured_size, &[("hint", ""), ("target", t.phrase.as_str()), ("object", o.phrase.as_str())]);
             out.push(Dialogue {
                 source: Source::Size,

@@ -95,6 +95,11 @@ impl SizeJudgement {
     }
 }
 
+/// The index of the highest score (the last of equal ones; 0 for none).
+fn best(scores: &[f64]) -> usize {
+    (0..scores.len()).max_by(|&a, &b| scores[a].total_cmp(&scores[b])).unwrap_or(0)
+}
+
 /// The three size words in the order scored.
 const SIZE_ORDER: [Category; 3] = [Category::Small, Category::Medium, Category::Large];
 
@@ -124,7 +129,7 @@ impl<'c> LlmPolicy<'c> {
         let hint = match self.config.sizes {
             Sizes::Catalog => return Ok(judgement(Relation::of_categories(object.category, target.category), None, None)),
             Sizes::Ask if self.config.prompt == PromptStyle::Roep => {
-                let [t, o] = self.ask_categories(question, target, seen)?;
+                let [t, o] = self.ask_categories(question, target, object, seen)?;
                 return Ok(judgement(Relation::of_categories(o, t), None, Some([t, o])));
             }
             Sizes::Ask => String::new(),
@@ -146,22 +151,24 @@ impl<'c> LlmPolicy<'c> {
         let choices: Vec<String> = Relation::ALL.iter().map(|r| r.word().to_string()).collect();
         let s = self.score(&prompt, &choices)?;
         let scores = [s[0], s[1], s[2]];
-        let best = (0..3).max_by(|&a, &b| scores[a].total_cmp(&scores[b])).unwrap_or(0);
-        Ok(judgement(Relation::ALL[best], Some(scores), None))
+        Ok(judgement(Relation::ALL[best(&scores)], Some(scores), None))
     }
 
     /// The size categories of the target and of the object seen as `seen`, as roep's adapter
     /// writes them at the start of its reply: the prompt is roep's first turn with that object
     /// in view, and each choice is the reply's opening with one size word. The target's is
     /// asked once per episode; the object's then continues the model's own target size.
-    fn ask_categories(&mut self, question: &str, target: &ObjectSpec, seen: &Detection) -> Result<[Category; 2], PolicyError> {
-        let catalog = self.catalog;
-        let object = catalog.by_name(&seen.label).ok_or_else(|| PolicyError::UnknownLabel(seen.label.clone()))?;
+    fn ask_categories(
+        &mut self,
+        question: &str,
+        target: &ObjectSpec,
+        object: &ObjectSpec,
+        seen: &Detection,
+    ) -> Result<[Category; 2], PolicyError> {
         let prompt = Prompt::Chat(vec![
             Message::system(roep_prompt::SYSTEM),
-            roep_prompt::first_message(question, std::slice::from_ref(seen), catalog, None),
+            roep_prompt::first_message(question, std::slice::from_ref(seen), self.catalog, None),
         ]);
-        let best = |s: &[f64]| (0..s.len()).max_by(|&a, &b| s[a].total_cmp(&s[b])).unwrap_or(0);
         let t = match self.memory.target_size {
             Some(t) => t,
             None => {
@@ -191,8 +198,7 @@ impl<'c> LlmPolicy<'c> {
                 let choices: Vec<String> = catalog.objects().iter().map(|o| o.noun().to_string()).collect();
                 let s = self.score(&prompt, &choices)?;
                 LlmStats::bump(&self.stats.model_targets);
-                let best = (0..s.len()).max_by(|&a, &b| s[a].total_cmp(&s[b])).unwrap_or(0);
-                let t = &catalog.objects()[best];
+                let t = &catalog.objects()[best(&s)];
                 self.memory.target_note = Some(format!("The question names no object I know by name; the model reads it as {}.", t.phrase));
                 t
             }
