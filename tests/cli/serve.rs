@@ -317,7 +317,8 @@ fn the_page_answers_in_a_real_browser_and_steps_through_a_recorded_trace() {
     assert_eq!(answer, json!("yes"), "the eraser hides behind the laptop; the robot looks and finds it");
     let text = cdp.eval("document.getElementById('answer').textContent");
     assert!(text.as_str().unwrap().contains("correct; the truth is yes"), "{text}");
-    assert!(cdp.eval("document.querySelectorAll('#steps li').length").as_u64().unwrap() >= 2, "a decision per view");
+    let first_views = cdp.eval("document.querySelectorAll('#steps li').length").as_u64().unwrap();
+    assert!(first_views >= 2, "a decision per view");
     assert!(cdp.eval("document.getElementById('topdown').innerHTML.includes('<polyline')").as_bool().unwrap(), "the path is drawn");
 
     // Real pixels from the renderer, read back from the camera's canvas and counted (the boxes
@@ -355,10 +356,14 @@ fn the_page_answers_in_a_real_browser_and_steps_through_a_recorded_trace() {
         "roep.episode && roep.episode.id === 2 && roep.episode.status === 'answered'",
         Duration::from_secs(240),
     );
+    // A view is timed once the browser has decoded and drawn it, which may come after the
+    // episode's last event: wait for all of them (the first episode's, then seven).
+    let all_views = first_views + 7;
+    cdp.wait_for("every view drawn", &format!("roep.viewTimings.length >= {all_views}"), Duration::from_secs(30));
     let timings = cdp.eval("roep.viewTimings");
     let of = |key: &str| -> Vec<f64> { timings.as_array().unwrap().iter().map(|t| t[key].as_f64().unwrap()).collect() };
     let (mut streamed, mut drawn) = (of("bytes"), of("drawn"));
-    assert!(streamed.len() >= 9, "two views, then seven: {timings}");
+    assert_eq!(streamed.len() as u64, all_views, "{first_views} views, then seven: {timings}");
     assert!(timings.as_array().unwrap().iter().all(|t| t["inline"] == json!(true)), "live views come inside their events");
     let mut fetched: Vec<f64> = serde_json::from_value(cdp.eval("roep.benchView(30)")).unwrap();
     let (streamed_median, drawn_median, fetch_median) = (median(&mut streamed), median(&mut drawn), median(&mut fetched));
