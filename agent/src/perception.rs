@@ -227,6 +227,7 @@ impl<'c> ScenePerception<'c> {
                 height: f.height,
                 rgb: if needs.image { f.rgb.clone() } else { std::mem::take(&mut f.rgb) },
                 depth: std::mem::take(&mut f.depth),
+                focal_px: camera.model.focal_px(),
             })),
             _ => None,
         };

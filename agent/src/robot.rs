@@ -45,6 +45,9 @@ pub struct CameraFrame {
     pub rgb: Vec<u8>,
     /// Metres along the camera's forward axis, one per pixel, same order.
     pub depth: Vec<f32>,
+    /// Focal length in pixels (square pixels, the principal point at the image's centre, as
+    /// `roep_sim::world::Camera::project` has them), for a recording's camera intrinsics.
+    pub focal_px: f32,
 }
 
 /// What the body did during one move, for recordings: every control tick and every scan, with

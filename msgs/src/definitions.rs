@@ -81,6 +81,18 @@ def!(
     [HEADER],
     "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data\n"
 );
+def!(
+    REGION_OF_INTEREST,
+    "sensor_msgs/msg/RegionOfInterest",
+    [],
+    "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n"
+);
+def!(
+    CAMERA_INFO,
+    "sensor_msgs/msg/CameraInfo",
+    [HEADER, REGION_OF_INTEREST],
+    "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nsensor_msgs/RegionOfInterest roi\n"
+);
 def!(POINT2D, "vision_msgs/msg/Point2D", [], "float64 x\nfloat64 y\n");
 def!(POSE2D, "vision_msgs/msg/Pose2D", [POINT2D], "vision_msgs/Point2D position\nfloat64 theta\n");
 def!(BOUNDING_BOX_2D, "vision_msgs/msg/BoundingBox2D", [POSE2D], "vision_msgs/Pose2D center\nfloat64 size_x\nfloat64 size_y\n");
@@ -126,6 +138,7 @@ macro_rules! ros_message {
 
 ros_message!(
     Image => IMAGE,
+    CameraInfo => CAMERA_INFO,
     LaserScan => LASER_SCAN,
     Odometry => ODOMETRY,
     Twist => TWIST,
@@ -152,7 +165,7 @@ mod tests {
     #[test]
     fn every_type_used_is_defined() {
         // A field type with a package is either defined among the uses or is missing.
-        for d in [&IMAGE, &LASER_SCAN, &ODOMETRY, &TWIST, &DETECTION_2D_ARRAY, &TF_MESSAGE] {
+        for d in [&IMAGE, &CAMERA_INFO, &LASER_SCAN, &ODOMETRY, &TWIST, &DETECTION_2D_ARRAY, &TF_MESSAGE] {
             let text = d.schema_text();
             for line in text.lines().filter(|l| !l.starts_with("MSG:") && !l.starts_with('=')) {
                 let ty = line.split_whitespace().next().unwrap_or("").trim_end_matches("[]");

@@ -256,6 +256,71 @@ pub struct Image {
     pub data: Vec<u8>,
 }
 
+/// `sensor_msgs/msg/RegionOfInterest`: a part of an image (all zero: the whole image).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct RegionOfInterest {
+    /// Leftmost pixel of the region.
+    pub x_offset: u32,
+    /// Topmost pixel of the region.
+    pub y_offset: u32,
+    /// Height of the region, pixels.
+    pub height: u32,
+    /// Width of the region, pixels.
+    pub width: u32,
+    /// Whether the region is to be rectified.
+    pub do_rectify: bool,
+}
+
+/// `sensor_msgs/msg/CameraInfo`: the intrinsics that let a tool project an image into 3D
+/// (Foxglove's 3D panel, RViz). Matrices are row-major; the header's frame is an optical one
+/// (z forward, x right, y down).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CameraInfo {
+    /// The image's time and optical frame.
+    pub header: Header,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Image width, pixels.
+    pub width: u32,
+    /// `plumb_bob` for `d` = (k1, k2, t1, t2, k3).
+    pub distortion_model: String,
+    /// Distortion coefficients.
+    pub d: Vec<f64>,
+    /// Intrinsic matrix: fx, 0, cx; 0, fy, cy; 0, 0, 1.
+    pub k: [f64; 9],
+    /// Rectification rotation (identity for a monocular camera).
+    pub r: [f64; 9],
+    /// Projection matrix: fx, 0, cx, 0; 0, fy, cy, 0; 0, 0, 1, 0 for a monocular camera.
+    pub p: [f64; 12],
+    /// Horizontal binning (0 or 1: none).
+    pub binning_x: u32,
+    /// Vertical binning.
+    pub binning_y: u32,
+    /// Region of interest (all zero: the whole image).
+    pub roi: RegionOfInterest,
+}
+
+impl CameraInfo {
+    /// An ideal pinhole camera without distortion: square pixels of focal length `focal_px`,
+    /// the principal point `(cx, cy)` in ROS's pixel coordinates (a pixel's centre is an integer).
+    pub fn pinhole(header: Header, width: u32, height: u32, focal_px: f64, cx: f64, cy: f64) -> Self {
+        let f = focal_px;
+        CameraInfo {
+            header,
+            height,
+            width,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: [f, 0.0, cx, 0.0, f, cy, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [f, 0.0, cx, 0.0, 0.0, f, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            binning_x: 0,
+            binning_y: 0,
+            roi: RegionOfInterest::default(),
+        }
+    }
+}
+
 /// `vision_msgs/msg/Point2D`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Point2D {

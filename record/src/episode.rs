@@ -10,13 +10,13 @@ use roep_agent::episode::Trace;
 use roep_agent::policy::Decision;
 use roep_agent::robot::{CameraFrame, MoveReport, Observation};
 use roep_msgs::{
-    Header, LaserScan, Odometry, Point, Pose, PoseWithCovariance, Quaternion, TfMessage, Time, Transform, TransformStamped, Twist,
-    TwistWithCovariance, Vector3,
+    CameraInfo, Header, LaserScan, Odometry, Point, Pose, PoseWithCovariance, Quaternion, TfMessage, Time, Transform, TransformStamped,
+    Twist, TwistWithCovariance, Vector3,
 };
 use roep_sim::world::{head_pitch, BasePose, CAMERA_HEIGHT};
 use serde_json::{json, Value};
 
-use crate::topics::{self, BASE_FRAME, CAMERA_FRAME, LASER_FRAME, ODOM_FRAME};
+use crate::topics::{self, BASE_FRAME, CAMERA_FRAME, LASER_FRAME, ODOM_FRAME, OPTICAL_FRAME};
 use crate::writer::{JsonSchema, PixelData, Pixels, Recorder, Written};
 use crate::RecordError;
 
@@ -139,7 +139,7 @@ fn observation(r: &mut Recorder, t: f64, o: &Observation, with_scan: bool) -> Re
     if let Some(f) = &o.frame {
         camera(r, t, f)?;
     }
-    r.ros(topics::DETECTIONS, stamp(t), &roep_ros2::detections::to_msg(header(t, CAMERA_FRAME), &o.detections))?;
+    r.ros(topics::DETECTIONS, stamp(t), &roep_ros2::detections::to_msg(header(t, OPTICAL_FRAME), &o.detections))?;
     r.json(topics::ANNOTATIONS, ANNOTATIONS_SCHEMA, stamp(t), &annotations(t, o))
 }
 
@@ -187,6 +187,12 @@ fn pose(r: &mut Recorder, t: f64, b: BasePose, velocity: Twist) -> Result<(), Re
                     rotation: Quaternion { x: 0.0, y: half.sin(), z: 0.0, w: half.cos() },
                 },
             },
+            TransformStamped {
+                header: header(t, CAMERA_FRAME),
+                child_frame_id: OPTICAL_FRAME.into(),
+                // x forward, y left, z up -> z forward, x right, y down (REP 103's optical frame).
+                transform: Transform { translation: Vector3::default(), rotation: Quaternion { x: -0.5, y: 0.5, z: -0.5, w: 0.5 } },
+            },
         ],
     };
     r.ros(topics::TF, stamp(t), &tf)
@@ -200,12 +206,16 @@ fn laser(r: &mut Recorder, t: f64, scan: &LaserScan) -> Result<(), RecordError> 
 
 fn camera(r: &mut Recorder, t: f64, f: &CameraFrame) -> Result<(), RecordError> {
     let (w, h) = (f.width, f.height);
-    let px = |encoding, step, data| Pixels { frame_id: CAMERA_FRAME, width: w, height: h, encoding, step, data };
+    let px = |encoding, step, data| Pixels { frame_id: OPTICAL_FRAME, width: w, height: h, encoding, step, data };
+    // roep's pixel u runs from the image's left edge, so the centre 0.5 * w is ROS's (w - 1) / 2,
+    // where a pixel's centre is an integer.
+    let (cx, cy) = (0.5 * (w as f64 - 1.0), 0.5 * (h as f64 - 1.0));
+    r.ros(topics::CAMERA_INFO, stamp(t), &CameraInfo::pinhole(header(t, OPTICAL_FRAME), w, h, f.focal_px as f64, cx, cy))?;
     if f.rgb.len() == 3 * w as usize * h as usize {
         r.image(topics::IMAGE, stamp(t), &px("rgb8", 3 * w, PixelData::Bytes(&f.rgb)))?;
     }
     if f.depth.len() == w as usize * h as usize {
-        r.image(topics::DEPTH, stamp(t), &px("32FC1", 4 * w, PixelData::F32(&f.depth)))?;
+        r.image(topics::DEPTH, stamp(t), &px("16UC1", 2 * w, PixelData::Millimetres(&f.depth)))?;
     }
     Ok(())
 }

@@ -2,8 +2,10 @@
 
 /// `sensor_msgs/msg/Image`, `rgb8`: the camera view as rendered.
 pub const IMAGE: &str = "/camera/image";
-/// `sensor_msgs/msg/Image`, `32FC1`: metres along the camera's forward axis.
+/// `sensor_msgs/msg/Image`, `16UC1`: millimetres along the camera's forward axis (0: no reading).
 pub const DEPTH: &str = "/camera/depth";
+/// `sensor_msgs/msg/CameraInfo`: the camera's intrinsics, with each view.
+pub const CAMERA_INFO: &str = "/camera/camera_info";
 /// `vision_msgs/msg/Detection2DArray`: the detector's boxes on the view.
 pub const DETECTIONS: &str = "/camera/detections";
 /// `foxglove.ImageAnnotations` (JSON): the same boxes and labels, drawn by Foxglove's Image panel.
@@ -14,7 +16,7 @@ pub const SCAN: &str = "/scan";
 pub const ODOM: &str = "/odom";
 /// `geometry_msgs/msg/Twist`: what the locomotion controller commanded.
 pub const CMD_VEL: &str = "/cmd_vel";
-/// `tf2_msgs/msg/TFMessage`: `odom` -> `base_link` -> `camera_front`.
+/// `tf2_msgs/msg/TFMessage`: `odom` -> `base_link` -> `camera_front` -> `camera_front_optical`.
 pub const TF: &str = "/tf";
 /// roep JSON: episode boundaries (`start`, and `end` with the whole trace).
 pub const EPISODE: &str = "/roep/episode";
@@ -35,5 +37,8 @@ pub const ODOM_FRAME: &str = "odom";
 pub const BASE_FRAME: &str = "base_link";
 /// The head camera (x forward, pitched down at the table).
 pub const CAMERA_FRAME: &str = "camera_front";
+/// The head camera's optical frame (z forward, x right, y down), which images, their
+/// intrinsics and detections are in, as ROS tools expect.
+pub const OPTICAL_FRAME: &str = "camera_front_optical";
 /// The LiDAR, at the base's origin.
 pub const LASER_FRAME: &str = "base_laser";

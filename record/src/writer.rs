@@ -43,8 +43,10 @@ pub struct Pixels<'a> {
 pub enum PixelData<'a> {
     /// Bytes (`rgb8`, `mono8`, ...).
     Bytes(&'a [u8]),
-    /// Single floats (`32FC1`), written little-endian.
-    F32(&'a [f32]),
+    /// Depths in metres, written as `16UC1` millimetres (REP 118): half the bytes of `32FC1`, and
+    /// a millimetre is finer than the renderer's depth is accurate at table range. A depth that
+    /// is not finite, not positive or beyond 65.535 m is written 0, REP 118's "no reading".
+    Millimetres(&'a [f32]),
 }
 
 /// How much a finished recording holds.
@@ -66,6 +68,16 @@ pub struct Recorder {
     messages: u64,
     /// The image encoder's buffer, kept: a fresh one per view was a large share of recording.
     scratch: Vec<u8>,
+}
+
+/// A depth in metres as `16UC1` millimetres, rounded; 0 (no reading) where there is none.
+pub fn millimetres(metres: f32) -> u16 {
+    let mm = (metres * 1000.0).round();
+    if mm.is_finite() && mm >= 1.0 && mm <= u16::MAX as f32 {
+        mm as u16
+    } else {
+        0
+    }
 }
 
 impl Recorder {
@@ -109,7 +121,7 @@ impl Recorder {
         let channel = self.channel(topic, def.name, || (def.name, "ros2msg", def.schema_text().into_bytes(), "cdr"))?;
         let bytes = match data {
             PixelData::Bytes(b) => b.len(),
-            PixelData::F32(f) => 4 * f.len(),
+            PixelData::Millimetres(f) => 2 * f.len(),
         };
         let mut c = Cdr::reusing(std::mem::take(&mut self.scratch), 64 + bytes);
         c.u32(t.sec as u32);
@@ -123,12 +135,15 @@ impl Recorder {
         c.u32(bytes as u32);
         match data {
             PixelData::Bytes(b) => c.out.extend_from_slice(b),
-            // One copy on a little-endian machine; a float at a time elsewhere. Float by float
-            // it was 5% of all instructions of a recorded mask-perception evaluation.
-            #[cfg(target_endian = "little")]
-            PixelData::F32(f) => c.out.extend_from_slice(bytemuck::cast_slice(f)),
-            #[cfg(not(target_endian = "little"))]
-            PixelData::F32(f) => f.iter().for_each(|v| c.out.extend_from_slice(&v.to_le_bytes())),
+            PixelData::Millimetres(f) => {
+                // Sized once and filled in place: pushing pixel by pixel was 5% of all
+                // instructions of a recorded evaluation when depth was written as floats.
+                let start = c.out.len();
+                c.out.resize(start + 2 * f.len(), 0);
+                for (out, &m) in c.out[start..].chunks_exact_mut(2).zip(f) {
+                    out.copy_from_slice(&millimetres(m).to_le_bytes());
+                }
+            }
         }
         let written = self.write(channel, t, &c.out);
         self.scratch = c.out;
@@ -266,5 +281,23 @@ mod tests {
         let bytes = std::fs::read(&path).unwrap();
         let msgs: Vec<_> = mcap::MessageStream::new(&bytes).unwrap().map(|m| m.unwrap()).collect();
         assert_eq!(msgs[0].data, msgs[1].data);
+    }
+
+    #[test]
+    fn depth_is_written_as_16uc1_millimetres_with_0_where_there_is_no_reading() {
+        assert_eq!([1.2345, 0.0004, 0.0006, 65.535, 65.6, -1.0, f32::NAN, f32::INFINITY].map(millimetres), [1235, 0, 1, 65535, 0, 0, 0, 0]);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("d.mcap");
+        let depth = [0.5f32, 1.0, 2.25, f32::INFINITY, 0.0, 3.001];
+        let mut r = Recorder::create(&path).unwrap();
+        let px = Pixels { frame_id: "cam", width: 3, height: 2, encoding: "16UC1", step: 6, data: PixelData::Millimetres(&depth) };
+        r.image("/depth", Time::default(), &px).unwrap();
+        r.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let msg = mcap::MessageStream::new(&bytes).unwrap().next().unwrap().unwrap();
+        let (back, _) = cdr_encoding::from_bytes::<roep_msgs::Image, byteorder::LittleEndian>(&msg.data[4..]).unwrap();
+        assert_eq!((back.encoding.as_str(), back.step, back.width, back.height), ("16UC1", 6, 3, 2));
+        let mm: Vec<u16> = back.data.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect();
+        assert_eq!(mm, [500, 1000, 2250, 0, 0, 3001]);
     }
 }

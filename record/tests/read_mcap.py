@@ -85,12 +85,31 @@ def main():
             checks.append("image bytes exact")
     depth = first.get("/camera/depth")
     if depth is not None:
-        if depth.encoding != "32FC1" or len(depth.data) != 4 * depth.width * depth.height:
+        if depth.encoding != "16UC1" or len(depth.data) != 2 * depth.width * depth.height:
             fail(f"/camera/depth: {depth.encoding} with {len(depth.data)} bytes")
-        values = struct.unpack(f"<{depth.width * depth.height}f", bytes(depth.data))
-        if not any(v > 0 for v in values):
-            fail("/camera/depth holds no positive depth")
+        # Millimetres, 0 where there is no reading (REP 118): the room is all around, so most
+        # pixels hold one, and a table seen from the robot's pose lies metres away, not more.
+        readings = sorted(v for v in struct.unpack(f"<{depth.width * depth.height}H", bytes(depth.data)) if v > 0)
+        if len(readings) < depth.width * depth.height // 2:
+            fail(f"/camera/depth: only {len(readings)} pixels hold a reading")
+        median_mm = readings[len(readings) // 2]
+        if not 300 <= median_mm <= 20000:
+            fail(f"/camera/depth: median {median_mm} mm")
         checks.append("depth decodes")
+    info = first.get("/camera/camera_info")
+    if info is not None and image is not None:
+        k = list(info.k)
+        w, h = image.width, image.height
+        if (info.width, info.height) != (w, h) or info.header.frame_id != image.header.frame_id:
+            fail(f"/camera/camera_info: {info.width}x{info.height} in {info.header.frame_id}, the image {w}x{h} in {image.header.frame_id}")
+        if k[0] != k[4] or k[2] != (w - 1) / 2 or k[5] != (h - 1) / 2 or k[8] != 1.0 or list(info.p)[:3] != k[:3]:
+            fail(f"/camera/camera_info: K {k}")
+        if "focal_px" in expect and abs(k[0] - expect["focal_px"]) > 1e-3:
+            fail(f"/camera/camera_info: focal length {k[0]} px, expected {expect['focal_px']}")
+        tf_children = {t.child_frame_id for t in first["/tf"].transforms} if "/tf" in first else set()
+        if info.header.frame_id not in tf_children:
+            fail(f"/camera/camera_info: its frame {info.header.frame_id} is not in /tf ({sorted(tf_children)})")
+        checks.append("camera info fits the image")
     if "scan_bits" in expect:
         scan = first.get("/scan")
         if scan is None:

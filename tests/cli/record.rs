@@ -30,10 +30,18 @@ fn an_asked_question_is_recorded_with_its_views_drive_and_decisions_and_replays(
     let moves = asked["moves"].as_u64().unwrap();
     assert!(moves >= 1, "the eraser is hidden from the start: {asked}");
     let first_view = asked["views"][0].as_str().unwrap();
-    let s = read_mcap(&py, &file, serde_json::json!({ "png": first_view }));
-    assert!(s["checks"].as_array().unwrap().iter().any(|c| c == "image equals the PNG"), "{s}");
-    assert!(s["checks"].as_array().unwrap().iter().any(|c| c == "depth decodes"), "{s}");
-    for (topic, n) in [("/camera/image", steps), ("/camera/depth", steps), ("/camera/detections", steps), ("/roep/decision", steps)] {
+    let focal_px = roep_sim::world::CameraModel::default().focal_px();
+    let s = read_mcap(&py, &file, serde_json::json!({ "png": first_view, "focal_px": focal_px }));
+    for check in ["image equals the PNG", "depth decodes", "camera info fits the image"] {
+        assert!(s["checks"].as_array().unwrap().iter().any(|c| c == check), "{check}: {s}");
+    }
+    for (topic, n) in [
+        ("/camera/image", steps),
+        ("/camera/depth", steps),
+        ("/camera/camera_info", steps),
+        ("/camera/detections", steps),
+        ("/roep/decision", steps),
+    ] {
         assert_eq!(count(&s, topic), n, "{topic}: {s}");
     }
     assert_eq!((count(&s, "/roep/episode"), count(&s, "/roep/question"), count(&s, "/roep/answer")), (2, 1, 1), "{s}");

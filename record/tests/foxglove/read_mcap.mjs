@@ -128,14 +128,36 @@ if (image) {
 }
 const depth = first["/camera/depth"];
 if (depth) {
-  if (depth.encoding !== "32FC1" || depth.data.length !== 4 * depth.width * depth.height) {
+  if (depth.encoding !== "16UC1" || depth.data.length !== 2 * depth.width * depth.height) {
     fail(`/camera/depth: ${depth.encoding} with ${depth.data.length} bytes`);
   }
+  // Millimetres, 0 where there is no reading (REP 118).
   const view = new DataView(depth.data.buffer, depth.data.byteOffset, depth.data.byteLength);
-  let positive = false;
-  for (let i = 0; i < depth.width * depth.height && !positive; i++) positive = view.getFloat32(4 * i, true) > 0;
-  if (!positive) fail("/camera/depth holds no positive depth");
+  const readings = [];
+  for (let i = 0; i < depth.width * depth.height; i++) {
+    const mm = view.getUint16(2 * i, true);
+    if (mm > 0) readings.push(mm);
+  }
+  readings.sort((a, b) => a - b);
+  if (readings.length < (depth.width * depth.height) / 2) fail(`/camera/depth: only ${readings.length} pixels hold a reading`);
+  const medianMm = readings[readings.length >> 1];
+  if (!(medianMm >= 300 && medianMm <= 20000)) fail(`/camera/depth: median ${medianMm} mm`);
   checks.push("depth decodes");
+}
+const info = first["/camera/camera_info"];
+if (info && image) {
+  const k = Array.from(info.k);
+  const [w, h] = [image.width, image.height];
+  if (info.width !== w || info.height !== h || info.header.frame_id !== image.header.frame_id) {
+    fail(`/camera/camera_info: ${info.width}x${info.height} in ${info.header.frame_id}, the image ${w}x${h} in ${image.header.frame_id}`);
+  }
+  if (k[0] !== k[4] || k[2] !== (w - 1) / 2 || k[5] !== (h - 1) / 2 || k[8] !== 1 || Array.from(info.p).slice(0, 3).join() !== k.slice(0, 3).join()) {
+    fail(`/camera/camera_info: K ${k}`);
+  }
+  if (expect.focal_px !== undefined && Math.abs(k[0] - expect.focal_px) > 1e-3) fail(`/camera/camera_info: focal length ${k[0]} px`);
+  const children = new Set((first["/tf"]?.transforms ?? []).map((t) => t.child_frame_id));
+  if (!children.has(info.header.frame_id)) fail(`/camera/camera_info: its frame ${info.header.frame_id} is not in /tf`);
+  checks.push("camera info fits the image");
 }
 if (first["/tf"] && first["/tf"].transforms.length === 0) fail("/tf holds no transform");
 if (first["/camera/annotations"]) checks.push("annotations are foxglove.ImageAnnotations");
