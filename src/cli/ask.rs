@@ -32,11 +32,6 @@ pub struct Args {
     /// Episode seed.
     #[arg(long, default_value_t = 0)]
     pub episode_seed: u64,
-    /// Write the episode to this file as one JSON line, as `roep eval --traces` writes them:
-    /// `roep replay FILE` re-runs it and `roep serve`'s trace viewer steps through it. An
-    /// existing file is replaced.
-    #[arg(long, value_name = "FILE.jsonl")]
-    pub traces: Option<std::path::PathBuf>,
 }
 
 #[derive(Serialize)]
@@ -101,25 +96,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // A question the file did not ask has no known truth.
     let truth_known = args.question.is_none()
         || question.target(catalog).map(|t| t.id) == roep_agent::Question::new(picked.question.clone()).target(catalog).map(|t| t.id);
-    if let Some(path) = &args.traces {
-        // With a known truth, the record `roep eval` writes for a scenario; else the bare trace.
-        let line = if truth_known {
-            serde_json::to_string(&roep_agent::eval::ScenarioResult {
-                file: match &args.scene.scenario {
-                    Some(p) => p.display().to_string(),
-                    None => prefix.trim_end_matches('-').to_string(),
-                },
-                title: picked.title.clone(),
-                question: question.text.clone(),
-                truth: picked.truth,
-                answer: trace.answer,
-                correct: trace.answer == picked.truth,
-                moves: trace.moves,
-                trace: trace.clone(),
-            })?
-        } else {
-            serde_json::to_string(&trace)?
+    if let Some(path) = &args.session.traces {
+        let source = match &args.scene.scenario {
+            Some(p) => p.display().to_string(),
+            None => prefix.trim_end_matches('-').to_string(),
         };
+        let line = super::narrate::trace_line(&source, &picked, &question, truth_known.then_some(picked.truth), &trace)?;
         std::fs::write(path, format!("{line}\n")).with_context(|| format!("writing the trace to {}", path.display()))?;
     }
     if args.json {

@@ -47,11 +47,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(path) => Some((super::narrate::open_recording(path)?, path.clone())),
         None => None,
     };
-    let outcome = session(&args, catalog, &runner, pool, &mut picked, &mut seed, &mut recording);
+    let mut traces = match &args.session.traces {
+        Some(path) => {
+            let file = std::fs::File::create(path).with_context(|| format!("creating the trace file {}", path.display()))?;
+            Some((std::io::BufWriter::new(file), path.clone()))
+        }
+        None => None,
+    };
+    let mut out = Outputs { recording: &mut recording, traces: &mut traces };
+    let outcome = session(&args, catalog, &runner, pool, &mut picked, &mut seed, &mut out);
     if let Some((rec, path)) = recording {
         super::narrate::finish_recording(rec, &path, false)?;
     }
     outcome
+}
+
+/// Where each answered question is written besides the terminal.
+struct Outputs<'a> {
+    recording: &'a mut Option<(roep_record::EpisodeRecorder, std::path::PathBuf)>,
+    traces: &'a mut Option<(std::io::BufWriter<std::fs::File>, std::path::PathBuf)>,
 }
 
 /// The conversation, until /quit or the end of input.
@@ -62,10 +76,15 @@ fn session<'c>(
     pool: &roep_render::RendererPool<'_>,
     picked: &mut super::scene_pick::Picked,
     seed: &mut u64,
-    recording: &mut Option<(roep_record::EpisodeRecorder, std::path::PathBuf)>,
+    out: &mut Outputs<'_>,
 ) -> anyhow::Result<()> {
     let stdin = std::io::stdin();
     let mut asked = 0u64;
+    // What a trace line names as the scene's source: the scenario file until /new.
+    let mut source = match &args.scene.scenario {
+        Some(p) => p.display().to_string(),
+        None => picked.title.clone(),
+    };
     loop {
         print!("\nyou> ");
         std::io::stdout().flush().ok();
@@ -97,6 +116,7 @@ fn session<'c>(
                     None => seed.wrapping_add(1),
                 };
                 *picked = generated(catalog, *seed, Level::L4, 0)?;
+                source = picked.title.clone();
                 println!("New scene: {}", picked.title);
             }
             "/scene" => {
@@ -125,10 +145,17 @@ fn session<'c>(
                 match runner.run(&picked.scene, &question, &format!("chat-{asked:03}-"), asked) {
                     Ok(t) => {
                         println!("robot> {} (after {} move(s))", if t.answer { "Yes." } else { "No." }, t.moves);
-                        if let Some((rec, path)) = recording.as_mut() {
-                            let truth = super::narrate::scene_truth(catalog, &picked.scene, &question);
+                        let truth = super::narrate::scene_truth(catalog, &picked.scene, &question);
+                        if let Some((rec, path)) = out.recording.as_mut() {
                             let info = roep_record::EpisodeInfo { label: format!("question {asked}"), truth };
                             rec.add(&t, &info).with_context(|| format!("recording to {}", path.display()))?;
+                        }
+                        if let Some((file, path)) = out.traces.as_mut() {
+                            // Flushed per question: a session ended by a signal keeps what it answered.
+                            let line = super::narrate::trace_line(&source, picked, &question, truth, &t)?;
+                            writeln!(file, "{line}")
+                                .and_then(|()| file.flush())
+                                .with_context(|| format!("writing the trace to {}", path.display()))?;
                         }
                     }
                     Err(e) => println!("robot> something went wrong: {e:#}"),

@@ -47,6 +47,12 @@ pub struct SessionArgs {
     /// decisions (docs/viewer.md). `roep replay FILE.mcap` re-runs it.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Write each episode to this file as one JSON line, as `roep eval --traces` writes them
+    /// (`ask`: the one episode; `chat`: a line per question, written as it is answered).
+    /// `roep replay FILE` re-runs them and `roep serve`'s trace viewer steps through them. An
+    /// existing file is replaced.
+    #[arg(long, value_name = "FILE.jsonl")]
+    pub traces: Option<PathBuf>,
 }
 
 impl SessionArgs {
@@ -82,6 +88,33 @@ pub fn open_recording(path: &Path) -> anyhow::Result<roep_record::EpisodeRecorde
 /// catalog object).
 pub fn scene_truth(catalog: &Catalog, scene: &Scene, question: &Question) -> Option<bool> {
     question.target(catalog).map(|t| scene.objects.iter().any(|o| o.id == t.id))
+}
+
+/// One line of a `--traces` file: with a known truth, the record `roep eval` writes for a
+/// scenario (`source` its file or the generated scene's name), so that `roep replay` checks the
+/// answer too; else the bare trace. The trace's recorded data (frames, ticks) is left out.
+pub fn trace_line(
+    source: &str,
+    picked: &super::scene_pick::Picked,
+    question: &Question,
+    truth: Option<bool>,
+    trace: &roep_agent::Trace,
+) -> anyhow::Result<String> {
+    let mut trace = trace.clone();
+    trace.drop_recorded_data();
+    Ok(match truth {
+        Some(truth) => serde_json::to_string(&roep_agent::eval::ScenarioResult {
+            file: source.to_string(),
+            title: picked.title.clone(),
+            question: question.text.clone(),
+            truth,
+            answer: trace.answer,
+            correct: trace.answer == truth,
+            moves: trace.moves,
+            trace,
+        })?,
+        None => serde_json::to_string(&trace)?,
+    })
 }
 
 /// Closes a `--record` file and says what it holds.

@@ -275,6 +275,7 @@ fn prompt_show_prints_the_assembled_initial_prompt() {
 fn chat_answers_questions_and_its_commands() {
     use std::io::Write;
     let views = tmp("views-chat");
+    let traces = tmp("chat-traces.jsonl");
     let mut child = Command::new(env!("CARGO_BIN_EXE_roep"))
         // Ground truth, so that the one move the eraser needs is exact; the trained detector's
         // own run of this scene is in ask_finds_the_hidden_eraser_through_rendered_views.
@@ -289,6 +290,8 @@ fn chat_answers_questions_and_its_commands() {
             "gt",
             "--views",
             views.to_str().unwrap(),
+            "--traces",
+            traces.to_str().unwrap(),
         ])
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .env("XDG_RUNTIME_DIR", std::env::temp_dir())
@@ -313,4 +316,14 @@ fn chat_answers_questions_and_its_commands() {
     assert!(text.contains("unknown command /bogus"), "{text}");
     assert!(text.contains("Start view:") && views.join("chat-start.png").is_file(), "{text}");
     assert!(text.contains("New scene: L4-overall seed 5 index 0"), "{text}");
+    // The one answered question, as the scenario record `roep eval --traces` writes; it replays.
+    let lines = std::fs::read_to_string(&traces).unwrap();
+    assert_eq!(lines.lines().count(), 1, "{lines}");
+    let r: serde_json::Value = serde_json::from_str(lines.trim_end()).unwrap();
+    assert_eq!(
+        (r["file"].as_str(), r["truth"].as_bool(), r["correct"].as_bool()),
+        (Some("scenarios/table_a1_2.toml"), Some(true), Some(true))
+    );
+    let replay = ok(&roep(&["replay", traces.to_str().unwrap()]));
+    assert!(replay.contains("1 episodes replayed") && replay.contains("1 the same, 0 different"), "{replay}");
 }
