@@ -43,6 +43,10 @@ pub struct EpisodeRecord {
     pub correct: bool,
     /// The episode as the robot lived it.
     pub trace: Trace,
+    /// The scene, in memory only (a recording draws it); traces files leave it out, as the seed,
+    /// level and index regenerate it (`roep scene`).
+    #[serde(skip)]
+    pub scene: Option<Scene>,
 }
 
 /// Accuracy and moves on one level.
@@ -213,7 +217,7 @@ pub fn run_level_with<'a>(
         let pol = pol.as_mut().map_err(|e| EvalError::Worker(e.to_string()))?;
         let sample = generator.sample(seed, level, index);
         let question = Question::about(catalog.get(sample.query));
-        let mut bot = robot(sample.scene).map_err(EpisodeError::from)?;
+        let mut bot = robot(sample.scene.clone()).map_err(EpisodeError::from)?;
         let trace = run_episode(bot.as_mut(), pol.as_mut(), &question, catalog, episode_seed(seed, index))?;
         let mut record = EpisodeRecord {
             level,
@@ -223,9 +227,11 @@ pub fn run_level_with<'a>(
             truth: sample.truth,
             correct: trace.answer == sample.truth,
             trace,
+            scene: Some(sample.scene),
         };
         (control.on_record)(&record).map_err(EvalError::Records)?;
         record.trace.drop_recorded_data();
+        record.scene = None;
         Ok(Some(record))
     };
     (0..workers).into_par_iter().try_for_each(|_| {
@@ -284,6 +290,9 @@ pub struct ScenarioResult {
     pub moves: usize,
     /// The episode as the robot lived it.
     pub trace: Trace,
+    /// The scene, in memory only (a recording draws it); the scenario's file holds it.
+    #[serde(skip)]
+    pub scene: Option<Scene>,
 }
 
 /// Runs one scenario's scene and question with `policy` on a robot from `robot`.
@@ -307,6 +316,7 @@ pub fn run_scenario<'a>(
         correct: trace.answer == scenario.truth,
         moves: trace.moves,
         trace,
+        scene: Some(scenario.scene.clone()),
     })
 }
 

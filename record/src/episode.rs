@@ -34,6 +34,8 @@ pub struct EpisodeInfo {
     pub label: String,
     /// The right answer, when it is known (simulated scenes).
     pub truth: Option<bool>,
+    /// The table's objects, when the scene is simulated: drawn on `/scene`.
+    pub scene: Option<crate::SceneMarkers>,
 }
 
 /// A recording episodes are added to one after another.
@@ -68,6 +70,9 @@ impl EpisodeRecorder {
             &json!({"event": "start", "episode": k, "label": info.label, "policy": policy, "seed": trace.seed}),
         )?;
         r.json(topics::QUESTION, QUESTION_SCHEMA, stamp(t), &json!({"episode": k, "text": trace.question.text}))?;
+        if let Some(scene) = &info.scene {
+            r.json(topics::SCENE, crate::scene::SCENE_SCHEMA, stamp(t), &scene.update(stamp(t)))?;
+        }
         let mut scanned_during_move = false;
         for (i, step) in trace.steps.iter().enumerate() {
             observation(r, t, &step.observation, !scanned_during_move)?;
@@ -309,8 +314,8 @@ pub(crate) mod tests {
         let mut rec = EpisodeRecorder::new(Recorder::create(&path).unwrap());
         let (a, b) = (episode(c, 1), episode(c, 2));
         assert!(a.moves >= 1, "the eraser is hidden from the start");
-        rec.add(&a, &EpisodeInfo { label: "first".into(), truth: Some(true) }).unwrap();
-        rec.add(&b, &EpisodeInfo { label: "second".into(), truth: Some(true) }).unwrap();
+        rec.add(&a, &EpisodeInfo { label: "first".into(), truth: Some(true), scene: None }).unwrap();
+        rec.add(&b, &EpisodeInfo { label: "second".into(), truth: Some(true), scene: None }).unwrap();
         assert_eq!(rec.episodes(), 2);
         rec.finish().unwrap();
 

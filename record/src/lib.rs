@@ -3,7 +3,7 @@
 //!
 //! A recording holds what the robot sensed and did as ROS 2 messages (CDR with `ros2msg`
 //! schemas: the camera and depth images, detections, LiDAR scans, odometry, velocity commands,
-//! TF) and what the agent thought as roep's own JSON channels (question, prompts, model
+//! TF), the simulated table and objects for Foxglove's 3D panel, and what the agent thought as roep's own JSON channels (question, prompts, model
 //! replies, decisions, answers, episode boundaries). Times come from the episode's own clock
 //! (the simulator's), episodes one after another, so a file plays back in order.
 //! [`read_traces`] gives back the episodes' traces, which `roep replay` re-runs.
@@ -16,6 +16,7 @@ pub mod episode;
 pub mod node;
 pub mod order;
 pub mod read;
+pub mod scene;
 pub mod topics;
 pub mod writer;
 
@@ -24,6 +25,7 @@ pub use episode::{EpisodeInfo, EpisodeRecorder};
 pub use node::NodeRecorder;
 pub use order::InOrder;
 pub use read::{read_traces, MAX_FILE_BYTES};
+pub use scene::SceneMarkers;
 pub use writer::{JsonSchema, PixelData, Pixels, Recorder, Written};
 
 /// Why a recording could not be written or read.

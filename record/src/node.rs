@@ -53,6 +53,17 @@ impl NodeRecorder {
         }
     }
 
+    /// Draws the simulated table and its objects on `/scene` at simulated time `t`.
+    pub fn scene(&mut self, t: f64, markers: &crate::SceneMarkers) {
+        if self.error.is_some() {
+            return;
+        }
+        let at = Time::from_secs_f64(t);
+        if let Err(e) = self.recorder.json(topics::SCENE, crate::scene::SCENE_SCHEMA, at, &markers.update(at)) {
+            self.error = Some(e);
+        }
+    }
+
     /// Closes the file; the first write error, if any, is returned instead.
     pub fn finish(self) -> Result<Written, RecordError> {
         if let Some(e) = self.error {

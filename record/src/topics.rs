@@ -18,6 +18,8 @@ pub const ODOM: &str = "/odom";
 pub const CMD_VEL: &str = "/cmd_vel";
 /// `tf2_msgs/msg/TFMessage`: `odom` -> `base_link` -> `camera_front` -> `camera_front_optical`.
 pub const TF: &str = "/tf";
+/// `foxglove.SceneUpdate` (JSON): the table and the objects on it, at each simulated episode's start.
+pub const SCENE: &str = "/scene";
 /// roep JSON: episode boundaries (`start`, and `end` with the whole trace).
 pub const EPISODE: &str = "/roep/episode";
 /// roep JSON: the question asked.

@@ -110,6 +110,17 @@ def main():
         if info.header.frame_id not in tf_children:
             fail(f"/camera/camera_info: its frame {info.header.frame_id} is not in /tf ({sorted(tf_children)})")
         checks.append("camera info fits the image")
+    scene = first.get("/scene")
+    if scene is not None:
+        entities = scene.get("entities", [])
+        if not entities or entities[0].get("id") != "table" or any(e.get("frame_id") != "odom" for e in entities):
+            fail(f"/scene: {[(e.get('id'), e.get('frame_id')) for e in entities]}")
+        for e in entities:
+            if sum(len(e.get(k, [])) for k in ("cubes", "spheres", "cylinders")) != 1:
+                fail(f"/scene: entity {e.get('id')} is not one primitive")
+        if "scene_objects" in expect and len(entities) - 1 != expect["scene_objects"]:
+            fail(f"/scene: {len(entities) - 1} objects, expected {expect['scene_objects']}")
+        checks.append("scene drawn")
     if "scan_bits" in expect:
         scan = first.get("/scan")
         if scan is None:

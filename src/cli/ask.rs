@@ -87,6 +87,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let info = roep_record::EpisodeInfo {
             label: prefix.trim_end_matches('-').to_string(),
             truth: super::narrate::scene_truth(catalog, &picked.scene, &question),
+            scene: Some(roep_record::SceneMarkers::new(catalog, &picked.scene)),
         };
         rec.add(&trace, &info).with_context(|| format!("recording to {}", path.display()))?;
         super::narrate::finish_recording(rec, path, args.json)?;

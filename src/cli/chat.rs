@@ -147,7 +147,8 @@ fn session<'c>(
                         println!("robot> {} (after {} move(s))", if t.answer { "Yes." } else { "No." }, t.moves);
                         let truth = super::narrate::scene_truth(catalog, &picked.scene, &question);
                         if let Some((rec, path)) = out.recording.as_mut() {
-                            let info = roep_record::EpisodeInfo { label: format!("question {asked}"), truth };
+                            let scene = Some(roep_record::SceneMarkers::new(catalog, &picked.scene));
+                            let info = roep_record::EpisodeInfo { label: format!("question {asked}"), truth, scene };
                             rec.add(&t, &info).with_context(|| format!("recording to {}", path.display()))?;
                         }
                         if let Some((file, path)) = out.traces.as_mut() {

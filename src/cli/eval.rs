@@ -157,15 +157,17 @@ impl TraceFile {
 }
 
 /// The progress bar, the traces file and the recording, fed by the evaluation as it goes.
-struct Progress {
+struct Progress<'c> {
     bar: ProgressBar,
+    /// Looks up the objects a recording draws.
+    catalog: &'c roep_sim::Catalog,
     traces: Option<std::sync::Mutex<TraceFile>>,
     /// `--record`: episodes written in their order within each level by the recorder's own
     /// thread, so that workers do not wait for one another's writes.
     recording: Option<roep_record::BackgroundRecorder>,
 }
 
-impl Progress {
+impl Progress<'_> {
     fn record<T: Serialize>(&self, item: &T) -> std::io::Result<()> {
         match &self.traces {
             Some(t) => t.lock().unwrap_or_else(|p| p.into_inner()).write(item),
@@ -174,7 +176,7 @@ impl Progress {
     }
 }
 
-impl Observer for Progress {
+impl Observer for Progress<'_> {
     fn set(&self, policy: &str, set: &str) {
         self.bar.set_message(format!("{policy} {set}"));
         if let Some(r) = &self.recording {
@@ -184,7 +186,11 @@ impl Observer for Progress {
     fn episode(&self, record: &EpisodeRecord) -> std::io::Result<()> {
         self.bar.inc(1);
         if let Some(r) = &self.recording {
-            let info = roep_record::EpisodeInfo { label: format!("{} #{}", record.level.name(), record.index), truth: Some(record.truth) };
+            let info = roep_record::EpisodeInfo {
+                label: format!("{} #{}", record.level.name(), record.index),
+                truth: Some(record.truth),
+                scene: record.scene.as_ref().map(|s| roep_record::SceneMarkers::new(self.catalog, s)),
+            };
             r.push(record.index, record.trace.clone(), info);
         }
         self.record(record)
@@ -195,7 +201,11 @@ impl Observer for Progress {
     fn scenario(&mut self, result: &ScenarioResult) -> std::io::Result<()> {
         self.bar.inc(1);
         if let Some(r) = &self.recording {
-            let info = roep_record::EpisodeInfo { label: result.file.clone(), truth: Some(result.truth) };
+            let info = roep_record::EpisodeInfo {
+                label: result.file.clone(),
+                truth: Some(result.truth),
+                scene: result.scene.as_ref().map(|s| roep_record::SceneMarkers::new(self.catalog, s)),
+            };
             r.now(result.trace.clone(), info);
         }
         self.record(result)
@@ -275,7 +285,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .expect("static template")
             .progress_chars("=> "),
     );
-    let mut progress = Progress { bar, traces: traces.map(std::sync::Mutex::new), recording };
+    let mut progress = Progress { bar, catalog, traces: traces.map(std::sync::Mutex::new), recording };
     let stop = super::common::stop_on_signals();
     let (reports, outcome) = evaluate(&plan, &ctx, &generator, robot.as_ref(), &mut progress, &stop, &finished);
     progress.bar.finish_and_clear();

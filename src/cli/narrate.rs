@@ -112,6 +112,7 @@ pub fn trace_line(
             correct: trace.answer == truth,
             moves: trace.moves,
             trace,
+            scene: None,
         })?,
         None => serde_json::to_string(&trace)?,
     })

@@ -244,7 +244,8 @@ fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
                 let mut r = rec.borrow_mut();
                 let (out, error) = &mut *r;
                 if error.is_none() {
-                    let info = roep_record::EpisodeInfo { label: format!("question {asked}"), truth: None };
+                    // The agent node sees only what arrives over DDS: no scene to draw.
+                    let info = roep_record::EpisodeInfo { label: format!("question {asked}"), truth: None, scene: None };
                     if let Err(e) = out.add(trace, &info) {
                         *error = Some(e.into());
                     }
@@ -330,13 +331,17 @@ fn run_sim(args: SimArgs) -> anyhow::Result<()> {
     };
     let opts = SimOptions { seed: args.seed, jitter: !args.no_jitter, time_scale: args.time_scale, duration: args.duration, camera };
     let (domain, question, source) = (cfg.network.domain_id, scene.question.clone(), scene.source.clone());
+    let markers = roep_record::SceneMarkers::new(catalog, &scene.scene);
     let mut sim =
         SimNode::new(cfg, catalog, scene, opts, RayCastPerception::new(thresholds), image).context("starting the ROS 2 simulator node")?;
     eprintln!("roep sim on DDS domain {domain}: {source}; its question: {}", question.unwrap_or_default());
     let recording = match &args.record {
         Some(path) => {
             let r = roep_record::Recorder::create(path).with_context(|| format!("opening the recording {}", path.display()))?;
-            let rec = std::rc::Rc::new(std::cell::RefCell::new(roep_record::NodeRecorder::new(r)));
+            let mut node_rec = roep_record::NodeRecorder::new(r);
+            // The simulated clock starts at 0, where the table is drawn once.
+            node_rec.scene(0.0, &markers);
+            let rec = std::rc::Rc::new(std::cell::RefCell::new(node_rec));
             let tap = rec.clone();
             sim.tap(Box::new(move |t, m| tap.borrow_mut().message(t, m)));
             Some(rec)

@@ -31,8 +31,9 @@ fn an_asked_question_is_recorded_with_its_views_drive_and_decisions_and_replays(
     assert!(moves >= 1, "the eraser is hidden from the start: {asked}");
     let first_view = asked["views"][0].as_str().unwrap();
     let focal_px = roep_sim::world::CameraModel::default().focal_px();
-    let s = read_mcap(&py, &file, serde_json::json!({ "png": first_view, "focal_px": focal_px }));
-    for check in ["image equals the PNG", "depth decodes", "camera info fits the image"] {
+    // Table A.1 scenario 2: a laptop, the eraser behind it, a pencil and a mug.
+    let s = read_mcap(&py, &file, serde_json::json!({ "png": first_view, "focal_px": focal_px, "scene_objects": 4 }));
+    for check in ["image equals the PNG", "depth decodes", "camera info fits the image", "scene drawn"] {
         assert!(s["checks"].as_array().unwrap().iter().any(|c| c == check), "{check}: {s}");
     }
     for (topic, n) in [
@@ -44,7 +45,11 @@ fn an_asked_question_is_recorded_with_its_views_drive_and_decisions_and_replays(
     ] {
         assert_eq!(count(&s, topic), n, "{topic}: {s}");
     }
-    assert_eq!((count(&s, "/roep/episode"), count(&s, "/roep/question"), count(&s, "/roep/answer")), (2, 1, 1), "{s}");
+    assert_eq!(
+        (count(&s, "/roep/episode"), count(&s, "/roep/question"), count(&s, "/roep/answer"), count(&s, "/scene")),
+        (2, 1, 1, 1),
+        "{s}"
+    );
     // Driven moves: every control tick's command, pose and TF, and the scans taken.
     assert!(count(&s, "/cmd_vel") > 10 * moves, "{s}");
     assert!(count(&s, "/odom") > count(&s, "/cmd_vel") && count(&s, "/tf") == count(&s, "/odom"), "{s}");
@@ -78,7 +83,9 @@ fn an_evaluation_records_its_episodes_in_sequence_and_replays_them() {
         "--record",
         file.to_str().unwrap(),
     ]));
-    let s = read_mcap(&py, &file, serde_json::json!({}));
+    // L3's scenes hold two objects, the smaller behind the larger.
+    let s = read_mcap(&py, &file, serde_json::json!({ "scene_objects": 2 }));
+    assert_eq!(count(&s, "/scene"), 6, "each episode's table drawn: {s}");
     let episodes = s["episodes"].as_array().unwrap();
     assert_eq!(episodes.len(), 12, "a start and an end per episode: {s}");
     // On the recording's clock episodes follow one another: start, end, start, end, ...

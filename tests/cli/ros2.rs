@@ -102,7 +102,8 @@ fn two_processes_answer_a_question_that_needs_a_move() {
     let a = super::support::read_mcap(&py, &agent_file, serde_json::json!({}));
     assert_eq!(a["answers"], serde_json::json!(["yes"]), "{a}");
     assert!(a["decisions"].as_array().unwrap().len() >= 2, "{a}");
-    let s = super::support::read_mcap(&py, &sim_file, serde_json::json!({}));
+    let s = super::support::read_mcap(&py, &sim_file, serde_json::json!({ "scene_objects": 4 }));
+    assert_eq!(s["counts"]["/scene"], 1, "the table drawn once: {s}");
     for topic in ["/odom", "/tf", "/scan", "/camera/image", "/camera/detections", "/cmd_vel"] {
         assert!(s["counts"][topic].as_u64().unwrap_or(0) > 0, "{topic}: {s}");
     }

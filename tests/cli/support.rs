@@ -60,7 +60,7 @@ pub fn read_mcap(python: &std::path::Path, mcap: &std::path::Path, expect: serde
     }
     // The checks both readers make must have been made by both.
     let made = |v: &serde_json::Value, c: &str| v["checks"].as_array().is_some_and(|a| a.iter().any(|x| x == c));
-    for c in ["depth decodes", "camera info fits the image"] {
+    for c in ["depth decodes", "camera info fits the image", "scene drawn"] {
         assert_eq!(made(&py, c), made(&fox, c), "{c}: made by one reader only ({py} / {fox})");
     }
     py

@@ -305,6 +305,7 @@ impl Job {
             correct: info.correct.unwrap_or(false),
             moves: trace.moves,
             trace,
+            scene: None,
         };
         match append_line(&self.app.config.traces, ASKS_FILE, &record) {
             Ok(()) => info.trace_file = Some(ASKS_FILE.to_string()),

@@ -452,6 +452,7 @@ mod tests {
             correct: trace.answer,
             moves: trace.moves,
             trace,
+            scene: None,
         };
         serde_json::to_string(&r).unwrap()
     }

@@ -159,6 +159,20 @@ if (info && image) {
   if (!children.has(info.header.frame_id)) fail(`/camera/camera_info: its frame ${info.header.frame_id} is not in /tf`);
   checks.push("camera info fits the image");
 }
+const scene = first["/scene"];
+if (scene) {
+  const entities = scene.entities ?? [];
+  if (entities.length === 0 || entities[0].id !== "table" || entities.some((e) => e.frame_id !== "odom")) {
+    fail(`/scene: ${JSON.stringify(entities.map((e) => [e.id, e.frame_id]))}`);
+  }
+  for (const e of entities) {
+    if (["cubes", "spheres", "cylinders"].reduce((n, k) => n + (e[k]?.length ?? 0), 0) !== 1) fail(`/scene: entity ${e.id} is not one primitive`);
+  }
+  if (expect.scene_objects !== undefined && entities.length - 1 !== expect.scene_objects) {
+    fail(`/scene: ${entities.length - 1} objects, expected ${expect.scene_objects}`);
+  }
+  checks.push("scene drawn");
+}
 if (first["/tf"] && first["/tf"].transforms.length === 0) fail("/tf holds no transform");
 if (first["/camera/annotations"]) checks.push("annotations are foxglove.ImageAnnotations");
 console.log(JSON.stringify({ counts, episodes, answers, decisions, checks }));
