@@ -17,8 +17,8 @@ use hyper_util::rt::{TokioIo, TokioTimer};
 use rmcp::handler::server::common::reject_cursor;
 use rmcp::model::{
     CallToolRequestParams, CallToolResponse, CallToolResult, ContentBlock, Implementation, JsonObject, ListResourcesResult,
-    ListToolsResult, PaginatedRequestParams, ReadResourceRequestParams, ReadResourceResponse, ReadResourceResult, Resource,
-    ResourceContents, ServerCapabilities, ServerConfig, Tool,
+    ListToolsResult, PaginatedRequestParams, ProgressNotificationParam, ReadResourceRequestParams, ReadResourceResponse,
+    ReadResourceResult, Resource, ResourceContents, ServerCapabilities, ServerConfig, Tool,
 };
 use rmcp::service::RequestContext;
 use rmcp::transport::async_rw::AsyncRwTransport;
@@ -28,7 +28,7 @@ use rmcp::{ErrorData as McpError, RoleServer, ServerHandler, ServiceExt};
 use tokio::sync::oneshot;
 
 use crate::error::{CallError, ServeError};
-use crate::session::{Reply, ResourceInfo, ResourceText};
+use crate::session::{Progress, Reply, ResourceInfo, ResourceText};
 
 /// Where the server listens.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -58,11 +58,17 @@ impl Default for Limits {
 }
 
 /// A request for the robot's thread.
-#[derive(Debug)]
 pub(crate) enum Request {
-    Call { name: String, arguments: Option<JsonObject> },
+    /// A tool call; `progress` is there when the client asked for progress notifications.
+    Call {
+        name: String,
+        arguments: Option<JsonObject>,
+        progress: Option<Progress>,
+    },
     ListResources,
-    ReadResource { uri: String },
+    ReadResource {
+        uri: String,
+    },
 }
 
 /// The robot thread's answer.
@@ -290,9 +296,37 @@ impl ServerHandler for Handler {
         self.tools.iter().find(|t| t.name == name).cloned()
     }
 
-    async fn call_tool(&self, request: CallToolRequestParams, _: RequestContext<RoleServer>) -> Result<CallToolResponse, McpError> {
-        let call = Request::Call { name: request.name.into_owned(), arguments: request.arguments };
-        match self.submit(call).await? {
+    async fn call_tool(&self, request: CallToolRequestParams, ctx: RequestContext<RoleServer>) -> Result<CallToolResponse, McpError> {
+        // A client that sent a progress token hears of each view and move of an `ask` while
+        // the episode runs: the robot's thread sends them here, and this task forwards them.
+        let (progress, forward) = match ctx.meta.get_progress_token() {
+            Some(token) => {
+                let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel::<(u32, String)>();
+                let peer = ctx.peer.clone();
+                let forward = tokio::spawn(async move {
+                    while let Some((step, message)) = rx.recv().await {
+                        let p = ProgressNotificationParam::new(token.clone(), step as f64)
+                            .with_total(crate::session::PROGRESS_STEPS as f64)
+                            .with_message(message);
+                        if peer.notify_progress(p).await.is_err() {
+                            break;
+                        }
+                    }
+                });
+                let sink: Progress = Box::new(move |step, message| {
+                    let _ = tx.send((step, message));
+                });
+                (Some(sink), Some(forward))
+            }
+            None => (None, None),
+        };
+        let call = Request::Call { name: request.name.into_owned(), arguments: request.arguments, progress };
+        let response = self.submit(call).await;
+        // Every notification goes out before the result (the sender is gone with the call).
+        if let Some(f) = forward {
+            let _ = f.await;
+        }
+        match response? {
             Response::Tool(Ok(reply)) => Ok(tool_result(reply).into()),
             Response::Tool(Err(e)) if e.is_protocol() => Err(McpError::invalid_params(e.to_string(), None)),
             // The robot refused or failed: a result the model reads, not an opaque protocol error.

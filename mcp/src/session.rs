@@ -103,6 +103,13 @@ impl Episode {
     }
 }
 
+/// Where an `ask` reports its episode as it runs: a step number that grows by one with each view
+/// and each move, and what happened, in words.
+pub type Progress = Box<dyn FnMut(u32, String) + Send>;
+
+/// The most steps an `ask` reports: seven views and six moves.
+pub const PROGRESS_STEPS: u32 = 2 * MAX_MOVES as u32 + 1;
+
 /// One MCP client's robot: the rig, the agent, and the envelope around them.
 pub struct Session<'a> {
     rig: Box<dyn Rig + 'a>,
@@ -133,7 +140,7 @@ impl<'a> Session<'a> {
     /// One request, answered.
     pub(crate) fn handle(&mut self, request: Request) -> Response {
         match request {
-            Request::Call { name, arguments } => Response::Tool(self.call(&name, arguments)),
+            Request::Call { name, arguments, progress } => Response::Tool(self.call_reporting(&name, arguments, progress)),
             Request::ListResources => Response::Resources(self.resources()),
             Request::ReadResource { uri } => Response::Resource(self.read(&uri)),
         }
@@ -141,10 +148,15 @@ impl<'a> Session<'a> {
 
     /// Runs one tool call and logs it.
     pub fn call(&mut self, name: &str, arguments: Option<JsonObject>) -> Result<Reply, CallError> {
+        self.call_reporting(name, arguments, None)
+    }
+
+    /// Runs one tool call and logs it; an `ask` tells `progress` of each view and move.
+    pub fn call_reporting(&mut self, name: &str, arguments: Option<JsonObject>, progress: Option<Progress>) -> Result<Reply, CallError> {
         let t0 = Instant::now();
         let logged = logged_arguments(&serde_json::Value::Object(arguments.clone().unwrap_or_default()));
         let outcome = match name {
-            "ask" => tools::parse::<AskArgs>("ask", arguments).and_then(|a| self.ask(a)),
+            "ask" => tools::parse::<AskArgs>("ask", arguments).and_then(|a| self.ask(a, progress)),
             "look" => tools::parse::<NoArgs>("look", arguments).and_then(|_| self.look()),
             "rotate" => tools::parse::<RotateArgs>("rotate", arguments).and_then(|a| self.rotate(a)),
             "status" => tools::parse::<NoArgs>("status", arguments).and_then(|_| self.status()),
@@ -271,7 +283,7 @@ impl<'a> Session<'a> {
         Reply::new(&result, Vec::new())
     }
 
-    fn ask(&mut self, a: AskArgs) -> Result<Reply, CallError> {
+    fn ask(&mut self, a: AskArgs, progress: Option<Progress>) -> Result<Reply, CallError> {
         self.ready()?;
         tools::check_ask(&a)?;
         let catalog = self.agent.catalog;
@@ -281,7 +293,7 @@ impl<'a> Session<'a> {
         let pose = self.rig.begin(None, number)?;
         self.episode = Episode::new(number, pose);
         let mut policy = self.agent.maker.build()?;
-        let mut guarded = Guarded { inner: self.rig.robot(), gate: &mut self.gate, moves: 0, pose };
+        let mut guarded = Guarded { inner: self.rig.robot(), gate: &mut self.gate, moves: 0, pose, progress, catalog, steps: 0 };
         let run = run_episode(&mut guarded, policy.as_mut(), &question, catalog, self.agent.seed);
         (self.episode.moves, self.episode.pose) = (guarded.moves, guarded.pose);
         let trace = run?;
@@ -371,12 +383,28 @@ struct Guarded<'r, 'g> {
     gate: &'r mut Gate<'g>,
     moves: usize,
     pose: PoseIndex,
+    /// Told of each view and move (an MCP client's progress notifications).
+    progress: Option<Progress>,
+    catalog: &'r Catalog,
+    /// Views and moves reported so far.
+    steps: u32,
+}
+
+impl Guarded<'_, '_> {
+    fn report(&mut self, message: String) {
+        if let Some(p) = self.progress.as_mut() {
+            self.steps += 1;
+            p(self.steps, message);
+        }
+    }
 }
 
 impl Robot for Guarded<'_, '_> {
     fn observe(&mut self) -> Result<Observation, RobotError> {
         let o = self.inner.observe()?;
         self.pose = o.pose;
+        let seen = describe(&o.detections, self.catalog);
+        self.report(format!("view from pose {}: {seen}", o.pose.index()));
         Ok(o)
     }
 
@@ -391,6 +419,7 @@ impl Robot for Guarded<'_, '_> {
         self.moves += 1;
         let r = self.inner.execute(direction)?;
         self.pose = r.pose;
+        self.report(format!("{} to pose {} (move {} of {MAX_MOVES})", direction.action_name(), r.pose.index(), self.moves));
         Ok(r)
     }
 }

@@ -121,8 +121,26 @@ async def run_stdio(roep, views, traces):
         labels = [d["label"] for d in s["detections"]]
         check("look_sees_eraser", "eraser" in labels and "eraser" in s["description"], labels=labels, description=s["description"])
 
-        r, s = await tool(client, "ask", {"question": "Is there an eraser on the table?"})
+        progress = []
+
+        async def on_progress(value, total, message):
+            progress.append((value, total, message))
+
+        r = await client.call_tool("ask", {"question": "Is there an eraser on the table?"}, progress_callback=on_progress)
+        if r.is_error:
+            raise AssertionError(f"ask failed: {text_of(r)}")
+        s = r.structured_content
         pngs = images_of(r)
+        # A notification per view and per move, numbered 1, 2, ... before the result came.
+        views_and_moves = len(s["views"]) + s["moves"]
+        check(
+            "ask_progress",
+            [p[0] for p in progress] == list(range(1, views_and_moves + 1))
+            and all(p[1] == 13 for p in progress)
+            and progress[0][2].startswith("view from pose")
+            and any(p[2].startswith("rotate_") for p in progress),
+            progress=progress,
+        )
         check(
             "ask",
             s["answer"] == "yes" and s["policy"] == "ideal" and s["moves"] >= 1 and s["reasoning"] and len(pngs) == len(s["views"]) >= 2,

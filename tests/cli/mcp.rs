@@ -102,6 +102,7 @@ fn a_python_mcp_client_drives_the_simulated_robot_over_stdio() {
             "look_start",
             "rotate_right",
             "look_sees_eraser",
+            "ask_progress",
             "ask",
             "resources",
             "malformed_arguments",
