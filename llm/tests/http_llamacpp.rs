@@ -18,8 +18,9 @@ fn server_url() -> String {
 
 fn http() -> HttpBackend {
     let mut c = HttpConfig::new(server_url(), "SmolLM2-135M-Instruct");
-    // Loaded CI machines are slow; still bounded.
-    c.request_timeout = Duration::from_secs(60);
+    // One server slot serves every test of this file in turn, and loaded CI machines are slow:
+    // a request may wait behind several others. Still bounded.
+    c.request_timeout = Duration::from_secs(180);
     HttpBackend::new(c).unwrap()
 }
 
@@ -93,7 +94,7 @@ fn the_server_keeps_replies_to_the_grammar_in_both_request_styles() {
     let q = Prompt::Chat(vec![Message::user("Is there an eraser on the table? I see a pencil, a mug and a laptop.")]);
     for mode in [Constrain::Grammar, Constrain::JsonSchema] {
         let mut c = HttpConfig::new(server_url(), "SmolLM2-135M-Instruct");
-        c.request_timeout = Duration::from_secs(60);
+        c.request_timeout = Duration::from_secs(180);
         c.constrain = mode;
         let mut b = HttpBackend::new(c).unwrap();
         for (t, seed) in [(0.0, 0), (0.9, 3), (1.3, 11)] {
@@ -106,7 +107,7 @@ fn the_server_keeps_replies_to_the_grammar_in_both_request_styles() {
     }
     // `auto` probes once and settles on what llama.cpp honours first: its GBNF grammar.
     let mut c = HttpConfig::new(server_url(), "SmolLM2-135M-Instruct");
-    c.request_timeout = Duration::from_secs(60);
+    c.request_timeout = Duration::from_secs(180);
     let mut b = HttpBackend::new(c).unwrap();
     assert_eq!(b.constrain_mode(), Constrain::Auto);
     let out = b.complete(&CompletionRequest::new(q).grammar(actions()).max_tokens(40), &mut |_| {}).unwrap();
