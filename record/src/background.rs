@@ -134,7 +134,7 @@ mod tests {
         let rec = bg.finish().unwrap();
         assert_eq!(rec.episodes(), 6);
         rec.finish().unwrap();
-        let seeds: Vec<u64> = crate::read_traces(&path).unwrap().iter().map(|(_, t)| t.seed).collect();
+        let seeds: Vec<u64> = crate::read_traces(&path).unwrap().traces.iter().map(|(_, t)| t.seed).collect();
         assert_eq!(seeds, vec![0, 1, 2, 3, 10, 20]);
     }
 }

@@ -320,6 +320,8 @@ pub(crate) mod tests {
         rec.finish().unwrap();
 
         let back = crate::read_traces(&path).unwrap();
+        assert!(back.cut_short.is_none());
+        let back = back.traces;
         assert_eq!(back.len(), 2);
         assert!(back[0].0.contains("episode 0") && back[1].0.contains("episode 1"), "{:?}", back.iter().map(|b| &b.0).collect::<Vec<_>>());
         assert_eq!(serde_json::to_value(&back[0].1).unwrap(), serde_json::to_value(&a).unwrap());
@@ -341,6 +343,37 @@ pub(crate) mod tests {
         // No renderer: no camera images, but the detections of every view.
         assert_eq!(times.iter().filter(|(t, _)| t == topics::IMAGE).count(), 0);
         assert_eq!(times.iter().filter(|(t, _)| t == topics::DETECTIONS).count(), decisions);
+    }
+
+    #[test]
+    fn a_file_cut_short_keeps_the_episodes_before_the_cut() {
+        let c = Catalog::embedded();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("long.mcap");
+        let mut rec = EpisodeRecorder::new(Recorder::create(&path).unwrap());
+        // Enough episodes for several chunks (each episode's end record holds its whole trace).
+        let e = episode(c, 1);
+        let n = 300;
+        for k in 0..n {
+            rec.add(&e, &EpisodeInfo { label: format!("e{k}"), truth: Some(true), scene: None }).unwrap();
+        }
+        rec.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        // As a command killed mid-write leaves it: no summary, the last chunk unfinished.
+        let cut = dir.path().join("cut.mcap");
+        std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
+        let back = crate::read_traces(&cut).unwrap();
+        let why = back.cut_short.expect("the cut is reported");
+        assert!((1..n).contains(&back.traces.len()), "{} of {n} episodes before the cut", back.traces.len());
+        assert!(back.traces.len() >= n * 4 / 10, "only {} of {n} before a cut at 60%: {why}", back.traces.len());
+        for (k, (at, t)) in back.traces.iter().enumerate() {
+            assert!(at.contains(&format!("(episode {k})")), "{at}");
+            assert_eq!(t.seed, e.seed);
+        }
+        // Cut inside the first chunk: nothing complete, an error that says the file ends early.
+        std::fs::write(&cut, &bytes[..64]).unwrap();
+        let err = crate::read_traces(&cut).unwrap_err().to_string();
+        assert!(err.contains("cut.mcap") && err.contains("ends early"), "{err}");
     }
 
     #[test]

@@ -24,7 +24,7 @@ pub use background::BackgroundRecorder;
 pub use episode::{EpisodeInfo, EpisodeRecorder};
 pub use node::NodeRecorder;
 pub use order::InOrder;
-pub use read::{read_traces, MAX_FILE_BYTES};
+pub use read::{read_traces, ReadBack, MAX_FILE_BYTES};
 pub use scene::SceneMarkers;
 pub use writer::{JsonSchema, PixelData, Pixels, Recorder, Written};
 

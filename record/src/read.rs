@@ -9,10 +9,21 @@ use crate::{topics, RecordError};
 /// The largest recording read back (it is read into memory whole).
 pub const MAX_FILE_BYTES: u64 = 2 << 30;
 
-/// Every episode's trace in the order the file holds them, each named `FILE message N
-/// (episode K)`. A file that is not MCAP, is larger than [`MAX_FILE_BYTES`], holds no roep
-/// episodes, or whose episode record is malformed is an error naming it.
-pub fn read_traces(path: &Path) -> Result<Vec<(String, Trace)>, RecordError> {
+/// The episodes a recording gave back.
+#[derive(Debug)]
+pub struct ReadBack {
+    /// Every episode's trace in the order the file holds them, each named `FILE message N
+    /// (episode K)`.
+    pub traces: Vec<(String, Trace)>,
+    /// Why the file ends early, when it does: a command killed while recording leaves its last
+    /// chunk unfinished and no summary. Every episode before the cut is in `traces`.
+    pub cut_short: Option<String>,
+}
+
+/// Every episode's trace in the order the file holds them. A file that is not MCAP, is larger
+/// than [`MAX_FILE_BYTES`], holds no complete roep episode, or whose episode record is malformed
+/// is an error naming it; a file cut short keeps the episodes before the cut.
+pub fn read_traces(path: &Path) -> Result<ReadBack, RecordError> {
     let io = |source| RecordError::Io { path: path.to_path_buf(), source };
     let malformed = |reason: String| RecordError::Malformed { path: path.to_path_buf(), reason };
     let size = std::fs::metadata(path).map_err(io)?.len();
@@ -22,8 +33,17 @@ pub fn read_traces(path: &Path) -> Result<Vec<(String, Trace)>, RecordError> {
     let bytes = std::fs::read(path).map_err(io)?;
     let stream = mcap::MessageStream::new(&bytes).map_err(|source| RecordError::Mcap { path: path.to_path_buf(), source })?;
     let mut out = Vec::new();
+    let mut cut_short = None;
     for (n, message) in stream.enumerate() {
-        let m = message.map_err(|source| RecordError::Mcap { path: path.to_path_buf(), source })?;
+        let m = match message {
+            Ok(m) => m,
+            // The start was MCAP, so a failure later is a file that stops early (or is damaged
+            // there): what came before stands.
+            Err(e) => {
+                cut_short = Some(format!("after message {n}: {e}"));
+                break;
+            }
+        };
         if m.channel.topic != topics::EPISODE {
             continue;
         }
@@ -39,7 +59,8 @@ pub fn read_traces(path: &Path) -> Result<Vec<(String, Trace)>, RecordError> {
         out.push((format!("{} message {n} (episode {episode})", path.display()), trace));
     }
     if out.is_empty() {
-        return Err(malformed(format!("no roep episodes (no `end` record on {})", topics::EPISODE)));
+        let cut = cut_short.map(|c| format!("; the file ends early, {c}")).unwrap_or_default();
+        return Err(malformed(format!("no roep episodes (no `end` record on {}){cut}", topics::EPISODE)));
     }
-    Ok(out)
+    Ok(ReadBack { traces: out, cut_short })
 }

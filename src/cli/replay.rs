@@ -34,7 +34,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let ctx = BuildContext::new(Catalog::embedded());
     let (mut same, mut differ, mut calls) = (0usize, 0usize, 0usize);
     let traces = if args.trace.extension().is_some_and(|e| e.eq_ignore_ascii_case("mcap")) {
-        roep_record::read_traces(&args.trace)?
+        let back = roep_record::read_traces(&args.trace)?;
+        if let Some(why) = &back.cut_short {
+            eprintln!(
+                "warning: {} ends early ({why}), as a command killed while recording leaves it; replaying the {} episode(s) before the cut",
+                args.trace.display(),
+                back.traces.len()
+            );
+        }
+        back.traces
     } else {
         read_traces(&args.trace)?
     };

@@ -103,6 +103,18 @@ fn an_evaluation_records_its_episodes_in_sequence_and_replays_them() {
     assert_eq!(count(&s, "/camera/image"), count(&s, "/roep/decision"), "a rendered view per decision: {s}");
     let replayed = ok(&roep(&["replay", file.to_str().unwrap()]));
     assert!(replayed.contains("6 episodes replayed") && replayed.contains("6 the same"), "{replayed}");
+
+    // Cut as a command killed while recording leaves it: the episodes before the cut replay.
+    let bytes = std::fs::read(&file).unwrap();
+    let cut = tmp("record", "eval-cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 6 / 10]).unwrap();
+    let out = roep(&["replay", cut.to_str().unwrap()]);
+    let (stdout, stderr) = (String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(stderr.contains("eval-cut.mcap ends early"), "{stderr}");
+    let kept: usize =
+        stdout.split(" episodes replayed").next().and_then(|s| s.trim().rsplit(' ').next()).and_then(|n| n.parse().ok()).unwrap();
+    assert!((1..6).contains(&kept) && stdout.contains(&format!("{kept} the same")), "{stdout}");
 }
 
 #[test]
