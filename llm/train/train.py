@@ -159,6 +159,15 @@ def load_data(path, size_copies):
     return rows
 
 
+def cpu_has(flag):
+    """Whether /proc/cpuinfo lists `flag` (False where there is no /proc)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return any(flag in line.split() for line in f if line.startswith("flags"))
+    except OSError:
+        return False
+
+
 def batches(rows, max_tokens, rng):
     """Length-sorted buckets of at most `max_tokens` padded tokens, shuffled."""
     order = sorted(range(len(rows)), key=lambda i: len(rows[i][0]))
@@ -265,6 +274,16 @@ def main():
     for k in ["seed", "rank", "alpha", "lr", "epochs", "batch_tokens", "warmup_steps", "threads", "val_fraction", "bf16", "size_copies"]:
         if k not in conf:
             sys.exit(f"{args.config}: the key `{k}` is missing")
+    if conf["bf16"] and not cpu_has("avx512f"):
+        # Measured: on a 2-core AMD EPYC with AVX2 only, torch 2.15's bf16 autocast ran 6 steps
+        # in 77 minutes, about 60 times slower than on the AVX-512 machine that trained the
+        # shipped adapter (315 steps in 65 minutes).
+        print(
+            "warning: this CPU has no AVX-512, so torch runs bf16 matrix products in a slow fallback; "
+            "training will take many hours, not about an hour (llm/train/README.md)",
+            file=sys.stderr,
+            flush=True,
+        )
     torch.manual_seed(conf["seed"])
     rng = random.Random(conf["seed"])
     torch.set_num_threads(conf["threads"])

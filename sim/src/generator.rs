@@ -308,12 +308,27 @@ impl<'c> Generator<'c> {
                 return None;
             }
             let id = self.other_than(rng, &not);
-            let placed = (0..PLACEMENT_TRIES)
-                .map(|_| self.uniform_place(rng, id))
-                .find(|p| out.objects.iter().all(|o| apart(self.catalog, o, p, GAP)))?;
-            out.objects.push(placed);
+            self.place_clear(rng, &mut out, id)?;
         }
         Some(out)
+    }
+
+    /// A table with exactly the objects `ids`, each placed uniformly where it keeps clear of the
+    /// others; `None` when one finds no room after many tries. Visibility is not constrained.
+    pub fn place_objects(&self, rng: &mut ChaCha8Rng, ids: &[ObjectId]) -> Option<Scene> {
+        let mut out = Scene { objects: Vec::with_capacity(ids.len()) };
+        for &id in ids {
+            self.place_clear(rng, &mut out, id)?;
+        }
+        Some(out)
+    }
+
+    fn place_clear(&self, rng: &mut ChaCha8Rng, scene: &mut Scene, id: ObjectId) -> Option<()> {
+        let placed = (0..PLACEMENT_TRIES)
+            .map(|_| self.uniform_place(rng, id))
+            .find(|p| scene.objects.iter().all(|o| apart(self.catalog, o, p, GAP)))?;
+        scene.objects.push(placed);
+        Some(())
     }
 
     fn one(&self, rng: &mut ChaCha8Rng, query: ObjectId, truth: bool) -> Scene {
@@ -647,5 +662,21 @@ mod tests {
         assert_eq!(Level::parse_list("all").unwrap(), Level::ALL);
         assert_eq!(Level::parse_list("L5, l2").unwrap(), vec![Level::L5, Level::L2]);
         assert!(Level::parse_list("L2,L9").is_err());
+    }
+    #[test]
+    fn placed_objects_are_exactly_the_ones_asked_for_and_keep_clear_of_each_other() {
+        let c = Catalog::embedded();
+        let g = Generator::new(c, GeneratorConfig { objects: ObjectSet::All, ..Default::default() });
+        let ids: Vec<ObjectId> = g.objects()[..3].to_vec();
+        for seed in 0..20 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let scene = g.place_objects(&mut rng, &ids).expect("three objects fit on the table");
+            assert_eq!(scene.objects.iter().map(|o| o.id).collect::<Vec<_>>(), ids);
+            for (i, a) in scene.objects.iter().enumerate() {
+                assert!(scene.objects[i + 1..].iter().all(|b| apart(c, a, b, GAP)), "seed {seed}: objects overlap");
+            }
+            let again = g.place_objects(&mut ChaCha8Rng::seed_from_u64(seed), &ids).unwrap();
+            assert_eq!(serde_json::to_string(&scene).unwrap(), serde_json::to_string(&again).unwrap(), "seeded");
+        }
     }
 }

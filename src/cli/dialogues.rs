@@ -6,7 +6,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use roep_agent::policy::llm::dialogues::{episode_dialogue, size_dialogues, Dialogue, DialogueConfig};
+use roep_agent::policy::llm::dialogues::{episode_dialogue, size_dialogues, Dialogue, DialogueConfig, Share};
 use roep_llm::{EmbeddedBackend, EmbeddedConfig};
 use roep_sim::generator::Holdout;
 use roep_sim::{Catalog, ObjectSet};
@@ -39,6 +39,12 @@ pub struct Args {
     /// Seed that picks the held-out pairs (as `roep eval --holdout-seed`).
     #[arg(long, default_value = "0", value_parser = parse_seed)]
     pub holdout_seed: u64,
+    /// Share of the episodes (0 to 0.3, out of the cluttered tables' 30%) on tables where
+    /// nothing could hide the target: one or two objects of its size or smaller, its
+    /// look-alikes (a button battery for a battery) half the time, the target itself on 40%.
+    /// 0 gives exactly the data of the shipped adapter.
+    #[arg(long, default_value = "0", value_parser = parse_share)]
+    pub no_larger: Share,
     #[command(flatten)]
     pub detector: DetectorArgs,
     /// The JSON-lines file to write.
@@ -50,6 +56,10 @@ pub struct Args {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+}
+
+fn parse_share(s: &str) -> Result<Share, String> {
+    Share::new(s.trim().parse::<f64>().map_err(|e| format!("{s:?}: {e}"))?)
 }
 
 #[derive(Serialize)]
@@ -69,7 +79,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let spec = args.detector.spec(roep_vision::Visibility::Masks)?;
     let senses = Senses::new(&spec, catalog, Default::default(), 1, false)?;
     let perception = senses.perception(catalog, args.seed)?;
-    let config = DialogueConfig { episodes: args.episodes, seed: args.seed, holdout: holdout.clone() };
+    let config = DialogueConfig { episodes: args.episodes, seed: args.seed, holdout: holdout.clone(), no_larger: args.no_larger };
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(args.episodes as u64) };
     bar.set_style(
         ProgressStyle::with_template("{spinner} [{bar:40}] {pos}/{len} episodes ({per_sec}, eta {eta})")

@@ -39,6 +39,10 @@ pub enum Source {
     AllObjects,
     /// A generated pair with one or two more objects.
     Clutter,
+    /// The target among one or two objects no larger than it (mostly of its own size, and its
+    /// look-alikes such as a button battery for a battery), on the table or not: nothing in view
+    /// could hide it.
+    NoLarger,
     /// A size question of the structured chain.
     Size,
 }
@@ -121,6 +125,33 @@ pub struct DialogueConfig {
     pub seed: u64,
     /// Pairs that must never appear (table 5.5's held-out split).
     pub holdout: Option<Holdout>,
+    /// The share of episodes on [`Source::NoLarger`] tables, taken from the cluttered ones.
+    pub no_larger: Share,
+}
+
+/// A share of the episodes, from 0 to [`Share::MAX`]: what [`Source::NoLarger`] takes from the
+/// cluttered tables' 30%. 0 (the default) gives exactly the dialogues the shipped adapter was
+/// trained on.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Share(f64);
+
+impl Share {
+    /// The most a share may be: all of the cluttered tables' part.
+    pub const MAX: f64 = 0.3;
+
+    /// `share` if it lies in `0..=MAX`.
+    pub fn new(share: f64) -> Result<Self, String> {
+        if (0.0..=Self::MAX).contains(&share) {
+            Ok(Share(share))
+        } else {
+            Err(format!("{share} is not a share from 0 to {} (it comes out of the cluttered tables' 30%)", Self::MAX))
+        }
+    }
+
+    /// The share, 0 to [`Share::MAX`].
+    pub fn share(self) -> f64 {
+        self.0
+    }
 }
 
 /// Why a dialogue could not be made.
@@ -143,6 +174,48 @@ fn holds_out(h: &Option<Holdout>, catalog: &Catalog, scene: &Scene, query: roep_
     })
 }
 
+/// A [`Source::NoLarger`] scene: a target, one or two others of its size or smaller (its
+/// look-alikes, whose names contain one another's, half the time), and the target itself 40% of
+/// the time. Those size-mates were the adapter's mistakes: a key beside a battery called larger.
+fn no_larger(rng: &mut ChaCha8Rng, all: &Generator, holdout: &Option<Holdout>) -> (Scene, roep_sim::ObjectId) {
+    let catalog = all.catalog();
+    loop {
+        let target = catalog.get(*all.objects().choose(rng).expect("objects"));
+        let alike = |o: &ObjectSpec| o.id != target.id && (o.noun().contains(target.noun()) || target.noun().contains(o.noun()));
+        let same: Vec<&ObjectSpec> =
+            all.objects().iter().map(|&id| catalog.get(id)).filter(|o| o.id != target.id && o.category == target.category).collect();
+        let smaller: Vec<&ObjectSpec> = all.objects().iter().map(|&id| catalog.get(id)).filter(|o| o.category < target.category).collect();
+        let mut others: Vec<roep_sim::ObjectId> = Vec::new();
+        if let Some(a) = all.objects().iter().map(|&id| catalog.get(id)).find(|o| alike(o)) {
+            if rng.gen_bool(0.5) {
+                others.push(a.id);
+            }
+        }
+        let n = rng.gen_range(1..=2);
+        while others.len() < n {
+            // Mostly the target's own size: the comparison the model got wrong.
+            let pool = if smaller.is_empty() || rng.gen_bool(0.75) { &same } else { &smaller };
+            let Some(o) = pool.choose(rng) else { break };
+            if !others.contains(&o.id) {
+                others.push(o.id);
+            }
+        }
+        if others.is_empty() {
+            continue;
+        }
+        let mut ids = others;
+        if rng.gen_bool(0.4) {
+            ids.push(target.id);
+        }
+        ids.shuffle(rng);
+        let Some(scene) = all.place_objects(rng, &ids) else { continue };
+        if holds_out(holdout, catalog, &scene, target.id) {
+            continue;
+        }
+        return (scene, target.id);
+    }
+}
+
 /// Dialogue `index` of the episodes: its scene drawn from `index`, run with `perception`.
 pub fn episode_dialogue<'c>(
     catalog: &'c Catalog,
@@ -155,31 +228,32 @@ pub fn episode_dialogue<'c>(
     let all = Generator::new(catalog, GeneratorConfig { objects: ObjectSet::All, pairs, ..Default::default() });
     let mut rng = ChaCha8Rng::seed_from_u64(mix(config.seed, index));
     let roll: f64 = rng.gen();
-    let (source, sample) = if roll < 0.4 {
-        (Source::Levels, thesis.sample(config.seed, Level::L4, index))
+    let of = |s: roep_sim::generator::Sample| (s.scene, s.query);
+    let (source, (scene, query)) = if roll < 0.4 {
+        (Source::Levels, of(thesis.sample(config.seed, Level::L4, index)))
     } else if roll < 0.5 {
-        (Source::LevelsNoCapacity, thesis.sample(config.seed, Level::L4, index))
+        (Source::LevelsNoCapacity, of(thesis.sample(config.seed, Level::L4, index)))
     } else if roll < 0.7 {
-        (Source::AllObjects, all.sample(config.seed ^ 0xa11, Level::L4, index))
+        (Source::AllObjects, of(all.sample(config.seed ^ 0xa11, Level::L4, index)))
+    } else if roll < 0.7 + config.no_larger.share() {
+        (Source::NoLarger, no_larger(&mut rng, &all, &config.holdout))
     } else {
         // A two-object scene (visible or occluded) and one or two random others.
         loop {
             let level = if rng.gen_bool(0.5) { Level::L2 } else { Level::L3 };
-            let mut s = all.sample(config.seed ^ 0xc1u64, level, rng.gen());
+            let s = all.sample(config.seed ^ 0xc1u64, level, rng.gen());
             let extra = rng.gen_range(1..=2);
             if let Some(scene) = all.add_objects(&mut rng, &s.scene, extra, &[s.query]) {
                 if !holds_out(&config.holdout, catalog, &scene, s.query) {
-                    s.truth = scene.contains(s.query);
-                    s.scene = scene;
-                    break (Source::Clutter, s);
+                    break (Source::Clutter, (scene, s.query));
                 }
             }
         }
     };
-    let target = catalog.get(sample.query);
+    let target = catalog.get(query);
     let question = phrase_question(&mut rng, target, catalog);
     let max_objects = (source == Source::Levels || source == Source::AllObjects).then_some(2);
-    let mut robot = SimRobot::new(catalog, sample.scene, &perception.clone().seed(mix(config.seed, index ^ 0x5ee)))?;
+    let mut robot = SimRobot::new(catalog, scene, &perception.clone().seed(mix(config.seed, index ^ 0x5ee)))?;
     let mut teacher = Teacher { catalog, max_objects };
     let trace = run_episode(&mut robot, &mut teacher, &question, catalog, index)?;
     let mut messages = vec![Message::system(roep_prompt::SYSTEM)];
@@ -214,4 +288,44 @@ pub fn size_dialogues(catalog: &Catalog, holdout: &Option<Holdout>) -> Vec<Dialo
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_share_is_a_fraction_the_cluttered_tables_can_give() {
+        for ok in [0.0, 0.1, Share::MAX] {
+            assert_eq!(Share::new(ok).unwrap().share(), ok);
+        }
+        for bad in [-0.01, 0.31, 1.0, f64::NAN] {
+            assert!(Share::new(bad).unwrap_err().contains("not a share"), "{bad}");
+        }
+        assert_eq!(Share::default().share(), 0.0, "the shipped adapter's data by default");
+    }
+
+    #[test]
+    fn no_larger_scenes_hold_nothing_that_could_hide_the_target_and_keep_the_holdout_out() {
+        let catalog = Catalog::embedded();
+        let holdout = Some(Holdout::thesis(catalog, ObjectSet::Thesis, 21, 0).unwrap());
+        let all = Generator::new(catalog, GeneratorConfig { objects: ObjectSet::All, ..Default::default() });
+        let (mut present, mut look_alikes, mut same_size) = (0, 0, 0);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..2000 {
+            let (scene, query) = no_larger(&mut rng, &all, &holdout);
+            let target = catalog.get(query);
+            let others: Vec<&ObjectSpec> = scene.objects.iter().filter(|o| o.id != query).map(|o| catalog.get(o.id)).collect();
+            assert!((1..=2).contains(&others.len()), "{} others", others.len());
+            assert!(others.iter().all(|o| o.category <= target.category), "{} beside a larger object", target.name);
+            assert!(!holds_out(&holdout, catalog, &scene, query), "a held-out pair");
+            present += usize::from(scene.contains(query));
+            same_size += usize::from(others.iter().any(|o| o.category == target.category));
+            look_alikes += usize::from(others.iter().any(|o| o.name.contains(&target.name) || target.name.contains(&o.name)));
+        }
+        // About 40% with the target, mostly size-mates, and the battery's look-alike now and then.
+        assert!((650..950).contains(&present), "{present} of 2000 with the target");
+        assert!(same_size > 1400, "{same_size} of 2000 with an object of the target's size");
+        assert!(look_alikes > 20, "{look_alikes} of 2000 with a look-alike");
+    }
 }
