@@ -18,6 +18,7 @@ const LLAMA_CPP_TOKENS: &[(&str, &[u32])] = &[
 
 #[test]
 fn tokenizer_matches_llama_cpp_and_round_trips() {
+    let _one = common::one_at_a_time();
     let b = common::embedded();
     let tok = b.tokenizer();
     for (text, want) in LLAMA_CPP_TOKENS {
@@ -31,6 +32,7 @@ fn tokenizer_matches_llama_cpp_and_round_trips() {
 
 #[test]
 fn chat_template_from_the_gguf_renders_a_two_message_conversation() {
+    let _one = common::one_at_a_time();
     let b = common::embedded();
     let conv = Prompt::Chat(vec![Message::user("Is there a mug?"), Message::assistant("Yes.")]);
     // SmolLM2's template inserts its default system prompt when none is given.
@@ -52,6 +54,7 @@ fn question() -> Prompt {
 
 #[test]
 fn greedy_generation_is_deterministic_and_streams_the_same_text() {
+    let _one = common::one_at_a_time();
     let mut b = common::embedded();
     let req = CompletionRequest::new(question()).max_tokens(12);
     let mut streamed = String::new();
@@ -76,6 +79,7 @@ fn greedy_generation_is_deterministic_and_streams_the_same_text() {
 
 #[test]
 fn max_tokens_gives_finish_length_and_seeded_sampling_repeats() {
+    let _one = common::one_at_a_time();
     let mut b = common::embedded();
     let raw = Prompt::Raw("Once upon a time".into());
     let req = CompletionRequest::new(raw).max_tokens(5).temperature(0.9).seed(42);
@@ -88,6 +92,7 @@ fn max_tokens_gives_finish_length_and_seeded_sampling_repeats() {
 
 #[test]
 fn stop_sequences_end_generation_before_the_stop_string() {
+    let _one = common::one_at_a_time();
     let mut b = common::embedded();
     let req = CompletionRequest::new(question()).max_tokens(12);
     let full = b.complete(&req, &mut |_| {}).unwrap().text;
@@ -99,6 +104,7 @@ fn stop_sequences_end_generation_before_the_stop_string() {
 
 #[test]
 fn score_choices_prefers_the_obvious_answer() {
+    let _one = common::one_at_a_time();
     let mut b = common::embedded();
     let prompt = Prompt::Raw("The capital of France is".into());
     let choices = vec![" Paris".to_string(), " a banana".to_string(), " Berlin".to_string()];
@@ -117,6 +123,7 @@ fn score_choices_prefers_the_obvious_answer() {
 
 #[test]
 fn bad_requests_are_errors_not_panics() {
+    let _one = common::one_at_a_time();
     let mut b = common::embedded();
     let neg = CompletionRequest::new(question()).temperature(-1.0);
     assert!(matches!(b.complete(&neg, &mut |_| {}), Err(LlmError::InvalidRequest(_))));
@@ -137,6 +144,7 @@ fn shared_beginning(question: &str) -> Prompt {
 
 #[test]
 fn reusing_a_kept_prompt_state_changes_no_number() {
+    let _one = common::one_at_a_time();
     let choices = vec!["Yes".to_string(), "No".to_string()];
     let later = shared_beginning("Is there a mug on the table? I see a laptop and a pear.");
     let req = CompletionRequest::new(later.clone()).max_tokens(10);
@@ -182,6 +190,7 @@ mod constrained {
         /// can only produce the grammar's strings, and the grammar's parse names the action.
         #[test]
         fn the_base_model_under_the_grammar_writes_only_grammar_strings(seed in 0u64..1000, t in 0.0f32..1.5, max in 8usize..60) {
+            let _one = common::one_at_a_time();
             let mut b = common::embedded();
             let q = Prompt::Chat(vec![Message::user("Is there an eraser on the table? I see a pencil, a mug and a laptop.")]);
             let g = action_grammar(max);

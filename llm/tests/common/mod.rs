@@ -10,6 +10,14 @@ use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+/// One model computing at a time in a test process. llama.cpp's workers spin while they wait,
+/// so two models at once on two cores slow each other down many times over: the embedded tests
+/// took 75 s run in parallel and 8 s one after another.
+pub fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 pub fn embedded() -> EmbeddedBackend {
     EmbeddedBackend::load(&EmbeddedConfig::default()).unwrap_or_else(|e| panic!("embedded model unavailable: {e}"))
 }
