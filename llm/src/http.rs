@@ -43,7 +43,8 @@ impl fmt::Debug for ApiKey {
     }
 }
 
-/// Retries with exponential backoff on 429, 5xx and failed connections.
+/// Retries with exponential backoff on 429, 5xx, failed connections and connections closed
+/// before a reply.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RetryPolicy {
     /// Total attempts, the first included (1 = no retries).
@@ -376,7 +377,11 @@ impl HttpBackend {
                         Attempt::Fail(LlmError::Status { url: redact_url(url), status: status.as_u16(), body: message })
                     }
                 }
-                Err(e) if e.is_connect() => Attempt::Retry { last: e.without_url().to_string(), retry_after: None },
+                // Refused, or closed before any reply (a kept-alive connection the server
+                // dropped as the request went out): no answer was started, so sending again is safe.
+                Err(e) if e.is_connect() || (e.is_request() && !e.is_timeout()) => {
+                    Attempt::Retry { last: e.without_url().to_string(), retry_after: None }
+                }
                 Err(e) => Attempt::Fail(self.map_reqwest(e, url)),
             };
             match outcome {

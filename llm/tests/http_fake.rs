@@ -25,6 +25,9 @@ enum Reply {
     },
     /// Accept, read the request, never answer.
     Hang,
+    /// Accept, read the request, close the connection without a word: what a client sees when
+    /// a server drops a kept-alive connection just as a request goes out on it.
+    Drop,
 }
 
 struct Fake {
@@ -88,6 +91,7 @@ fn fake(replies: Vec<Reply>) -> Fake {
                         }
                     }
                     Reply::Hang => std::thread::sleep(Duration::from_secs(5)),
+                    Reply::Drop => {}
                 }
             });
         }
@@ -108,6 +112,22 @@ fn chat() -> CompletionRequest {
 
 fn stream(body: &[u8], chunk: usize) -> Reply {
     Reply::Stream { body: body.to_vec(), chunk, gap: Duration::from_millis(1) }
+}
+
+/// A connection closed before any reply is retried like a refused one: the request never
+/// reached an answer, so sending it again is safe (seen once against llama.cpp's server, whose
+/// kept-alive connection closed under a second request).
+#[test]
+fn a_connection_dropped_before_the_reply_is_retried() {
+    let f = fake(vec![Reply::Drop, stream(CHAT_STREAM, 64)]);
+    let out = backend(&f.base_url).complete(&chat(), &mut |_| {}).unwrap();
+    assert_eq!(out.text, "Awesome! I'm glad you");
+    assert_eq!(f.requests.lock().unwrap().len(), 2, "the first attempt reached the server and was sent again");
+    // Dropped every time: the retries run out and the error says what happened.
+    let f = fake(vec![Reply::Drop]);
+    let err = backend(&f.base_url).complete(&chat(), &mut |_| {}).unwrap_err();
+    assert!(matches!(&err, LlmError::RetriesExhausted { attempts: 3, .. }), "{err}");
+    assert_eq!(f.requests.lock().unwrap().len(), 3);
 }
 
 #[test]
