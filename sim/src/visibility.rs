@@ -112,6 +112,33 @@ mod tests {
         PlacedObject { id: Catalog::embedded().by_name(name).unwrap().id, x, y, yaw: 0.0 }
     }
 
+    /// The size the robot can measure of an object it sees (its ray-cast box through the
+    /// camera's geometry) is within 6 cm of its real height for every catalog object at several
+    /// places and turns, and sorts tall objects above small ones: what the RL agent's `sizes`
+    /// observation relies on to judge pairs it never trained on.
+    #[test]
+    fn measured_heights_follow_real_heights() {
+        let c = Catalog::embedded();
+        let cam = Camera::of_pose(PoseIndex::START, CameraModel::default());
+        let (mut tall_min, mut small_max) = (f32::MAX, f32::MIN);
+        for o in c.objects() {
+            for (x, y, yaw) in [(0.0, 0.0, 0.0), (0.2, -0.25, 0.7), (-0.3, 0.2, 1.3), (0.1, 0.3, 2.0)] {
+                let scene = Scene { objects: vec![PlacedObject { id: o.id, x, y, yaw }] };
+                let v = SceneWorld::new(c, &scene).view_of(0, &cam);
+                let m = cam.measure(v.bbox.unwrap()).unwrap();
+                assert!((m.height - o.height()).abs() < 0.06, "{} at ({x}, {y}): {m:?}, really {:?}", o.name, o.size);
+                let d = (x - cam.eye[0]).hypot(y - cam.eye[1]);
+                assert!((m.distance - d).abs() < 0.2, "{} at ({x}, {y}): {m:?}, {d} m away", o.name);
+                if o.height() > 0.2 {
+                    tall_min = tall_min.min(m.height);
+                } else if o.height() < 0.1 {
+                    small_max = small_max.max(m.height);
+                }
+            }
+        }
+        assert!(tall_min > small_max + 0.05, "tall objects measure at least {tall_min}, small ones up to {small_max}");
+    }
+
     #[test]
     fn an_object_alone_is_fully_visible_from_every_pose() {
         let c = Catalog::embedded();

@@ -174,6 +174,17 @@ pub struct Camera {
     pub up: [f32; 3],
 }
 
+/// An object's size as [`Camera::measure`] reads it off its image box, metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MeasuredBox {
+    /// Across the image, at the object's depth.
+    pub width: f32,
+    /// Above the table top.
+    pub height: f32,
+    /// From the camera to where the object meets the table, along the floor.
+    pub distance: f32,
+}
+
 /// The head's downward tilt that centres the table at the nominal 1 m distance.
 pub fn head_pitch() -> f32 {
     ((CAMERA_HEIGHT - TABLE_HEIGHT) / ROBOT_RADIUS).atan()
@@ -217,6 +228,41 @@ impl Camera {
     /// Whether a world point falls inside the image.
     pub fn sees(&self, p: [f32; 3]) -> bool {
         self.project(p).is_some_and(|(u, v, _)| u >= 0.0 && v >= 0.0 && u < self.model.width as f32 && v < self.model.height as f32)
+    }
+
+    /// The direction (not normalised; unit depth along `forward`) of the ray through pixel
+    /// `(u, v)`: the inverse of [`Self::project`].
+    pub fn ray(&self, u: f32, v: f32) -> [f32; 3] {
+        let f = self.model.focal_px();
+        let (a, b) = ((u - 0.5 * self.model.width as f32) / f, (0.5 * self.model.height as f32 - v) / f);
+        [0, 1, 2].map(|k| self.forward[k] + a * self.right[k] + b * self.up[k])
+    }
+
+    /// The size in metres of an object standing on the table top whose image box is
+    /// `[x0, y0, x1, y1]` (pixels), from the camera's own geometry alone: the box's bottom
+    /// centre is taken as where the object meets the table, which fixes its distance; the box's
+    /// top is then read on a vertical plane at that distance, and its width at that depth.
+    /// `None` when the bottom edge does not look down onto the table plane (above the horizon).
+    ///
+    /// What the robot can measure of an object it has never been told about; it is exact for a
+    /// flat face standing upright facing the camera, and reads a box's visible top face as
+    /// extra height, as a person judging from one view would.
+    pub fn measure(&self, [x0, y0, x1, y1]: [f32; 4]) -> Option<MeasuredBox> {
+        let foot = self.ray(0.5 * (x0 + x1), y1);
+        let drop = TABLE_HEIGHT - self.eye[2];
+        if foot[2] >= -1e-6 || drop >= 0.0 {
+            return None;
+        }
+        // Depth along `forward` where the foot ray meets the table plane (rays have unit depth).
+        let depth = drop / foot[2];
+        let horizontal = |d: [f32; 3]| d[0].hypot(d[1]);
+        let distance = depth * horizontal(foot);
+        let top = self.ray(0.5 * (x0 + x1), y0);
+        let top_depth = distance / horizontal(top);
+        let height = self.eye[2] + top[2] * top_depth - TABLE_HEIGHT;
+        // The box's width comes from its nearer edge: a camera looking down is nearer the top.
+        let width = (x1 - x0).max(0.0) * depth.min(top_depth) / self.model.focal_px();
+        Some(MeasuredBox { width, height: height.max(0.0), distance })
     }
 }
 
@@ -282,6 +328,40 @@ mod tests {
                 assert!(cam.sees(q), "{p} misses {q:?}");
             }
         }
+    }
+
+    proptest! {
+        /// An upright flat face right ahead of the camera, anywhere between the table's near and
+        /// far edge: its box measures back to its width, height and distance.
+        #[test]
+        fn an_upright_face_ahead_measures_its_own_size(
+            pose in 0i64..12, ahead in 0.55f32..1.45, w in 0.02f32..0.3, h in 0.01f32..0.3,
+        ) {
+            let cam = Camera::of_pose(PoseIndex::new(pose), CameraModel::default());
+            let (fx, fy) = (cam.forward[0] / cam.forward[0].hypot(cam.forward[1]), cam.forward[1] / cam.forward[0].hypot(cam.forward[1]));
+            let centre = [cam.eye[0] + ahead * fx, cam.eye[1] + ahead * fy];
+            let corner = |side: f32, z: f32| [centre[0] + side * 0.5 * w * cam.right[0], centre[1] + side * 0.5 * w * cam.right[1], z];
+            let pts = [corner(-1.0, TABLE_HEIGHT), corner(1.0, TABLE_HEIGHT), corner(-1.0, TABLE_HEIGHT + h), corner(1.0, TABLE_HEIGHT + h)];
+            let uv: Vec<(f32, f32)> = pts.iter().map(|&p| { let (u, v, _) = cam.project(p).unwrap(); (u, v) }).collect();
+            let bbox = [
+                uv.iter().map(|p| p.0).fold(f32::MAX, f32::min),
+                uv.iter().map(|p| p.1).fold(f32::MAX, f32::min),
+                uv.iter().map(|p| p.0).fold(f32::MIN, f32::max),
+                uv.iter().map(|p| p.1).fold(f32::MIN, f32::max),
+            ];
+            let m = cam.measure(bbox).unwrap();
+            prop_assert!((m.distance - ahead).abs() < 1e-3 * ahead, "{m:?} vs {ahead}");
+            prop_assert!((m.height - h).abs() < 1e-3, "{m:?} vs height {h}");
+            prop_assert!((m.width - w).abs() < 1e-3 * w + 1e-5, "{m:?} vs width {w}");
+        }
+    }
+
+    #[test]
+    fn a_box_above_the_horizon_has_no_measure() {
+        let cam = Camera::of_pose(PoseIndex::START, CameraModel::default());
+        // The horizon is about 20 degrees above the image centre: the top rows look up.
+        assert_eq!(cam.measure([100.0, 0.0, 120.0, 1.0]), None);
+        assert!(cam.measure([100.0, 100.0, 120.0, 200.0]).is_some());
     }
 
     proptest! {

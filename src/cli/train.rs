@@ -51,8 +51,10 @@ pub struct Args {
     /// then L5-clutter and L6-overall, 9:9:4:4:4:4; the final evaluation covers all six).
     #[arg(long, default_value = "thesis")]
     pub curriculum: Curriculum,
-    /// detections (the detector's output) or pixels (rendered views through the frozen
-    /// network of --detector: its per-class score maps, pooled to a 4x4 grid, no thresholds).
+    /// detections (the detector's output: class, box, score), sizes (the same, with each box's
+    /// width, height and distance in metres as the camera's geometry measures them: what
+    /// transfers to pairs never trained on, see --holdout) or pixels (rendered views through
+    /// the frozen network of --detector: its per-class score maps, pooled to a 4x4 grid).
     #[arg(long, default_value = "detections")]
     pub obs: ObsKind,
     /// With --obs pixels: the trained detector whose features the agent reads (`roep`, the
@@ -178,6 +180,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None if args.curriculum == Curriculum::Clutter => Encoding::detections_with_slots(catalog, *roep_sim::generator::CLUTTER_OBJECTS.end()),
         None => Encoding::detections(catalog),
     };
+    let enc = if args.obs == ObsKind::Sizes { enc.with_sizes() } else { enc };
     let held = args.holdout.map(|n| Holdout::thesis(catalog, ObjectSet::Thesis, n, args.holdout_seed)).transpose()?;
     let train_gen =
         Generator::new(catalog, GeneratorConfig { pairs: held.clone().map(PairFilter::Exclude).unwrap_or_default(), ..Default::default() });
@@ -229,8 +232,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// With `--obs pixels`: the renderer and the detector whose class score maps are the input,
 /// and its stamp for the checkpoint.
 fn pixels_input<'c>(args: &Args, catalog: &'c Catalog) -> anyhow::Result<(Option<Senses<'c>>, Option<DetectorStamp>)> {
-    if args.obs == ObsKind::Detections {
-        anyhow::ensure!(args.detector == "roep", "--detector applies to --obs pixels (detections training reads ray-cast ground truth)");
+    if args.obs != ObsKind::Pixels {
+        anyhow::ensure!(
+            args.detector == "roep",
+            "--detector applies to --obs pixels (detections and sizes training read ray-cast ground truth)"
+        );
         return Ok((None, None));
     }
     let spec: DetectorSpec = args.detector.parse()?;

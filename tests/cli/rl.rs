@@ -1,4 +1,4 @@
-//! End-to-end: `roep train` for both observations, and `roep eval --policy rl` on what it wrote.
+//! End-to-end: `roep train` for each observation, and `roep eval --policy rl` on what it wrote.
 
 use std::path::PathBuf;
 
@@ -70,27 +70,43 @@ fn a_detections_agent_trains_and_pixels_flags_are_refused_for_it() {
 }
 
 #[test]
-fn the_shipped_pixels_checkpoint_reads_the_shipped_detector_and_answers() {
-    let json = tmp("shipped-pixels.json");
-    ok(&roep(&[
-        "eval",
-        "--policy",
-        "rl",
-        "--checkpoint",
-        "agent/models/rl-pixels",
-        "--level",
-        "L4",
-        "--episodes",
-        "40",
-        "--seed",
-        "3",
-        "--quiet",
-        "--json",
-        json.to_str().unwrap(),
-    ]));
+fn a_sizes_agent_trains_on_ray_casts_and_evaluates_on_the_trained_detectors_boxes() {
+    let out = tmp("sizes");
+    let table = train("sizes", &out);
+    assert!(table.contains("L4"), "{table}");
+    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["obs"], "sizes");
+    assert_eq!(cfg["model"]["encoding"], serde_json::json!({"classes": 27, "slots": 4, "sizes": true}), "{cfg}");
+    // Any detector with boxes will do: here the trained one on rendered views (the default).
+    let s = ok(&roep(&["eval", "--policy", "rl", "--checkpoint", out.to_str().unwrap(), "--level", "L4", "--episodes", "3", "--quiet"]));
+    assert!(s.contains("rl"), "{s}");
+}
+
+/// Accuracy of a shipped checkpoint over 40 episodes (eval seed 3) of `level`, seen through
+/// roep's trained detector on rendered views; `extra` flags go to `roep eval` as they are.
+fn shipped_accuracy(checkpoint: &str, level: &str, extra: &[&str]) -> f64 {
+    let json = tmp(&format!("{}-{level}.json", checkpoint.rsplit('/').next().unwrap()));
+    let mut args = vec!["eval", "--policy", "rl", "--checkpoint", checkpoint, "--level", level, "--episodes", "40", "--seed", "3"];
+    args.extend_from_slice(extra);
+    args.extend(["--quiet", "--json", json.to_str().unwrap()]);
+    ok(&roep(&args));
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
-    let text = doc.to_string();
-    let acc = doc.pointer("/levels/0/accuracy").and_then(|v| v.as_f64()).unwrap_or_else(|| panic!("no accuracy in {text}"));
+    doc.pointer("/levels/0/accuracy").and_then(|v| v.as_f64()).unwrap_or_else(|| panic!("no accuracy in {doc}"))
+}
+
+/// The shipped `sizes` agent never trained on table 5.5's 21 held-out pairs; on those pairs,
+/// seen through roep's trained detector on rendered views (it trained on ray casts), it still
+/// finds what hides behind what.
+#[test]
+fn the_shipped_sizes_checkpoint_judges_held_out_pairs_through_the_trained_detector() {
+    let acc = shipped_accuracy("agent/models/rl-sizes-holdout21", "L3", &["--holdout", "21"]);
+    // 98.15% over 2000 episodes when measured (docs/rl.md); 40 are a smoke test, not a score.
+    assert!(acc >= 0.85, "{acc}");
+}
+
+#[test]
+fn the_shipped_pixels_checkpoint_reads_the_shipped_detector_and_answers() {
+    let acc = shipped_accuracy("agent/models/rl-pixels", "L4", &[]);
     // 99.4% over 1000 episodes when measured; 40 episodes are a smoke test of the pair, not a score.
-    assert!(acc >= 0.85, "{text}");
+    assert!(acc >= 0.85, "{acc}");
 }

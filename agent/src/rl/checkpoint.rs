@@ -28,6 +28,9 @@ pub enum ObsKind {
     Detections,
     /// The trained detector's pooled class score maps (that detector only).
     Pixels,
+    /// The detections, each with its size measured from its box by the camera's geometry
+    /// (any detector that gives boxes).
+    Sizes,
 }
 
 impl std::str::FromStr for ObsKind {
@@ -36,7 +39,8 @@ impl std::str::FromStr for ObsKind {
         match s {
             "detections" => Ok(ObsKind::Detections),
             "pixels" => Ok(ObsKind::Pixels),
-            _ => Err(format!("unknown observation `{s}`: expected detections or pixels")),
+            "sizes" => Ok(ObsKind::Sizes),
+            _ => Err(format!("unknown observation `{s}`: expected detections, sizes or pixels")),
         }
     }
 }
@@ -117,7 +121,8 @@ pub fn load(dir: &Path, catalog: &Catalog) -> Result<(RlModel, CheckpointConfig)
         }
     }
     let encoded = match config.model.encoding {
-        Encoding::Detections { .. } => ObsKind::Detections,
+        Encoding::Detections { sizes: false, .. } => ObsKind::Detections,
+        Encoding::Detections { sizes: true, .. } => ObsKind::Sizes,
         Encoding::Pixels { .. } => ObsKind::Pixels,
     };
     if config.obs != encoded {
@@ -203,6 +208,14 @@ mod tests {
         save(dir.path(), &model, &cfg).unwrap();
         let e = load(dir.path(), catalog).unwrap_err().to_string();
         assert!(e.contains("`obs` is Detections"), "{e}");
+        // `sizes` names the sizes encoding and no other.
+        let (model, cfg) = config(Encoding::detections(catalog), ObsKind::Sizes, None);
+        save(dir.path(), &model, &cfg).unwrap();
+        let e = load(dir.path(), catalog).unwrap_err().to_string();
+        assert!(e.contains("`obs` is Sizes"), "{e}");
+        let (model, cfg) = config(Encoding::detections(catalog).with_sizes(), ObsKind::Sizes, None);
+        save(dir.path(), &model, &cfg).unwrap();
+        assert!(load(dir.path(), catalog).unwrap().0.config.encoding.has_sizes());
         let (model, cfg) = config(Encoding::Pixels { channels: 3, grid: 2 }, ObsKind::Pixels, None);
         save(dir.path(), &model, &cfg).unwrap();
         let e = load(dir.path(), catalog).unwrap_err().to_string();
@@ -218,7 +231,7 @@ mod tests {
     fn the_shipped_detections_config_still_reads() {
         let (model, cfg) = load(&default_checkpoint_dir(), Catalog::embedded()).unwrap();
         assert_eq!(cfg.obs, ObsKind::Detections);
-        assert!(matches!(model.config.encoding, Encoding::Detections { classes: 27, slots: 4 }));
+        assert!(matches!(model.config.encoding, Encoding::Detections { classes: 27, slots: 4, sizes: false }));
         assert!(cfg.detector.is_none());
     }
 

@@ -10,7 +10,7 @@ use rand::seq::SliceRandom;
 use rand::Rng;
 use rayon::prelude::*;
 use roep_sim::generator::{Generator, Level, SceneType};
-use roep_sim::world::{CameraModel, Direction, N_POSES};
+use roep_sim::world::{Camera, CameraModel, Direction, PoseIndex, N_POSES};
 use roep_sim::Catalog;
 use roep_vision::Detection;
 use std::sync::Arc;
@@ -23,6 +23,14 @@ use crate::sim_robot::SimRobot;
 pub const MAX_DETECTIONS: usize = 4;
 /// Per-detection scalars after the class one-hot: x0, y0, x1, y1 (in [0,1]) and score.
 pub const BOX_FEATURES: usize = 5;
+/// With `sizes`, per-detection scalars after the box: its width, height and distance in
+/// metres as the camera's geometry measures them ([`roep_sim::world::Camera::measure`]), scaled
+/// to about [0, 1].
+pub const SIZE_FEATURES: usize = 3;
+/// Metres that a size feature of 1 stands for.
+const SIZE_SCALE: f32 = 0.3;
+/// Metres that a distance feature of 1 stands for.
+const DISTANCE_SCALE: f32 = 1.5;
 /// Pose-change features: [first view, last move left, last move right, moves made / 6].
 pub const MOVE_FEATURES: usize = 4;
 
@@ -33,8 +41,13 @@ fn default_slots() -> usize {
     MAX_DETECTIONS
 }
 
+fn is_false(b: &bool) -> bool {
+    !*b
+}
+
 /// The layout of one view's encoding: `slots` rows of `per_slot` floats, each with a mask bit.
-/// In a checkpoint's config it reads `{"classes": 27}` or `{"channels": 27, "grid": 4}`.
+/// In a checkpoint's config it reads `{"classes": 27}`, `{"classes": 27, "sizes": true}` or
+/// `{"channels": 27, "grid": 4}`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(untagged)]
 pub enum Encoding {
@@ -47,6 +60,12 @@ pub enum Encoding {
         /// checkpoint before cluttered tables). The set encoder's weights do not depend on it.
         #[serde(default = "default_slots")]
         slots: usize,
+        /// Whether each detection also carries its measured size ([`SIZE_FEATURES`]), and the
+        /// model reads of its class only whether it is the object asked about: what transfers
+        /// to objects and pairs the agent never trained on, where a one-hot class says nothing.
+        /// Checkpoints that do not say: false.
+        #[serde(default, skip_serializing_if = "is_false")]
+        sizes: bool,
     },
     /// The detector's `features` output, `channels` maps of `grid` x `grid` cells (its per-class
     /// score maps max-pooled: no thresholds, boxes or peak suppression), as one row per cell:
@@ -63,11 +82,23 @@ pub enum Encoding {
 impl Encoding {
     /// The `detections` encoding over `catalog`'s objects.
     pub fn detections(catalog: &Catalog) -> Self {
-        Encoding::Detections { classes: catalog.len(), slots: MAX_DETECTIONS }
+        Encoding::Detections { classes: catalog.len(), slots: MAX_DETECTIONS, sizes: false }
     }
     /// The `detections` encoding reading up to `slots` detections per view.
     pub fn detections_with_slots(catalog: &Catalog, slots: usize) -> Self {
-        Encoding::Detections { classes: catalog.len(), slots }
+        Encoding::Detections { classes: catalog.len(), slots, sizes: false }
+    }
+    /// The same encoding with each detection's measured size added (`detections` only; a
+    /// `pixels` encoding is returned as it is).
+    pub fn with_sizes(self) -> Self {
+        match self {
+            Encoding::Detections { classes, slots, .. } => Encoding::Detections { classes, slots, sizes: true },
+            pixels => pixels,
+        }
+    }
+    /// Whether detections carry their measured sizes.
+    pub fn has_sizes(&self) -> bool {
+        matches!(self, Encoding::Detections { sizes: true, .. })
     }
     /// The `pixels` encoding of a detector whose `features` output is `[channels, h, w]`;
     /// `None` unless the grid is square and not empty.
@@ -84,8 +115,17 @@ impl Encoding {
     /// Floats per row.
     pub fn per_slot(&self) -> usize {
         match *self {
-            Encoding::Detections { classes, .. } => classes + BOX_FEATURES,
+            Encoding::Detections { classes, sizes, .. } => classes + BOX_FEATURES + if sizes { SIZE_FEATURES } else { 0 },
             Encoding::Pixels { channels, .. } => channels + CELL_FEATURES,
+        }
+    }
+    /// Floats per row as the model's row encoder reads them: the row itself, except that
+    /// `sizes` rows arrive with their class one-hot folded into one "is the target" bit
+    /// ([`crate::rl::model::RlModel::visual`]).
+    pub fn row_input(&self) -> usize {
+        match *self {
+            Encoding::Detections { sizes: true, .. } => 1 + BOX_FEATURES + SIZE_FEATURES,
+            _ => self.per_slot(),
         }
     }
     /// Floats per view.
@@ -134,9 +174,12 @@ impl Encoding {
     pub fn encode_detections(&self, catalog: &Catalog, detections: &[Detection], feats: &mut [f32], mask: &mut [f32]) {
         feats.fill(0.0);
         mask.fill(0.0);
-        let Encoding::Detections { classes, slots } = *self else { return };
-        let camera = CameraModel::default();
-        let (w, h) = (camera.width as f32, camera.height as f32);
+        let Encoding::Detections { classes, slots, sizes } = *self else { return };
+        let model = CameraModel::default();
+        let (w, h) = (model.width as f32, model.height as f32);
+        // Every nominal pose sees the table from the same height and tilt, so one camera
+        // measures boxes from any of them.
+        let camera = Camera::of_pose(PoseIndex::START, model);
         let mut known: Vec<(usize, &Detection)> =
             detections.iter().filter_map(|d| catalog.by_name(&d.label).map(|o| (o.id.index(), d))).collect();
         known.sort_by(|a, b| b.1.score.total_cmp(&a.1.score));
@@ -152,6 +195,13 @@ impl Encoding {
                 b[1] = (bb.y0 / h).clamp(0.0, 1.0);
                 b[2] = (bb.x1 / w).clamp(0.0, 1.0);
                 b[3] = (bb.y1 / h).clamp(0.0, 1.0);
+                if let Some(m) = sizes.then(|| camera.measure([bb.x0, bb.y0, bb.x1, bb.y1])).flatten() {
+                    // Catalog objects are up to about 0.35 m across and the table's far edge is
+                    // 1.5 m away: these scales keep the inputs near [0, 1].
+                    b[5] = (m.width / SIZE_SCALE).min(2.0);
+                    b[6] = (m.height / SIZE_SCALE).min(2.0);
+                    b[7] = (m.distance / DISTANCE_SCALE).min(2.0);
+                }
             }
             b[4] = d.score;
             mask[slot] = 1.0;
@@ -305,7 +355,7 @@ mod tests {
     #[test]
     fn detection_slots_default_to_four_and_six_encode_six() {
         let old: Encoding = serde_json::from_str(r#"{"classes": 27}"#).unwrap();
-        assert_eq!(old, Encoding::Detections { classes: 27, slots: 4 });
+        assert_eq!(old, Encoding::Detections { classes: 27, slots: 4, sizes: false });
         let pixels: Encoding = serde_json::from_str(r#"{"channels": 27, "grid": 4}"#).unwrap();
         assert_eq!(pixels, Encoding::Pixels { channels: 27, grid: 4 });
         let c = Catalog::embedded();
@@ -327,7 +377,9 @@ mod tests {
         }
         // A checkpoint config from outside cannot ask for no rows or an unbounded number.
         for bad in [0, 65] {
-            let e = crate::rl::model::ModelConfig::thesis(Encoding::Detections { classes: 27, slots: bad }, 10).check().unwrap_err();
+            let e = crate::rl::model::ModelConfig::thesis(Encoding::Detections { classes: 27, slots: bad, sizes: false }, 10)
+                .check()
+                .unwrap_err();
             assert!(e.contains("slots"), "{e}");
         }
     }
@@ -356,6 +408,43 @@ mod tests {
         assert_eq!(f[..classes].iter().sum::<f32>(), 1.0);
         assert_eq!(&f[classes..enc.per_slot()], &[0.25, 0.0, 0.5, 1.0, 0.5]);
         assert!(f[enc.per_slot()..].iter().all(|&x| x == 0.0));
+    }
+
+    /// `sizes` adds the box's measured width, height and distance after the score; a box the
+    /// camera cannot measure (above the horizon) or a detection without a box leaves zeros.
+    /// The plain encoding of the same detections is the sizes encoding's first columns.
+    #[test]
+    fn sizes_follow_the_box_and_agree_with_the_camera() {
+        let catalog = Catalog::embedded();
+        let enc = Encoding::detections(catalog).with_sizes();
+        assert!(enc.has_sizes() && !Encoding::detections(catalog).has_sizes());
+        let cfg = serde_json::to_string(&enc).unwrap();
+        assert!(cfg.contains(r#""sizes":true"#), "{cfg}");
+        assert_eq!(serde_json::from_str::<Encoding>(&cfg).unwrap(), enc);
+        assert!(!serde_json::to_string(&Encoding::detections(catalog)).unwrap().contains("sizes"), "old configs stay as they were");
+        let bbox = BBox { x0: 100.0, y0: 120.0, x1: 140.0, y1: 180.0 };
+        let dets = vec![
+            Detection { label: "mug".into(), score: 0.9, bbox: Some(bbox) },
+            Detection { label: "coin".into(), score: 0.8, bbox: None },
+            Detection { label: "apple".into(), score: 0.7, bbox: Some(BBox { x0: 10.0, y0: 0.0, x1: 20.0, y1: 2.0 }) },
+        ];
+        let (mut f, mut m) = (vec![9.0; enc.per_view()], vec![9.0; enc.slots()]);
+        enc.encode_detections(catalog, &dets, &mut f, &mut m);
+        assert_eq!(m, vec![1.0, 1.0, 1.0, 0.0]);
+        let (classes, per) = (catalog.len(), enc.per_slot());
+        assert_eq!(per, classes + BOX_FEATURES + SIZE_FEATURES);
+        let want = Camera::of_pose(PoseIndex::START, CameraModel::default()).measure([100.0, 120.0, 140.0, 180.0]).unwrap();
+        let sizes = &f[classes + BOX_FEATURES..per];
+        assert_eq!(sizes, &[want.width / SIZE_SCALE, want.height / SIZE_SCALE, want.distance / DISTANCE_SCALE]);
+        assert!(want.height > 0.05 && want.distance > 0.5, "a plausible object: {want:?}");
+        assert!(f[per + classes + BOX_FEATURES..2 * per].iter().all(|&x| x == 0.0), "no box, no size");
+        assert!(f[2 * per + classes + BOX_FEATURES..3 * per].iter().all(|&x| x == 0.0), "above the horizon: no size");
+        let plain = Encoding::detections(catalog);
+        let (mut g, mut n) = (vec![0.0; plain.per_view()], vec![0.0; plain.slots()]);
+        plain.encode_detections(catalog, &dets, &mut g, &mut n);
+        for slot in 0..plain.slots() {
+            assert_eq!(&g[slot * plain.per_slot()..(slot + 1) * plain.per_slot()], &f[slot * per..slot * per + plain.per_slot()]);
+        }
     }
 
     #[test]

@@ -59,7 +59,7 @@ impl ModelConfig {
     pub fn check(&self) -> std::result::Result<(), String> {
         // Detections per view, or grid cells per side: both bound the rows a view has.
         let (rows, (side_name, side)) = match self.encoding {
-            Encoding::Detections { classes, slots } => (classes, ("slots", slots)),
+            Encoding::Detections { classes, slots, .. } => (classes, ("slots", slots)),
             Encoding::Pixels { channels, grid } => (channels, ("grid", grid)),
         };
         let fields = [
@@ -125,6 +125,9 @@ pub struct StepInput {
     pub mask: Tensor,
     /// `[B, MOVE_FEATURES]`.
     pub moves: Tensor,
+    /// `[B]` (u32): each episode's query, the catalog index of the object asked about. Only
+    /// the `sizes` encoding reads it, to mark the rows that are the target.
+    pub query: Tensor,
 }
 
 /// One step's outputs.
@@ -168,8 +171,7 @@ impl RlModel {
     pub fn new(config: ModelConfig, seed: u64) -> Result<Self> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let c = config;
-        let per = c.encoding.per_slot();
-        let det1 = Linear::init(&mut rng, per, c.det_hidden, true)?;
+        let det1 = Linear::init(&mut rng, c.encoding.row_input(), c.det_hidden, true)?;
         let det2 = Linear::init(&mut rng, c.det_hidden, c.det_hidden, true)?;
         // sum-pool, max-pool, row count, pose change
         let out = Linear::init(&mut rng, 2 * c.det_hidden + 1 + MOVE_FEATURES, c.visual, true)?;
@@ -261,7 +263,17 @@ impl RlModel {
     pub fn visual(&self, x: &StepInput) -> Result<Tensor> {
         let (b, k, per) = x.detections.dims3()?;
         let Vision { det1, det2, out } = &self.vision;
-        let h = det1.forward(&x.detections.reshape((b * k, per))?)?.relu()?;
+        let rows = match self.config.encoding {
+            // Each row's class becomes one bit, "this is the object asked about": what the
+            // agent learns about an occluder then rests on its measured size, whatever its class.
+            Encoding::Detections { classes, sizes: true, .. } => {
+                let query = Tensor::eye(classes, DType::F32, &Device::Cpu)?.index_select(&x.query, 0)?.unsqueeze(1)?;
+                let is_target = x.detections.narrow(2, 0, classes)?.broadcast_mul(&query)?.sum_keepdim(2)?;
+                Tensor::cat(&[&is_target, &x.detections.narrow(2, classes, per - classes)?], 2)?
+            }
+            _ => x.detections.clone(),
+        };
+        let h = det1.forward(&rows.reshape((b * k, self.config.encoding.row_input()))?)?.relu()?;
         let h = det2.forward(&h)?.relu()?.reshape((b, k, self.config.det_hidden))?;
         let h = h.broadcast_mul(&x.mask)?;
         let sum = h.sum(1)?;
@@ -293,7 +305,7 @@ mod tests {
 
     fn tiny() -> ModelConfig {
         ModelConfig {
-            encoding: Encoding::Detections { classes: 3, slots: MAX_DETECTIONS },
+            encoding: Encoding::Detections { classes: 3, slots: MAX_DETECTIONS, sizes: false },
             vocab: 3,
             det_hidden: 4,
             visual: 6,
@@ -309,6 +321,7 @@ mod tests {
             detections: Tensor::ones((b, MAX_DETECTIONS, per), DType::F32, &Device::Cpu).unwrap(),
             mask: Tensor::ones((b, MAX_DETECTIONS, 1), DType::F32, &Device::Cpu).unwrap(),
             moves: Tensor::zeros((b, MOVE_FEATURES), DType::F32, &Device::Cpu).unwrap(),
+            query: Tensor::zeros(b, DType::U32, &Device::Cpu).unwrap(),
         }
     }
 
@@ -339,6 +352,33 @@ mod tests {
         assert!(grads.get(m.vision.det1.w.as_tensor()).is_some());
     }
 
+    /// A `sizes` model sees a row's class only as "is it the target": relabelling an object
+    /// that is not the one asked about changes nothing, relabelling it as the target does.
+    #[test]
+    fn a_sizes_model_reads_only_whether_a_row_is_the_target() {
+        let enc = Encoding::Detections { classes: 3, slots: 2, sizes: true };
+        let cfg = ModelConfig { encoding: enc, ..tiny() };
+        assert_eq!(enc.row_input(), 1 + crate::rl::features::BOX_FEATURES + crate::rl::features::SIZE_FEATURES);
+        let m = RlModel::new(cfg, 5).unwrap();
+        let per = enc.per_slot();
+        // Row 0: class `label`, a box and sizes; row 1: class 2. The query is class 0.
+        let step = |label: usize| {
+            let mut rows = vec![0f32; 2 * per];
+            rows[label] = 1.0;
+            rows[3..per].copy_from_slice(&[0.1, 0.2, 0.3, 0.4, 1.0, 0.5, 0.6, 0.7]);
+            rows[per + 2] = 1.0;
+            let x = StepInput {
+                detections: Tensor::from_slice(&rows, (1, 2, per), &Device::Cpu).unwrap(),
+                mask: Tensor::ones((1, 2, 1), DType::F32, &Device::Cpu).unwrap(),
+                moves: Tensor::zeros((1, MOVE_FEATURES), DType::F32, &Device::Cpu).unwrap(),
+                query: Tensor::new(&[0u32], &Device::Cpu).unwrap(),
+            };
+            m.visual(&x).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap()
+        };
+        assert_eq!(step(1), step(2), "two classes that are not the target look the same");
+        assert_ne!(step(0), step(1), "the target looks different");
+    }
+
     #[test]
     fn a_pixels_model_reads_grid_cells_and_round_trips() {
         let enc = Encoding::pixels([3, 2, 2]).unwrap();
@@ -348,6 +388,7 @@ mod tests {
             detections: Tensor::ones((3, enc.slots(), enc.per_slot()), DType::F32, &Device::Cpu).unwrap(),
             mask: Tensor::ones((3, enc.slots(), 1), DType::F32, &Device::Cpu).unwrap(),
             moves: Tensor::zeros((3, MOVE_FEATURES), DType::F32, &Device::Cpu).unwrap(),
+            query: Tensor::zeros(3, DType::U32, &Device::Cpu).unwrap(),
         };
         let word = m.embed(&Tensor::new(&[0u32, 1, 2], &Device::Cpu).unwrap()).unwrap();
         let out = m.step(&m.initial_memory(3).unwrap(), &word, &x).unwrap();

@@ -45,7 +45,8 @@ impl<'c> RlPolicy<'c> {
 
     fn run(&self, query: u32, view: &EpisodeView, views: &[(Vec<f32>, Vec<f32>)]) -> candle_core::Result<([f32; 3], f32)> {
         let enc = self.model.config.encoding;
-        let word = self.model.embed(&Tensor::new(&[query], &Device::Cpu)?)?;
+        let query = Tensor::new(&[query], &Device::Cpu)?;
+        let word = self.model.embed(&query)?;
         let mut memory = self.model.initial_memory(1)?;
         let mut mv = vec![0f32; MOVE_FEATURES];
         let mut last = None;
@@ -56,6 +57,7 @@ impl<'c> RlPolicy<'c> {
                 detections: Tensor::from_slice(f, (1, enc.slots(), enc.per_slot()), &Device::Cpu)?,
                 mask: Tensor::from_slice(m, (1, enc.slots(), 1), &Device::Cpu)?,
                 moves: Tensor::from_slice(&mv, (1, MOVE_FEATURES), &Device::Cpu)?,
+                query: query.clone(),
             };
             let out = self.model.step(&memory, &word, &x)?;
             memory = out.memory.clone();

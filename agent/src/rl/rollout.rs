@@ -51,7 +51,8 @@ pub fn rollout(model: &RlModel, scenes: &[&CachedScene], mut act: Act) -> Result
     let enc = model.config.encoding;
     let (pv, k, per) = (enc.per_view(), enc.slots(), enc.per_slot());
     let query: Vec<u32> = scenes.iter().map(|s| s.query).collect();
-    let word = model.embed(&Tensor::new(query.as_slice(), &Device::Cpu)?)?;
+    let query = Tensor::new(query.as_slice(), &Device::Cpu)?;
+    let word = model.embed(&query)?;
     let mut memory = model.initial_memory(b)?;
     let mut pose = vec![PoseIndex::START; b];
     let mut last: Vec<Option<Direction>> = vec![None; b];
@@ -72,6 +73,7 @@ pub fn rollout(model: &RlModel, scenes: &[&CachedScene], mut act: Act) -> Result
             detections: Tensor::from_slice(&det, (b, k, per), &Device::Cpu)?,
             mask: Tensor::from_slice(&mask, (b, k, 1), &Device::Cpu)?,
             moves: Tensor::from_slice(&mv, (b, MOVE_FEATURES), &Device::Cpu)?,
+            query: query.clone(),
         };
         let out = model.step(&memory, &word, &input)?;
         let probs: Vec<Vec<f32>> = candle_nn::ops::softmax_last_dim(&out.action_logits)?.to_vec2()?;
@@ -163,7 +165,7 @@ mod tests {
 
     #[test]
     fn episodes_stop_within_the_budget_and_replay_reproduces_them() {
-        let enc = Encoding::Detections { classes: 3, slots: crate::rl::features::MAX_DETECTIONS };
+        let enc = Encoding::Detections { classes: 3, slots: crate::rl::features::MAX_DETECTIONS, sizes: false };
         let cfg = ModelConfig { encoding: enc, vocab: 3, det_hidden: 8, visual: 8, word: 2, memory: 8, action_hidden: 8 };
         let model = RlModel::new(cfg, 5).unwrap();
         let scenes: Vec<CachedScene> = (0..16).map(|_| scene(enc)).collect();
