@@ -88,6 +88,11 @@ pub struct Args {
     /// Entropy bonus weight (0 as in the thesis).
     #[arg(long, default_value_t = 0.0)]
     pub entropy: f64,
+    /// Weight of the action loss L_a in the curriculum's last stage (the thesis: 1e-4; the
+    /// earlier stages keep 1e-2). A larger one lets the last stage still change how often the
+    /// agent moves.
+    #[arg(long, default_value_t = 1e-4, value_parser = parse_weight)]
+    pub alpha_last: f64,
     /// Cached scenes per curriculum stage at most.
     #[arg(long, default_value_t = 30_000)]
     pub pool: usize,
@@ -246,6 +251,14 @@ fn pixels_input<'c>(args: &Args, catalog: &'c Catalog) -> anyhow::Result<(Option
     Ok((Some(senses), Some(DetectorStamp { dir: dir.display().to_string(), sha256 })))
 }
 
+/// A loss weight: a finite number in [0, 1].
+fn parse_weight(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(w) if (0.0..=1.0).contains(&w) => Ok(w),
+        _ => Err(format!("`{s}` is not a loss weight: expected a number from 0 to 1, e.g. 1e-4")),
+    }
+}
+
 /// The trainer's settings from the flags.
 fn train_config(args: &Args) -> anyhow::Result<TrainConfig> {
     let stage_episodes = match &args.stage_episodes {
@@ -279,6 +292,7 @@ fn train_config(args: &Args) -> anyhow::Result<TrainConfig> {
         batch: args.batch.max(1),
         lr: args.lr,
         entropy: args.entropy,
+        alpha_last: args.alpha_last,
         pool: args.pool.max(1),
         val_episodes: args.val_episodes.max(1),
         eval_every: args.eval_every.max(1),

@@ -67,6 +67,8 @@ fn a_detections_agent_trains_and_pixels_flags_are_refused_for_it() {
     assert!(cfg.get("detector").is_none(), "{cfg}");
     let e = roep(&["train", "--obs", "detections", "--detector", "some/dir", "--out", tmp("x").to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&e.stderr).contains("--detector applies to --obs pixels"), "{}", String::from_utf8_lossy(&e.stderr));
+    let e = roep(&["train", "--alpha-last", "2", "--out", tmp("y").to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&e.stderr).contains("not a loss weight"), "{}", String::from_utf8_lossy(&e.stderr));
 }
 
 #[test]
@@ -101,6 +103,15 @@ fn shipped_accuracy(checkpoint: &str, level: &str, extra: &[&str]) -> f64 {
 fn the_shipped_sizes_checkpoint_judges_held_out_pairs_through_the_trained_detector() {
     let acc = shipped_accuracy("agent/models/rl-sizes-holdout21", "L3", &["--holdout", "21"]);
     // 98.15% over 2000 episodes when measured (docs/rl.md); 40 are a smoke test, not a score.
+    assert!(acc >= 0.85, "{acc}");
+}
+
+/// The shipped clutter agent with measured sizes, on cluttered tables through the trained
+/// detector.
+#[test]
+fn the_shipped_clutter_sizes_checkpoint_looks_on_cluttered_tables() {
+    let acc = shipped_accuracy("agent/models/rl-clutter-sizes", "L5", &[]);
+    // 97.45% over 2000 episodes when measured (its README); 40 are a smoke test, not a score.
     assert!(acc >= 0.85, "{acc}");
 }
 
