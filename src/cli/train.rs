@@ -51,10 +51,11 @@ pub struct Args {
     /// then L5-clutter and L6-overall, 9:9:4:4:4:4; the final evaluation covers all six).
     #[arg(long, default_value = "thesis")]
     pub curriculum: Curriculum,
-    /// detections (the detector's output: class, box, score), sizes (the same, with each box's
-    /// width, height and distance in metres as the camera's geometry measures them: what
-    /// transfers to pairs never trained on, see --holdout) or pixels (rendered views through
-    /// the frozen network of --detector: its per-class score maps, pooled to a 4x4 grid).
+    /// detections (the detector's output: class, box, score), sizes (box and score, each box's
+    /// width, height and distance in metres as the camera's geometry measures them, and of the
+    /// class only whether it is the object asked about: what transfers to pairs never trained
+    /// on, see --holdout) or pixels (rendered views through the frozen network of --detector:
+    /// its per-class score maps, pooled to a 4x4 grid).
     #[arg(long, default_value = "detections")]
     pub obs: ObsKind,
     /// With --obs pixels: the trained detector whose features the agent reads (`roep`, the
@@ -89,8 +90,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0.0)]
     pub entropy: f64,
     /// Weight of the action loss L_a in the curriculum's last stage (the thesis: 1e-4; the
-    /// earlier stages keep 1e-2). A larger one lets the last stage still change how often the
-    /// agent moves.
+    /// earlier stages keep 1e-2).
     #[arg(long, default_value_t = 1e-4, value_parser = parse_weight)]
     pub alpha_last: f64,
     /// Cached scenes per curriculum stage at most.
