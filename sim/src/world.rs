@@ -175,7 +175,7 @@ pub struct Camera {
 }
 
 /// An object's size as [`Camera::measure`] reads it off its image box, metres.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MeasuredBox {
     /// Across the image, at the object's depth.
     pub width: f32,

@@ -267,8 +267,9 @@ impl RlModel {
             // Each row's class becomes one bit, "this is the object asked about": what the
             // agent learns about an occluder then rests on its measured size, whatever its class.
             Encoding::Detections { classes, sizes: true, .. } => {
-                let query = Tensor::eye(classes, DType::F32, &Device::Cpu)?.index_select(&x.query, 0)?.unsqueeze(1)?;
-                let is_target = x.detections.narrow(2, 0, classes)?.broadcast_mul(&query)?.sum_keepdim(2)?;
+                // The one-hot's value in the query's column, for every row.
+                let column = x.query.reshape((b, 1, 1))?.broadcast_as((b, k, 1))?.contiguous()?;
+                let is_target = x.detections.gather(&column, 2)?;
                 Tensor::cat(&[&is_target, &x.detections.narrow(2, classes, per - classes)?], 2)?
             }
             _ => x.detections.clone(),
