@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::policy::{Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec, Question};
+use crate::policy::{Answer, Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec, Question};
 use crate::robot::{MoveReport, Observation, Robot, RobotError};
 use roep_sim::world::{PoseIndex, MAX_MOVES};
 use roep_sim::Catalog;
@@ -23,6 +23,9 @@ pub struct Step {
 pub enum Intervention {
     /// The policy asked to move with no moves left; the runner answered from the sightings.
     MoveBudgetExhausted,
+    /// The policy answered yes or no to a counting question, or a number to a yes-or-no one;
+    /// the runner answered from the sightings instead.
+    WrongAnswerKind,
 }
 
 /// A finished episode as the robot lived it. Ground truth is added by whoever knows it.
@@ -39,8 +42,8 @@ pub struct Trace {
     pub question: Question,
     /// Every decision in order; the last one is the answer.
     pub steps: Vec<Step>,
-    /// The answer given: `true` for yes, the object is on the table.
-    pub answer: bool,
+    /// The answer given: yes or no (`true`/`false` in the file), or a count.
+    pub answer: Answer,
     /// Moves made before answering (at most `MAX_MOVES`).
     pub moves: usize,
     /// The pose the robot believed it was at when it answered.
@@ -95,13 +98,18 @@ pub fn run_episode(
     loop {
         let view = EpisodeView { question, observations: &observations, moves, moves_left: MAX_MOVES - moves };
         let mut output = policy.decide(&view)?;
-        if let (Decision::Rotate(_), 0) = (output.decision, view.moves_left) {
+        let ask = question.asks();
+        let stepped_in = match output.decision {
             // The six-move limit is the runner's to enforce, not the policy's to respect.
-            interventions.push(Intervention::MoveBudgetExhausted);
-            let seen = question_target_seen(&view, catalog);
+            Decision::Rotate(_) if view.moves_left == 0 => Some((Intervention::MoveBudgetExhausted, "No moves left")),
+            Decision::Answer(a) if a.ask() != ask => Some((Intervention::WrongAnswerKind, "That answer does not fit the question")),
+            _ => None,
+        };
+        if let Some((why, words)) = stepped_in {
+            interventions.push(why);
             output = PolicyOutput {
-                decision: Decision::Answer(seen),
-                reasoning: format!("{} (No moves left: answering from what I saw.)", output.reasoning),
+                decision: Decision::Answer(answer_from_sightings(&view, catalog)),
+                reasoning: format!("{} ({words}: answering from what I saw.)", output.reasoning),
                 calls: std::mem::take(&mut output.calls),
                 sizes: std::mem::take(&mut output.sizes),
             };
@@ -137,7 +145,13 @@ pub fn run_episode(
     }
 }
 
-/// The fallback answer: yes iff an observation detected the object the question names.
-fn question_target_seen(view: &EpisodeView, catalog: &Catalog) -> bool {
-    view.question.target(catalog).is_some_and(|t| view.seen(&t.name))
+/// The fallback answer: yes iff an observation detected the object the question names; for a
+/// count, how many of it the observations located.
+fn answer_from_sightings(view: &EpisodeView, catalog: &Catalog) -> Answer {
+    let Some(t) = view.question.target(catalog) else { return Answer::from_sightings(view.question.asks(), 0) };
+    let seen = match view.question.asks() {
+        crate::policy::Ask::Exists => view.seen(&t.name) as usize,
+        crate::policy::Ask::Count => crate::tally::count(view.observations, &t.name),
+    };
+    Answer::from_sightings(view.question.asks(), seen)
 }

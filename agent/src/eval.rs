@@ -15,7 +15,7 @@ use roep_sim::{Catalog, Scene};
 use crate::episode::{run_episode, EpisodeError, Trace};
 use crate::perception::Perception;
 use crate::policy::llm::LlmStatsSnapshot;
-use crate::policy::{BuildContext, Policy, PolicyMaker, PolicySpec, Question, SpecError};
+use crate::policy::{Answer, Ask, BuildContext, Policy, PolicyMaker, PolicySpec, Question, SpecError};
 use crate::report::{EpisodeSummary, Shard};
 use crate::robot::{Robot, RobotError};
 use crate::sim_robot::SimRobot;
@@ -37,8 +37,9 @@ pub struct EpisodeRecord {
     pub scene_type: SceneType,
     /// Catalog name of the object asked about.
     pub query: String,
-    /// Whether that object is on the table.
-    pub truth: bool,
+    /// The right answer: whether that object is on the table, or on a counting level how many
+    /// of it are (`true`/`false` or a number in the file).
+    pub truth: Answer,
     /// Whether the answer matched `truth`.
     pub correct: bool,
     /// The episode as the robot lived it.
@@ -66,6 +67,10 @@ pub struct LevelResult {
     pub mean_moves: f64,
     /// Episodes where the runner had to stop an over-long policy.
     pub interventions: usize,
+    /// On a counting level, the mean absolute error of the counts given (`accuracy` is then
+    /// exact-count accuracy); `None` on the existence levels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub count_mae: Option<f64>,
 }
 
 impl LevelResult {
@@ -79,11 +84,17 @@ impl LevelResult {
     /// so a merge of shards scores as one run does.
     pub fn from_summaries<'e>(level: Level, episodes: impl Iterator<Item = &'e EpisodeSummary>) -> Self {
         let (mut n, mut correct, mut moves, mut interventions) = (0, 0, 0, 0);
+        let (mut counted, mut abs_error) = (0usize, 0u64);
         for e in episodes {
             n += 1;
             correct += e.correct as usize;
             moves += e.moves;
             interventions += e.intervened as usize;
+            if let Answer::Count(t) = e.truth {
+                counted += 1;
+                // An answer that is no count at all (the runner stops those) is off by the truth.
+                abs_error += e.answer.count_error(e.truth).unwrap_or(t as u32) as u64;
+            }
         }
         LevelResult {
             level,
@@ -93,6 +104,7 @@ impl LevelResult {
             ci95: wilson(correct, n),
             mean_moves: if n == 0 { 0.0 } else { moves as f64 / n as f64 },
             interventions,
+            count_mae: (counted > 0).then(|| abs_error as f64 / counted as f64),
         }
     }
 }
@@ -216,7 +228,7 @@ pub fn run_level_with<'a>(
         }
         let pol = pol.as_mut().map_err(|e| EvalError::Worker(e.to_string()))?;
         let sample = generator.sample(seed, level, index);
-        let question = Question::about(catalog.get(sample.query));
+        let (question, truth) = question_and_truth(catalog, &sample);
         let mut bot = robot(sample.scene.clone()).map_err(EpisodeError::from)?;
         let trace = run_episode(bot.as_mut(), pol.as_mut(), &question, catalog, episode_seed(seed, index))?;
         let mut record = EpisodeRecord {
@@ -224,8 +236,8 @@ pub fn run_level_with<'a>(
             index,
             scene_type: sample.scene_type,
             query: catalog.get(sample.query).name.clone(),
-            truth: sample.truth,
-            correct: trace.answer == sample.truth,
+            truth,
+            correct: trace.answer == truth,
             trace,
             scene: Some(sample.scene),
         };
@@ -251,6 +263,16 @@ pub fn run_level_with<'a>(
         }
     })?;
     Ok(slots.into_iter().filter_map(|m| m.into_inner().unwrap_or_else(|p| p.into_inner())).collect())
+}
+
+/// The question a generated sample asks (how many on a counting level, else whether) and its
+/// right answer.
+pub fn question_and_truth(catalog: &Catalog, sample: &roep_sim::Sample) -> (Question, Answer) {
+    let spec = catalog.get(sample.query);
+    match sample.count {
+        Some(n) => (Question::how_many(spec), Answer::Count(n.min(u8::MAX as usize) as u8)),
+        None => (Question::about(spec), Answer::Exists(sample.truth)),
+    }
 }
 
 /// The seed episode `index` of a run seeded `seed` gives its policy.
@@ -281,9 +303,9 @@ pub struct ScenarioResult {
     /// The question as the scenario asks it.
     pub question: String,
     /// The right answer.
-    pub truth: bool,
+    pub truth: Answer,
     /// The policy's answer.
-    pub answer: bool,
+    pub answer: Answer,
     /// Whether `answer` is `truth`.
     pub correct: bool,
     /// Moves made before answering.
@@ -305,15 +327,19 @@ pub fn run_scenario<'a>(
 ) -> Result<ScenarioResult, EpisodeError> {
     let mut bot = robot(scenario.scene.clone())?;
     let question = Question::new(scenario.question.clone());
+    let truth = match question.asks() {
+        Ask::Exists => Answer::Exists(scenario.truth),
+        Ask::Count => Answer::from_sightings(Ask::Count, scenario.scene.objects.iter().filter(|o| o.id == scenario.query).count()),
+    };
     let trace = run_episode(bot.as_mut(), policy, &question, catalog, seed)?;
     debug_assert!(trace.moves <= MAX_MOVES);
     Ok(ScenarioResult {
         file: scenario.file.clone(),
         title: scenario.title.clone(),
         question: scenario.question.clone(),
-        truth: scenario.truth,
+        truth,
         answer: trace.answer,
-        correct: trace.answer == scenario.truth,
+        correct: trace.answer == truth,
         moves: trace.moves,
         trace,
         scene: Some(scenario.scene.clone()),
@@ -600,7 +626,10 @@ impl Finished {
         for (&index, r) in done.iter().filter(|(&i, _)| i < plan.episodes && plan.shard.holds(i)) {
             let sample = generator.sample(plan.seed, level, index);
             let query = &generator.catalog().get(sample.query).name;
-            if *query != r.query || sample.truth != r.truth || r.trace.seed != episode_seed(plan.seed, index) {
+            if *query != r.query
+                || question_and_truth(generator.catalog(), &sample).1 != r.truth
+                || r.trace.seed != episode_seed(plan.seed, index)
+            {
                 return Err(EvalError::Resume(format!(
                     "{policy} {} episode {index} in the traces was run with another seed or world (asked about {}, this run asks about {query}); resume with the same flags",
                     level.name(),

@@ -15,9 +15,10 @@ pub mod report;
 pub mod rl;
 pub mod robot;
 pub mod sim_robot;
+pub mod tally;
 
 pub use drive_robot::DriveRobot;
 pub use episode::{run_episode, Trace};
-pub use policy::{Decision, EpisodeView, Policy, PolicyOutput, PolicySpec, Question};
+pub use policy::{Answer, Ask, Decision, EpisodeView, Policy, PolicyOutput, PolicySpec, Question};
 pub use robot::{Observation, Robot};
 pub use sim_robot::SimRobot;

@@ -16,7 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::eval::{median, Consistency, EpisodeRecord, LevelResult, PolicyReport, ScenarioResult, SizeConfusion};
 use crate::policy::llm::LlmStatsSnapshot;
-use crate::policy::PolicySpec;
+use crate::policy::{Answer, PolicySpec};
 
 /// The most shards a run may be split into.
 pub const MAX_SHARDS: u64 = 100_000;
@@ -137,10 +137,10 @@ pub struct EpisodeSummary {
     pub index: u64,
     /// Catalog name of the object asked about.
     pub query: String,
-    /// Whether that object is on the table.
-    pub truth: bool,
+    /// The right answer: whether that object is on the table, or how many of it are.
+    pub truth: Answer,
     /// The policy's answer.
-    pub answer: bool,
+    pub answer: Answer,
     /// Whether the answer matched the truth.
     pub correct: bool,
     /// Moves made.
@@ -184,9 +184,9 @@ pub struct ScenarioSummary {
     pub correct: bool,
     /// Moves made.
     pub moves: usize,
-    /// The answer, `yes` or `no`.
+    /// The answer, `yes`, `no` or a count.
     pub answer: String,
-    /// The truth, `yes` or `no`.
+    /// The truth, `yes`, `no` or a count.
     pub truth: String,
     /// The question asked.
     pub question: String,
@@ -197,13 +197,12 @@ pub struct ScenarioSummary {
 impl ScenarioSummary {
     /// The summary of a scenario's result.
     pub fn of(r: &ScenarioResult) -> ScenarioSummary {
-        let yes_no = |b: bool| if b { "yes" } else { "no" }.to_string();
         ScenarioSummary {
             file: r.file.clone(),
             correct: r.correct,
             moves: r.moves,
-            answer: yes_no(r.answer),
-            truth: yes_no(r.truth),
+            answer: r.answer.to_string(),
+            truth: r.truth.to_string(),
             question: r.question.clone(),
             actions: r.trace.steps.iter().map(|s| s.output.decision.action_name().to_string()).collect(),
         }

@@ -102,7 +102,7 @@ fn each_move_appends_the_new_observation_and_the_reply_acted_on() {
         run(2, vec!["The eraser is smaller than the laptop. Action: rotate_right", "Action: stop_and_predict => Answer: yes"]);
     assert_eq!(trace.moves, 1);
     assert_eq!(trace.steps[0].output.decision, Decision::Rotate(roep_sim::world::Direction::Right));
-    assert!(trace.answer);
+    assert_eq!(trace.answer, roep_agent::Answer::YES);
     let second = chat(&reqs[1]);
     assert_eq!(second.len(), 4, "system, question, reply, observation");
     assert_eq!(second[2].content, "The eraser is smaller than the laptop. Action: rotate_right");
@@ -115,7 +115,7 @@ fn each_move_appends_the_new_observation_and_the_reply_acted_on() {
 fn an_unreadable_reply_is_asked_again_then_falls_back() {
     // One bad reply, then a good one.
     let (trace, reqs, stats) = run(1, vec!["Hmm.", "Action: stop_and_predict => Answer: yes"]);
-    assert!(trace.answer);
+    assert_eq!(trace.answer, roep_agent::Answer::YES);
     assert_eq!((stats.invalid_replies, stats.fallbacks), (1, 0));
     let retry = chat(&reqs[1]);
     assert!(retry.last().unwrap().content.contains("could not read an action"), "{:?}", retry.last());
@@ -125,9 +125,9 @@ fn an_unreadable_reply_is_asked_again_then_falls_back() {
     let (trace, reqs, stats) = run(1, vec![]);
     assert_eq!(reqs.len(), 3);
     assert_eq!((stats.invalid_replies, stats.fallbacks), (3, 1));
-    assert!(trace.answer);
+    assert_eq!(trace.answer, roep_agent::Answer::YES);
     assert!(trace.steps[0].output.reasoning.starts_with("Fallback"));
     // Scenario 3 asks for a laptop that is not there: the fallback says no.
     let (trace, _, _) = run(3, vec![]);
-    assert!(!trace.answer);
+    assert_eq!(trace.answer, roep_agent::Answer::NO);
 }

@@ -261,13 +261,32 @@ impl From<bool> for YesNo {
     }
 }
 
+/// The agent's answer: `"yes"`/`"no"`, or a number for "how many" questions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, JsonSchema)]
+#[serde(untagged)]
+pub enum Reply {
+    /// To "is there ...".
+    YesNo(YesNo),
+    /// To "how many ...".
+    Count(u8),
+}
+
+impl From<roep_agent::Answer> for Reply {
+    fn from(a: roep_agent::Answer) -> Self {
+        match a {
+            roep_agent::Answer::Exists(b) => Reply::YesNo(b.into()),
+            roep_agent::Answer::Count(n) => Reply::Count(n),
+        }
+    }
+}
+
 /// `ask`'s result (each view comes as MCP image content beside it, in order).
 #[derive(Debug, Clone, Serialize, JsonSchema)]
 pub struct AskResult {
     /// The question asked.
     pub question: String,
     /// The agent's answer.
-    pub answer: YesNo,
+    pub answer: Reply,
     /// Moves the agent made.
     pub moves: usize,
     /// Its actions in order: `rotate_left`, `rotate_right`, `stop_and_predict`.

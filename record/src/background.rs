@@ -124,7 +124,7 @@ mod tests {
         let path = dir.path().join("r.mcap");
         let rec = EpisodeRecorder::new(Recorder::create(&path).unwrap());
         let bg = BackgroundRecorder::start(rec, 4).unwrap();
-        let info = |label: &str| EpisodeInfo { label: label.into(), truth: Some(true), scene: None };
+        let info = |label: &str| EpisodeInfo { label: label.into(), truth: Some(roep_agent::Answer::YES), scene: None };
         for i in [1u64, 0, 3, 2] {
             bg.push(i, episode(c, i), info("L1"));
         }

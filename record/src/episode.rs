@@ -33,7 +33,7 @@ pub struct EpisodeInfo {
     /// A name for the episode: `L3 #12`, a scenario's file, `question 2`.
     pub label: String,
     /// The right answer, when it is known (simulated scenes).
-    pub truth: Option<bool>,
+    pub truth: Option<roep_agent::Answer>,
     /// The table's objects, when the scene is simulated: drawn on `/scene`.
     pub scene: Option<crate::SceneMarkers>,
 }
@@ -96,7 +96,7 @@ impl EpisodeRecorder {
                         topics::ANSWER,
                         ANSWER_SCHEMA,
                         stamp(think),
-                        &json!({"episode": k, "answer": if answer { "yes" } else { "no" }, "truth": info.truth, "correct": correct, "moves": trace.moves}),
+                        &json!({"episode": k, "answer": answer.to_string(), "truth": info.truth, "correct": correct, "moves": trace.moves}),
                     )?;
                     t = think;
                 }
@@ -265,7 +265,7 @@ fn split_call(call: &roep_llm::ModelCall) -> (Value, Value) {
 
 const EPISODE_SCHEMA: JsonSchema = JsonSchema {
     name: "roep.Episode",
-    schema: r#"{"type":"object","properties":{"event":{"enum":["start","end"]},"episode":{"type":"integer"},"label":{"type":"string"},"policy":{"type":"string"},"seed":{"type":"integer"},"truth":{"type":["boolean","null"]},"trace":{"type":"object","description":"the episode's trace, as roep's --traces files hold it"}},"required":["event","episode"]}"#,
+    schema: r#"{"type":"object","properties":{"event":{"enum":["start","end"]},"episode":{"type":"integer"},"label":{"type":"string"},"policy":{"type":"string"},"seed":{"type":"integer"},"truth":{"type":["boolean","integer","null"],"description":"true/false, or the count on a counting question"},"trace":{"type":"object","description":"the episode's trace, as roep's --traces files hold it"}},"required":["event","episode"]}"#,
 };
 const QUESTION_SCHEMA: JsonSchema = JsonSchema {
     name: "roep.Question",
@@ -281,7 +281,7 @@ const DECISION_SCHEMA: JsonSchema = JsonSchema {
 };
 const ANSWER_SCHEMA: JsonSchema = JsonSchema {
     name: "roep.Answer",
-    schema: r#"{"type":"object","properties":{"episode":{"type":"integer"},"answer":{"enum":["yes","no"]},"truth":{"type":["boolean","null"]},"correct":{"type":["boolean","null"]},"moves":{"type":"integer"}},"required":["episode","answer"]}"#,
+    schema: r#"{"type":"object","properties":{"episode":{"type":"integer"},"answer":{"type":"string","description":"yes, no, or the count on a counting question"},"truth":{"type":["boolean","integer","null"]},"correct":{"type":["boolean","null"]},"moves":{"type":"integer"}},"required":["episode","answer"]}"#,
 };
 const ANNOTATIONS_SCHEMA: JsonSchema = JsonSchema {
     name: "foxglove.ImageAnnotations",
@@ -314,8 +314,8 @@ pub(crate) mod tests {
         let mut rec = EpisodeRecorder::new(Recorder::create(&path).unwrap());
         let (a, b) = (episode(c, 1), episode(c, 2));
         assert!(a.moves >= 1, "the eraser is hidden from the start");
-        rec.add(&a, &EpisodeInfo { label: "first".into(), truth: Some(true), scene: None }).unwrap();
-        rec.add(&b, &EpisodeInfo { label: "second".into(), truth: Some(true), scene: None }).unwrap();
+        rec.add(&a, &EpisodeInfo { label: "first".into(), truth: Some(roep_agent::Answer::YES), scene: None }).unwrap();
+        rec.add(&b, &EpisodeInfo { label: "second".into(), truth: Some(roep_agent::Answer::YES), scene: None }).unwrap();
         assert_eq!(rec.episodes(), 2);
         rec.finish().unwrap();
 
@@ -355,7 +355,7 @@ pub(crate) mod tests {
         let e = episode(c, 1);
         let n = 300;
         for k in 0..n {
-            rec.add(&e, &EpisodeInfo { label: format!("e{k}"), truth: Some(true), scene: None }).unwrap();
+            rec.add(&e, &EpisodeInfo { label: format!("e{k}"), truth: Some(roep_agent::Answer::YES), scene: None }).unwrap();
         }
         rec.finish().unwrap();
         let bytes = std::fs::read(&path).unwrap();

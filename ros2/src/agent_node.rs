@@ -135,8 +135,8 @@ impl<'c> AgentNode<'c> {
         let result = run_episode(&mut self.robot, &mut narrated, &question, self.catalog, seed);
         match result {
             Ok(trace) => {
-                let answer = if trace.answer { "yes" } else { "no" };
-                self.answer.publish_or_warn(StringMsg { data: answer.into() });
+                let answer = trace.answer.to_string();
+                self.answer.publish_or_warn(StringMsg { data: answer.clone() });
                 publish_status(
                     &self.status,
                     json!({ "state": "answered", "question": text, "answer": answer, "moves": trace.moves,

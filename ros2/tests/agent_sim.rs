@@ -28,7 +28,7 @@ fn the_agent_drives_around_the_occluder_and_answers_over_dds() {
     assert_eq!(reply.answer.as_deref(), truth["answer"].as_str(), "{reply:?}");
     assert_eq!(reply.answer.as_deref(), Some("yes"));
     let (answer, moves) = outcomes[0].1.clone().expect("answered");
-    assert!(answer);
+    assert_eq!(answer, roep_agent::Answer::YES);
     assert!(moves >= 1, "the eraser is only seen after a move");
     assert!(reply.statuses.iter().any(|s| s.contains("\"state\":\"moving\"")), "{:?}", reply.statuses);
     assert!(reply.reasoning.len() >= 2, "reasoning for each decision: {:?}", reply.reasoning);

@@ -116,6 +116,6 @@ fn cyclone_dds_asks_a_question_echoes_a_twist_and_reads_scans() {
     let outcomes = outcomes.expect("the agent ended after its one question");
     assert_eq!(outcomes.len(), 1);
     assert_eq!(outcomes[0].0, scenario.question);
-    assert_eq!(outcomes[0].1.as_ref().map(|r| r.0), Ok(scenario.truth));
+    assert_eq!(outcomes[0].1.as_ref().map(|r| r.0), Ok(roep_agent::Answer::Exists(scenario.truth)));
     assert!(stats.scans > 0);
 }

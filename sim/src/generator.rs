@@ -28,6 +28,9 @@ pub enum SceneType {
     /// Three to six objects (L5-clutter): several possible occluders, up to three objects hidden
     /// from the start pose, sometimes behind an occluder that is itself partly hidden.
     Clutter,
+    /// A counting table (C1, C2): several instances of the asked-about class, each hidden from
+    /// the start pose with probability 0.8 behind a larger object.
+    Count,
 }
 
 /// Test levels of table 5.3/5.4.
@@ -52,6 +55,13 @@ pub enum Level {
     /// thesis.
     #[serde(rename = "L6-overall")]
     L6,
+    /// C1-count: "How many X are on the table?", 0 to 2 of X among one or two other objects.
+    /// Not in the thesis; chapter 6's counting task adapted.
+    #[serde(rename = "C1-count")]
+    C1,
+    /// C2-count: 0 to 3 of X among two or three other objects.
+    #[serde(rename = "C2-count")]
+    C2,
 }
 
 impl Level {
@@ -59,8 +69,10 @@ impl Level {
     pub const ALL: [Level; 4] = [Level::L1, Level::L2, Level::L3, Level::L4];
     /// The levels beyond the thesis: cluttered tables.
     pub const BEYOND: [Level; 2] = [Level::L5, Level::L6];
-    /// All six levels.
+    /// The six levels of existence questions.
     pub const EVERY: [Level; 6] = [Level::L1, Level::L2, Level::L3, Level::L4, Level::L5, Level::L6];
+    /// The counting levels: "How many X are on the table?".
+    pub const COUNTING: [Level; 2] = [Level::C1, Level::C2];
 
     /// The level's name as the thesis's tables write it, e.g. `L3-2-occ`.
     pub fn name(self) -> &'static str {
@@ -71,6 +83,26 @@ impl Level {
             Level::L4 => "L4-overall",
             Level::L5 => "L5-clutter",
             Level::L6 => "L6-overall",
+            Level::C1 => "C1-count",
+            Level::C2 => "C2-count",
+        }
+    }
+
+    /// The most instances of the asked-about class a counting level puts on the table (counts
+    /// are drawn evenly from 0 to it); `None` for the existence levels.
+    pub fn max_count(self) -> Option<usize> {
+        match self {
+            Level::C1 => Some(2),
+            Level::C2 => Some(3),
+            _ => None,
+        }
+    }
+
+    /// The other objects (not of the asked-about class) on a counting level's tables.
+    fn count_others(self) -> std::ops::RangeInclusive<usize> {
+        match self {
+            Level::C1 => 1..=2,
+            _ => 2..=3,
         }
     }
 
@@ -80,6 +112,7 @@ impl Level {
         match self {
             Level::L1 | Level::L2 | Level::L3 | Level::L4 => 2,
             Level::L5 | Level::L6 => *CLUTTER_OBJECTS.end(),
+            Level::C1 | Level::C2 => self.max_count().unwrap_or(0) + *self.count_others().end(),
         }
     }
 
@@ -91,16 +124,18 @@ impl Level {
             Level::L3 => Some(SceneType::TwoOccluded),
             Level::L4 | Level::L6 => None,
             Level::L5 => Some(SceneType::Clutter),
+            Level::C1 | Level::C2 => Some(SceneType::Count),
         }
     }
 
-    /// A `--level` value: `all` (the thesis's four), `beyond` (L5 and L6), `every` (all six),
-    /// `none`, or a comma-separated list of names.
+    /// A `--level` value: `all` (the thesis's four), `beyond` (L5 and L6), `every` (all six
+    /// existence levels), `count` (C1 and C2), `none`, or a comma-separated list of names.
     pub fn parse_list(s: &str) -> Result<Vec<Level>, String> {
         match s.trim() {
             "all" => Ok(Level::ALL.to_vec()),
             "beyond" => Ok(Level::BEYOND.to_vec()),
             "every" => Ok(Level::EVERY.to_vec()),
+            "count" | "counting" => Ok(Level::COUNTING.to_vec()),
             "none" | "" => Ok(Vec::new()),
             list => list.split(',').map(|l| l.trim().parse::<Level>()).collect(),
         }
@@ -121,8 +156,8 @@ impl FromStr for Level {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         let l = s.to_ascii_lowercase();
-        Level::EVERY.into_iter().find(|lv| lv.name().to_ascii_lowercase() == l || lv.name()[..2].to_ascii_lowercase() == l).ok_or_else(
-            || format!("unknown level `{s}`: expected one of L1-1-vis, L2-2-vis, L3-2-occ, L4-overall, L5-clutter, L6-overall (or L1..L6)"),
+        Level::EVERY.into_iter().chain(Level::COUNTING).find(|lv| lv.name().to_ascii_lowercase() == l || lv.name()[..2].to_ascii_lowercase() == l).ok_or_else(
+            || format!("unknown level `{s}`: expected one of L1-1-vis, L2-2-vis, L3-2-occ, L4-overall, L5-clutter, L6-overall, C1-count, C2-count (or L1..L6, C1, C2)"),
         )
     }
 }
@@ -237,6 +272,10 @@ pub struct Sample {
     pub truth: bool,
     /// The scene type drawn (for L4 one of the three at random).
     pub scene_type: SceneType,
+    /// On a counting level, how many of the queried object are on the table: the correct
+    /// answer to "How many X are on the table?". `None` on the existence levels.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub count: Option<usize>,
 }
 
 /// Draws samples. Each sample is a pure function of (seed, level, index), so evaluations are
@@ -278,6 +317,9 @@ impl<'c> Generator<'c> {
     /// The `index`-th sample of `level` under `seed`.
     pub fn sample(&self, seed: u64, level: Level, index: u64) -> Sample {
         let mut rng = ChaCha8Rng::seed_from_u64(mix(mix(seed, level.tag()), index));
+        if let Some(max) = level.max_count() {
+            return self.counting(&mut rng, level, max);
+        }
         loop {
             let query = *self.ids.choose(&mut rng).expect("the object set is never empty");
             let truth = rng.gen_bool(0.5);
@@ -289,9 +331,10 @@ impl<'c> Generator<'c> {
                 SceneType::One => Some(self.one(&mut rng, query, truth)),
                 SceneType::TwoVisible | SceneType::TwoOccluded => self.two(&mut rng, query, truth, scene_type),
                 SceneType::Clutter => self.clutter(&mut rng, query, truth),
+                SceneType::Count => unreachable!("counting levels return above"),
             };
             if let Some(scene) = scene {
-                return Sample { scene, query, truth, scene_type };
+                return Sample { scene, query, truth, scene_type, count: None };
             }
         }
     }
@@ -565,6 +608,94 @@ impl Generator<'_> {
         None
     }
 }
+
+impl Generator<'_> {
+    /// A counting table (chapter 6's set-up, adapted): the goal class is a small or medium
+    /// object; its count is drawn evenly from `0..=max`; [`Level::count_others`] other distinct
+    /// objects stand around it, at least one larger than the goal. Each goal instance starts
+    /// hidden (below the occluded fraction) behind a random larger object with probability 0.8,
+    /// else in view; every hidden instance is in view from some other pose, every other object
+    /// is in view from the start, and the goal's instances keep [`INSTANCE_GAP`] apart, so a
+    /// robot that locates what it sees can tell them apart.
+    fn counting(&self, rng: &mut ChaCha8Rng, level: Level, max: usize) -> Sample {
+        let cat = |i: ObjectId| self.catalog.get(i).category;
+        let goals: Vec<ObjectId> = self.ids.iter().copied().filter(|&i| self.ids.iter().any(|&o| cat(o) > cat(i))).collect();
+        // The count is drawn once, so that redraws of a placement that failed cannot skew it.
+        let count = rng.gen_range(0..=max);
+        loop {
+            let query = *goals.choose(rng).expect("a set with two categories has a goal object");
+            let n_others = rng.gen_range(level.count_others());
+            let larger: Vec<ObjectId> = self.ids.iter().copied().filter(|&o| cat(o) > cat(query)).collect();
+            let first = *larger.choose(rng).expect("goals have a larger object");
+            let mut others = vec![first];
+            while others.len() < n_others {
+                let mut not = others.clone();
+                not.push(query);
+                if not.len() >= self.ids.len() {
+                    break;
+                }
+                others.push(self.other_than(rng, &not));
+            }
+            let hide: Vec<Option<usize>> = (0..count)
+                .map(|_| {
+                    let occluders: Vec<usize> = (0..others.len()).filter(|&k| cat(others[k]) > cat(query)).collect();
+                    rng.gen_bool(0.8).then(|| *occluders.choose(rng).expect("the first other object is larger"))
+                })
+                .collect();
+            if let Some(scene) = self.place_counting(rng, query, &others, &hide) {
+                return Sample { scene, query, truth: count > 0, scene_type: SceneType::Count, count: Some(count) };
+            }
+        }
+    }
+
+    /// Places `others` in view from the start, then one instance of `query` per entry of `hide`:
+    /// behind that other object (hidden from the start, in view from some other pose), or in
+    /// view. `None` when no placement passes the ray casts after many tries.
+    fn place_counting(&self, rng: &mut ChaCha8Rng, query: ObjectId, others: &[ObjectId], hide: &[Option<usize>]) -> Option<Scene> {
+        let t = self.config.thresholds;
+        let n = others.len();
+        'placement: for _ in 0..PLACEMENT_TRIES {
+            let mut scene = Scene::default();
+            for &id in others {
+                if self.place_clear(rng, &mut scene, id).is_none() {
+                    continue 'placement;
+                }
+            }
+            for h in hide {
+                let p = match *h {
+                    Some(k) => self.behind(rng, &scene.objects[k], query, |rng, rb, _| rng.gen_range(-1.0..=1.0) * rb),
+                    None => self.uniform_place(rng, query),
+                };
+                let clear = |o: &PlacedObject| {
+                    let gap = if o.id == query { INSTANCE_GAP } else { GAP };
+                    apart(self.catalog, o, &p, gap)
+                };
+                if p.x.hypot(p.y) > PLACEMENT_RADIUS || !scene.objects.iter().all(clear) {
+                    continue 'placement;
+                }
+                scene.objects.push(p);
+            }
+            let w = SceneWorld::new(self.catalog, &scene);
+            let ok = (0..scene.objects.len()).all(|k| {
+                let f = w.view_of(k, &self.camera).fraction;
+                let hidden = k >= n && hide[k - n].is_some();
+                if !hidden {
+                    return f >= t.visible;
+                }
+                f < t.occluded
+                    && PoseIndex::all().skip(1).any(|p| w.view_of(k, &Camera::of_pose(p, self.camera.model)).fraction >= t.visible)
+            });
+            if ok {
+                return Some(scene);
+            }
+        }
+        None
+    }
+}
+
+/// The least gap between two instances of a counting level's goal class, metres: a robot that
+/// locates each sighting on the table from its box tells them apart at this distance.
+pub const INSTANCE_GAP: f32 = 0.08;
 
 /// What a clutter object is from the start pose; `behind` indexes its occluder.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -169,10 +169,18 @@ impl Scenario {
         }
         let truth = scene.contains(query.id);
         if let Some(answer) = &raw.answer {
+            let instances = scene.objects.iter().filter(|o| o.id == query.id).count();
             let stated = match answer.get_ref().to_ascii_lowercase().as_str() {
                 "yes" => true,
                 "no" => false,
-                other => return Err(err(answer.span(), "answer", format!("\"yes\" or \"no\", got \"{other}\""))),
+                // A counting question's answer: how many of the object the file places.
+                n if n.parse::<usize>().is_ok() => {
+                    if n.parse::<usize>().ok() != Some(instances) {
+                        return Err(err(answer.span(), "answer", format!("\"{instances}\": the file places {instances} {}", query.plural)));
+                    }
+                    instances > 0
+                }
+                other => return Err(err(answer.span(), "answer", format!("\"yes\", \"no\" or a count, got \"{other}\""))),
             };
             if stated != truth {
                 return Err(err(
@@ -226,6 +234,9 @@ yaw_deg = 90
         assert!(e.starts_with("s.toml:10") && e.contains("giraffe"), "{e}");
         let e = Scenario::parse(&GOOD.replace("answer = \"yes\"", "answer = \"no\""), "s.toml", c).unwrap_err().to_string();
         assert!(e.contains("s.toml:4") && e.contains("answer"), "{e}");
+        let e = Scenario::parse(&GOOD.replace("answer = \"yes\"", "answer = \"2\""), "s.toml", c).unwrap_err().to_string();
+        assert!(e.contains("s.toml:4") && e.contains("\"1\": the file places 1 erasers"), "{e}");
+        assert!(Scenario::parse(&GOOD.replace("answer = \"yes\"", "answer = \"1\""), "s.toml", c).is_ok());
         let e = Scenario::parse(&GOOD.replace("y = 0.3", "y = 0.6"), "s.toml", c).unwrap_err().to_string();
         assert!(e.contains("within"), "{e}");
         let e = Scenario::parse(&GOOD.replace("y = 0.3", "y = 0.05"), "s.toml", c).unwrap_err().to_string();

@@ -264,6 +264,29 @@ impl Camera {
         let width = (x1 - x0).max(0.0) * depth.min(top_depth) / self.model.focal_px();
         Some(MeasuredBox { width, height: height.max(0.0), distance })
     }
+
+    /// Where on the table top (world x, y, metres) an object whose image box is `[x0, y0, x1,
+    /// y1]` stands, from the camera's geometry alone: the point where the box's bottom centre
+    /// meets the table plane, pushed away from the camera by half the measured width (the box's
+    /// bottom edge is the footprint's near side, and a footprint is about as deep as it is
+    /// wide). `None` above the horizon, as for [`Self::measure`]. What lets a robot tell two
+    /// objects of one class apart across views.
+    pub fn table_point(&self, bbox: [f32; 4]) -> Option<[f32; 2]> {
+        let m = self.measure(bbox)?;
+        let foot = self.ray(0.5 * (bbox[0] + bbox[2]), bbox[3]);
+        let along = foot[0].hypot(foot[1]);
+        if along < 1e-6 {
+            return None;
+        }
+        let reach = m.distance + 0.5 * m.width;
+        Some([self.eye[0] + foot[0] / along * reach, self.eye[1] + foot[1] / along * reach])
+    }
+}
+
+/// Whether an image box touches the picture's border (within a pixel): the object may run on
+/// beyond it, so the box's bottom centre says less about where the object stands.
+pub fn at_edge([x0, y0, x1, y1]: [f32; 4], model: &CameraModel) -> bool {
+    x0 <= 1.0 || y0 <= 1.0 || x1 >= model.width as f32 - 1.0 || y1 >= model.height as f32 - 1.0
 }
 
 /// Difference `a - b` of two 3-vectors.

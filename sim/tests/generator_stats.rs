@@ -40,7 +40,7 @@ fn thirty_thousand_samples_follow_the_thesis_rules() {
                 let (big, small) = (c.get(s.scene.objects[0].id), c.get(s.scene.objects[1].id));
                 assert!(big.category > small.category, "sample {i}: the larger object occludes");
             }
-            SceneType::Clutter => panic!("sample {i}: L4 holds no cluttered tables"),
+            SceneType::Clutter | SceneType::Count => panic!("sample {i}: L4 holds only its three scene types"),
         }
     }
     for (k, &cnt) in counts.iter().enumerate() {
@@ -128,4 +128,90 @@ fn l6_mixes_four_scene_types() {
     for (t, k) in counts {
         assert!((k as f64 / n as f64 - 0.25).abs() < 0.04, "{t:?}: {k}");
     }
+}
+
+/// C1/C2's rules, on 1,500 samples each: counts spread evenly over 0..=max; the count and truth
+/// match the scene; the other objects are distinct, in view from the start and at least one is
+/// larger than the goal; each instance is either in view from the start or hidden (and then in
+/// view from some other pose), about 80% hidden; instances keep their gap. And what makes
+/// counting possible: from every pose that sees an instance, its ray-cast box locates it on the
+/// table within a few centimetres, well under the gap that separates instances.
+#[test]
+fn counting_tables_follow_their_rules() {
+    use roep_sim::generator::INSTANCE_GAP;
+    let c = Catalog::embedded();
+    let config = GeneratorConfig::default();
+    let t = config.thresholds;
+    let g = Generator::new(c, config);
+    let model = CameraModel::default();
+    let start = Camera::of_pose(PoseIndex::START, model);
+    let mut errors = Vec::new();
+    for level in Level::COUNTING {
+        let max = level.max_count().unwrap();
+        let n = 1_500u64;
+        let (mut by_count, mut hidden, mut instances) = (vec![0u64; max + 1], 0u64, 0u64);
+        for i in 0..n {
+            let s = g.sample(11, level, i);
+            assert_eq!(s.scene_type, SceneType::Count);
+            let count = s.count.expect("counting samples carry their count");
+            by_count[count] += 1;
+            let objs = &s.scene.objects;
+            assert_eq!(objs.iter().filter(|o| o.id == s.query).count(), count, "{level} {i}");
+            assert_eq!(s.truth, count > 0);
+            let others: Vec<_> = objs.iter().filter(|o| o.id != s.query).collect();
+            let mut ids: Vec<_> = others.iter().map(|o| o.id).collect();
+            ids.sort();
+            ids.dedup();
+            assert_eq!(ids.len(), others.len(), "{level} {i}: another object twice");
+            assert!(others.iter().any(|o| c.get(o.id).category > c.get(s.query).category), "{level} {i}: nothing larger");
+            let w = SceneWorld::new(c, &s.scene);
+            for (k, o) in objs.iter().enumerate() {
+                let f = w.view_of(k, &start).fraction;
+                if o.id != s.query {
+                    assert!(f >= t.visible, "{level} {i}: other object {k} at {f}");
+                    continue;
+                }
+                instances += 1;
+                if f < t.visible {
+                    assert!(f < t.occluded, "{level} {i}: instance {k} half hidden at {f}");
+                    hidden += 1;
+                    let elsewhere = PoseIndex::all().skip(1).any(|p| w.view_of(k, &Camera::of_pose(p, model)).fraction >= t.visible);
+                    assert!(elsewhere, "{level} {i}: instance {k} never in view");
+                }
+                for (j, p) in objs.iter().enumerate().skip(k + 1) {
+                    if p.id == s.query {
+                        assert!(roep_sim::scene::apart(c, o, p, INSTANCE_GAP - 1e-4), "{level} {i}: instances {k} and {j} too close");
+                    }
+                }
+                if i < 200 {
+                    for pose in PoseIndex::all() {
+                        let cam = Camera::of_pose(pose, model);
+                        let v = w.view_of(k, &cam);
+                        if let (true, Some(b)) = (v.fraction >= t.visible, v.bbox.filter(|b| !roep_sim::world::at_edge(*b, &model))) {
+                            let [x, y] = cam.table_point(b).expect("a box on the table is below the horizon");
+                            errors.push((x - o.x).hypot(y - o.y));
+                        }
+                    }
+                }
+            }
+        }
+        eprintln!("{level}: counts {by_count:?}, hidden {:.3} of {instances} instances", hidden as f64 / instances.max(1) as f64);
+        for (k, &m) in by_count.iter().enumerate() {
+            let share = m as f64 / n as f64;
+            assert!((share - 1.0 / (max + 1) as f64).abs() < 0.04, "{level}: count {k} share {share}");
+        }
+        let share = hidden as f64 / instances as f64;
+        assert!((share - 0.8).abs() < 0.05, "{level}: hidden share {share}");
+    }
+    errors.sort_by(f32::total_cmp);
+    let q = |p: f64| errors[((errors.len() - 1) as f64 * p) as usize];
+    eprintln!(
+        "table_point error over {} sightings: median {:.3} m, 95% {:.3} m, 99% {:.3} m, max {:.3} m",
+        errors.len(),
+        q(0.5),
+        q(0.95),
+        q(0.99),
+        q(1.0)
+    );
+    assert!(q(0.95) < 0.5 * INSTANCE_GAP, "95th percentile {}", q(0.95));
 }

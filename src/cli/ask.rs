@@ -37,25 +37,17 @@ pub struct Args {
 #[derive(Serialize)]
 struct AskJson {
     question: String,
-    answer: &'static str,
+    answer: String,
     moves: usize,
     actions: Vec<&'static str>,
     reasoning: String,
     views: Vec<String>,
     policy: String,
     /// The scenario's or generator's truth, when known.
-    truth: &'static str,
+    truth: String,
     correct: bool,
     /// Each move as driven (with `--motion drive`, how far the base ended from its target).
     moves_driven: Vec<roep_agent::robot::MoveReport>,
-}
-
-fn yes_no(b: bool) -> &'static str {
-    if b {
-        "yes"
-    } else {
-        "no"
-    }
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -97,32 +89,33 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // A question the file did not ask has no known truth.
     let truth_known = args.question.is_none()
         || question.target(catalog).map(|t| t.id) == roep_agent::Question::new(picked.question.clone()).target(catalog).map(|t| t.id);
+    let truth = super::narrate::scene_truth(catalog, &picked.scene, &question).filter(|_| truth_known);
     if let Some(path) = &args.session.traces {
         let source = match &args.scene.scenario {
             Some(p) => p.display().to_string(),
             None => prefix.trim_end_matches('-').to_string(),
         };
-        let line = super::narrate::trace_line(&source, &picked, &question, truth_known.then_some(picked.truth), &trace)?;
+        let line = super::narrate::trace_line(&source, &picked, &question, truth, &trace)?;
         std::fs::write(path, format!("{line}\n")).with_context(|| format!("writing the trace to {}", path.display()))?;
     }
     if args.json {
         let j = AskJson {
             question: question.text.clone(),
-            answer: yes_no(trace.answer),
+            answer: trace.answer.to_string(),
             moves: trace.moves,
             actions: actions(&trace),
             reasoning: trace.steps.iter().map(|s| s.output.reasoning.as_str()).collect::<Vec<_>>().join("\n"),
             views: trace.steps.iter().filter_map(|s| s.observation.image_path.clone()).collect(),
             policy: trace.policy.clone(),
-            truth: if truth_known { yes_no(picked.truth) } else { "unknown" },
-            correct: truth_known && trace.answer == picked.truth,
+            truth: truth.map_or("unknown".to_string(), |t| t.to_string()),
+            correct: truth == Some(trace.answer),
             moves_driven,
         };
         println!("{}", serde_json::to_string_pretty(&j)?);
     } else {
-        print!("Answer: {} after {} move(s)", yes_no(trace.answer), trace.moves);
-        if truth_known {
-            println!(" ({}; the truth is {})", if trace.answer == picked.truth { "correct" } else { "wrong" }, yes_no(picked.truth));
+        print!("Answer: {} after {} move(s)", trace.answer, trace.moves);
+        if let Some(truth) = truth {
+            println!(" ({}; the truth is {truth})", if trace.answer == truth { "correct" } else { "wrong" });
         } else {
             println!();
         }

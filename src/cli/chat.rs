@@ -144,7 +144,7 @@ fn session<'c>(
                 asked += 1;
                 match runner.run(&picked.scene, &question, &format!("chat-{asked:03}-"), asked) {
                     Ok(t) => {
-                        println!("robot> {} (after {} move(s))", if t.answer { "Yes." } else { "No." }, t.moves);
+                        println!("robot> {} (after {} move(s))", spoken(t.answer), t.moves);
                         let truth = super::narrate::scene_truth(catalog, &picked.scene, &question);
                         if let Some((rec, path)) = out.recording.as_mut() {
                             let scene = Some(roep_record::SceneMarkers::new(catalog, &picked.scene));
@@ -163,5 +163,14 @@ fn session<'c>(
                 }
             }
         }
+    }
+}
+
+/// An answer as the robot says it: "Yes.", "No." or the count.
+fn spoken(a: roep_agent::Answer) -> String {
+    match a {
+        roep_agent::Answer::Exists(true) => "Yes.".into(),
+        roep_agent::Answer::Exists(false) => "No.".into(),
+        roep_agent::Answer::Count(n) => format!("{n}."),
     }
 }

@@ -47,8 +47,10 @@ pub struct Args {
     #[arg(long, default_value = "ideal")]
     pub policy: String,
     /// Level: L1-1-vis, L2-2-vis, L3-2-occ, L4-overall (the thesis's; `all`), L5-clutter,
-    /// L6-overall (three to six objects; `beyond`), `every` for all six, L1..L6 for short, a
-    /// comma-separated list, or `none` for scenarios only.
+    /// L6-overall (three to six objects; `beyond`), `every` for all six, the counting levels
+    /// C1-count, C2-count ("How many X are on the table?"; `count`), L1..L6, C1, C2 for short,
+    /// a comma-separated list, or `none` for scenarios only. On a counting level the accuracy
+    /// is exact-count accuracy, and the mean absolute error is printed below the table.
     #[arg(long, default_value = "all")]
     pub level: String,
     /// Episodes per level.
@@ -375,6 +377,17 @@ fn print_table(reports: &[PolicyDocument]) {
                 );
             }
             println!("{row}");
+        }
+        let counted: Vec<_> = reports[0].levels.iter().enumerate().filter(|(_, l)| l.count_mae.is_some()).collect();
+        if !counted.is_empty() {
+            println!("\nCounting levels (accuracy above is exact-count accuracy): mean absolute error of the count");
+            for (i, l) in counted {
+                let row: Vec<String> = reports
+                    .iter()
+                    .map(|rep| rep.levels.get(i).and_then(|r| r.count_mae).map_or("not run".into(), |m| format!("{}: {m:.3}", rep.policy)))
+                    .collect();
+                println!("  {:<11} {}", l.level.name(), row.join(", "));
+            }
         }
         for rep in reports {
             let expected = rep.run.shard.unwrap_or(Shard::WHOLE).size_of(rep.run.episodes);

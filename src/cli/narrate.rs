@@ -86,8 +86,9 @@ pub fn open_recording(path: &Path) -> anyhow::Result<roep_record::EpisodeRecorde
 
 /// Whether the object `question` asks about is in `scene` (`None` for a question without a
 /// catalog object).
-pub fn scene_truth(catalog: &Catalog, scene: &Scene, question: &Question) -> Option<bool> {
-    question.target(catalog).map(|t| scene.objects.iter().any(|o| o.id == t.id))
+pub fn scene_truth(catalog: &Catalog, scene: &Scene, question: &Question) -> Option<roep_agent::Answer> {
+    let t = question.target(catalog)?;
+    Some(roep_agent::Answer::from_sightings(question.asks(), scene.objects.iter().filter(|o| o.id == t.id).count()))
 }
 
 /// One line of a `--traces` file: with a known truth, the record `roep eval` writes for a
@@ -97,7 +98,7 @@ pub fn trace_line(
     source: &str,
     picked: &super::scene_pick::Picked,
     question: &Question,
-    truth: Option<bool>,
+    truth: Option<roep_agent::Answer>,
     trace: &roep_agent::Trace,
 ) -> anyhow::Result<String> {
     let mut trace = trace.clone();
@@ -253,7 +254,7 @@ impl DecisionObserver for Told {
             if !(self.streamed && out.reasoning.contains("\nAction: ")) {
                 let action = match out.decision {
                     Decision::Rotate(d) => d.action_name().to_string(),
-                    Decision::Answer(a) => format!("stop_and_predict => {}", if a { "yes" } else { "no" }),
+                    Decision::Answer(a) => format!("stop_and_predict => {a}"),
                 };
                 println!("Action: {action}");
             }

@@ -268,7 +268,7 @@ fn run_agent(args: AgentArgs) -> anyhow::Result<()> {
     }
     for o in &outcomes {
         match &o.result {
-            Ok(t) => println!("{}\t{}\t{} moves", o.question, if t.answer { "yes" } else { "no" }, t.moves),
+            Ok(t) => println!("{}\t{}\t{} moves", o.question, t.answer, t.moves),
             Err(e) => println!("{}\tfailed: {e}", o.question),
         }
     }

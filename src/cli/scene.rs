@@ -76,7 +76,8 @@ struct SceneOut {
     source: String,
     question: String,
     query: String,
-    truth: bool,
+    /// true/false, or how many of the query object on a counting level (or question).
+    truth: roep_agent::Answer,
     scene_type: Option<String>,
     counts: CountsOut,
     objects: Vec<ObjectOut>,
@@ -90,19 +91,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (source, scene, query, truth, scene_type, question) = match &args.scenario {
         Some(path) => {
             let s = Scenario::load(path, catalog).with_context(|| format!("loading {}", path.display()))?;
-            (path.display().to_string(), s.scene, s.query, s.truth, None, s.question)
+            let q = roep_agent::Question::new(s.question.clone());
+            let truth = super::narrate::scene_truth(catalog, &s.scene, &q).unwrap_or(s.truth.into());
+            (path.display().to_string(), s.scene, s.query, truth, None, s.question)
         }
         None => {
             let g = Generator::new(catalog, config);
             let s = g.sample(args.seed, args.level, args.index);
-            let q = format!("Is there {} on the table?", catalog.get(s.query).phrase);
+            let (q, truth) = roep_agent::eval::question_and_truth(catalog, &s);
             (
                 format!("seed {} level {} index {}", args.seed, args.level, args.index),
                 s.scene,
                 s.query,
-                s.truth,
+                truth,
                 Some(format!("{:?}", s.scene_type)),
-                q,
+                q.text,
             )
         }
     };
@@ -174,7 +177,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn print_text(out: &SceneOut) {
-    println!("{}: \"{}\" truth: {}", out.source, out.question, if out.truth { "yes" } else { "no" });
+    println!("{}: \"{}\" truth: {}", out.source, out.question, out.truth);
     if let Some(t) = &out.scene_type {
         println!("scene type: {t}");
     }
@@ -207,5 +210,5 @@ fn draw(catalog: &Catalog, scene: &Scene, _world: &SceneWorld, out: &SceneOut) -
         let _ = frac;
     }
     t.objects(catalog, scene);
-    t.finish(&format!("{} | {} (truth {})", out.source, out.question, if out.truth { "yes" } else { "no" }))
+    t.finish(&format!("{} | {} (truth {})", out.source, out.question, out.truth))
 }

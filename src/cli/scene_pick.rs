@@ -29,15 +29,13 @@ pub struct Picked {
     pub title: String,
     /// The scenario's question, or the generator's question about its query object.
     pub question: String,
-    /// Whether the question's answer is yes, as the file or generator knows it.
-    pub truth: bool,
 }
 
 impl ScenePick {
     pub fn pick(&self, catalog: &Catalog) -> anyhow::Result<Picked> {
         if let Some(path) = &self.scenario {
             let s = Scenario::load(path, catalog).with_context(|| format!("loading the scenario {}", path.display()))?;
-            return Ok(Picked { scene: s.scene, title: s.title, question: s.question, truth: s.truth });
+            return Ok(Picked { scene: s.scene, title: s.title, question: s.question });
         }
         let level: Level = self.level.parse().map_err(anyhow::Error::msg)?;
         generated(catalog, self.seed, level, self.index)
@@ -47,11 +45,10 @@ impl ScenePick {
 pub fn generated(catalog: &Catalog, seed: u64, level: Level, index: u64) -> anyhow::Result<Picked> {
     let generator = Generator::new(catalog, GeneratorConfig::default());
     let sample = generator.sample(seed, level, index);
-    let q = catalog.get(sample.query);
+    let (question, _) = roep_agent::eval::question_and_truth(catalog, &sample);
     Ok(Picked {
-        scene: sample.scene,
         title: format!("{level} seed {seed} index {index} ({:?})", sample.scene_type),
-        question: roep_agent::Question::about(q).text,
-        truth: sample.truth,
+        question: question.text,
+        scene: sample.scene,
     })
 }

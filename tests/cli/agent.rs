@@ -92,6 +92,88 @@ fn an_asked_episode_saved_with_traces_replays_and_opens_as_a_scenario_record() {
     assert!(r.get("truth").is_none() && r["steps"].is_array(), "{r}");
 }
 
+/// A counting question end to end on rendered views: the ideal walk looks behind the laptop,
+/// locates the coin it finds there, and does not count the two it sees again; the RL agent,
+/// whose prediction head is yes/no, refuses instead of passing off the runner's tally.
+#[test]
+fn ask_counts_the_coins_including_the_one_behind_the_laptop() {
+    let out = roep(&[
+        "ask",
+        "--scenario",
+        "scenarios/counting/coins.toml",
+        "--policy",
+        "ideal",
+        "--detector",
+        "gt",
+        "--motion",
+        "teleport",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&ok(&out)).unwrap();
+    assert_eq!((v["answer"].as_str(), v["truth"].as_str(), v["correct"].as_bool()), (Some("3"), Some("3"), Some(true)), "{v}");
+    assert!(v["moves"].as_u64().unwrap() >= 1, "{v}");
+    assert!(v["reasoning"].as_str().unwrap().contains("I count 3 coins"), "{v}");
+    // The same scene asked whether: yes at once, as before.
+    let out = roep(&[
+        "ask",
+        "Is there a coin?",
+        "--scenario",
+        "scenarios/counting/coins.toml",
+        "--policy",
+        "ideal",
+        "--detector",
+        "gt",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_str(&ok(&out)).unwrap();
+    assert_eq!((v["answer"].as_str(), v["moves"].as_u64()), (Some("yes"), Some(0)), "{v}");
+    let out = roep(&["ask", "--scenario", "scenarios/counting/coins.toml", "--policy", "rl", "--detector", "gt", "--motion", "teleport"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("answers only yes-or-no questions"), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// `roep eval` on the counting levels scores exact counts and reports the mean absolute
+/// error; every traced answer is a number.
+#[test]
+fn eval_scores_counting_levels_by_exact_count_and_absolute_error() {
+    let json = tmp("count-eval.json");
+    let traces = tmp("count-traces.jsonl");
+    let out = roep(&[
+        "eval",
+        "--policy",
+        "ideal,passive",
+        "--level",
+        "count",
+        "--episodes",
+        "40",
+        "--detector",
+        "gt",
+        "--json",
+        json.to_str().unwrap(),
+        "--traces",
+        traces.to_str().unwrap(),
+    ]);
+    let text = ok(&out);
+    assert!(text.contains("C1-count") && text.contains("mean absolute error of the count"), "{text}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let policies = v.as_array().unwrap();
+    let level = |p: usize, l: usize| &policies[p]["levels"][l];
+    for l in 0..2 {
+        let (ideal, passive) = (level(0, l), level(1, l));
+        assert!(ideal["accuracy"].as_f64().unwrap() > passive["accuracy"].as_f64().unwrap(), "{ideal} {passive}");
+        assert!(ideal["count_mae"].as_f64().unwrap() < passive["count_mae"].as_f64().unwrap(), "{ideal} {passive}");
+    }
+    let lines = std::fs::read_to_string(&traces).unwrap();
+    assert_eq!(lines.lines().count(), 160);
+    for line in lines.lines() {
+        let r: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert!(r["truth"].is_u64() && r["trace"]["answer"].is_u64(), "{r}");
+        assert_eq!(r["correct"].as_bool().unwrap(), r["truth"] == r["trace"]["answer"]);
+    }
+    let replay = ok(&roep(&["replay", traces.to_str().unwrap()]));
+    assert!(replay.contains("160 the same, 0 different"), "{replay}");
+}
+
 #[test]
 fn ask_states_what_it_can_answer_instead_of_guessing() {
     // The refusal is said on stdout, and the exit status (2) tells scripts it is no answer.
@@ -99,7 +181,7 @@ fn ask_states_what_it_can_answer_instead_of_guessing() {
     assert_eq!(out.status.code(), Some(2));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["answer"].is_null());
-    assert!(v["error"].as_str().unwrap().contains("whether an object is on the table"));
+    assert!(v["error"].as_str().unwrap().contains("whether an object is on the table or how many"));
     let out = roep(&["ask", "Is there a giraffe on the table?", "--scenario", "scenarios/table_a1_1.toml"]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stdout).contains("I do not know that object"));
@@ -304,13 +386,17 @@ fn chat_answers_questions_and_its_commands() {
         .stdin
         .take()
         .unwrap()
-        .write_all(b"/help\n/scene\nWhat colour is the laptop?\nIs there an eraser on the table?\n/bogus\n/view\n/new 5\n/quit\n")
+        .write_all(b"/help\n/scene\nWhat colour is the laptop?\nIs there an eraser on the table?\nHow many coins are there?\n/bogus\n/view\n/new 5\n/quit\n")
         .unwrap();
     let out = child.wait_with_output().unwrap();
     let text = ok(&out);
     assert!(text.contains("/new [SEED]"), "{text}");
     assert!(text.contains("On the table (the robot does not get this): a laptop, an eraser"), "{text}");
     assert!(text.contains("robot> I can only answer whether an object is on the table"), "{text}");
+    let counted = text
+        .lines()
+        .any(|l| l.strip_prefix("robot> ").is_some_and(|a| a.starts_with(|c: char| c.is_ascii_digit()) && a.contains(". (after ")));
+    assert!(counted, "the counting question gets a number: {text}");
     assert!(text.contains("Action: rotate_"), "{text}");
     assert!(text.contains("robot> Yes. (after 1 move(s))"), "{text}");
     assert!(text.contains("unknown command /bogus"), "{text}");
@@ -318,12 +404,12 @@ fn chat_answers_questions_and_its_commands() {
     assert!(text.contains("New scene: L4-overall seed 5 index 0"), "{text}");
     // The one answered question, as the scenario record `roep eval --traces` writes; it replays.
     let lines = std::fs::read_to_string(&traces).unwrap();
-    assert_eq!(lines.lines().count(), 1, "{lines}");
-    let r: serde_json::Value = serde_json::from_str(lines.trim_end()).unwrap();
+    assert_eq!(lines.lines().count(), 2, "{lines}");
+    let r: serde_json::Value = serde_json::from_str(lines.lines().next().unwrap()).unwrap();
     assert_eq!(
         (r["file"].as_str(), r["truth"].as_bool(), r["correct"].as_bool()),
         (Some("scenarios/table_a1_2.toml"), Some(true), Some(true))
     );
     let replay = ok(&roep(&["replay", traces.to_str().unwrap()]));
-    assert!(replay.contains("1 episodes replayed") && replay.contains("1 the same, 0 different"), "{replay}");
+    assert!(replay.contains("2 episodes replayed") && replay.contains("2 the same, 0 different"), "{replay}");
 }

@@ -46,7 +46,8 @@ function el(tag, props, ...children) {
   return e;
 }
 
-const yesNo = (b) => (b ? 'yes' : 'no');
+// An answer is true or false, or a count.
+const yesNo = (b) => (typeof b === 'number' ? String(b) : b ? 'yes' : 'no');
 
 // --- tabs ------------------------------------------------------------------------------
 function showTab(name) {

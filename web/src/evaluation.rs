@@ -76,9 +76,9 @@ pub struct ScenarioRow {
     /// Its question.
     pub question: String,
     /// The answer given.
-    pub answer: bool,
+    pub answer: roep_agent::Answer,
     /// The truth.
-    pub truth: bool,
+    pub truth: roep_agent::Answer,
     /// Whether they agree.
     pub correct: bool,
     /// Moves made.

@@ -88,7 +88,7 @@ pub struct StepInfo {
     /// `rotate_left`, `rotate_right` or `stop_and_predict`.
     pub action: String,
     /// With `stop_and_predict`: yes (true) or no.
-    pub answer: Option<bool>,
+    pub answer: Option<roep_agent::Answer>,
     /// The reasoning behind it.
     pub reasoning: String,
 }
@@ -97,9 +97,9 @@ pub struct StepInfo {
 #[derive(Debug, Clone, Serialize)]
 pub struct AnswerInfo {
     /// Yes (true) or no.
-    pub answer: bool,
+    pub answer: roep_agent::Answer,
     /// Whether the object is on the table (known for every simulated scene).
-    pub truth: Option<bool>,
+    pub truth: Option<roep_agent::Answer>,
     /// Whether the answer is the truth.
     pub correct: Option<bool>,
     /// Moves made.
@@ -300,7 +300,7 @@ impl Job {
             file: self.picked.source.clone(),
             title: self.picked.title.clone(),
             question: self.question.text.clone(),
-            truth: truth.unwrap_or(false),
+            truth: truth.unwrap_or(roep_agent::Answer::from_sightings(self.question.asks(), 0)),
             answer: trace.answer,
             correct: info.correct.unwrap_or(false),
             moves: trace.moves,

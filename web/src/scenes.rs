@@ -118,8 +118,9 @@ impl Picked {
 
     /// Whether the object `question` names is on the table: in a simulated scene the truth
     /// is known for any question about a catalog object.
-    pub fn truth(&self, question: &Question, catalog: &Catalog) -> Option<bool> {
-        question.target(catalog).map(|t| self.scene.contains(t.id))
+    pub fn truth(&self, question: &Question, catalog: &Catalog) -> Option<roep_agent::Answer> {
+        let t = question.target(catalog)?;
+        Some(roep_agent::Answer::from_sightings(question.asks(), self.scene.objects.iter().filter(|o| o.id == t.id).count()))
     }
 }
 
@@ -219,7 +220,7 @@ mod tests {
         let c = Catalog::embedded();
         let p = SceneRef { scenario: Some("table_a1_2.toml".into()), ..Default::default() }.pick(c, &scenarios()).unwrap();
         assert!(p.question.contains("eraser"), "{}", p.question);
-        assert_eq!(p.truth(&Question::new(p.question.clone()), c), Some(true));
+        assert_eq!(p.truth(&Question::new(p.question.clone()), c), Some(roep_agent::Answer::YES));
         for bad in ["nope.toml", "../Cargo.toml", "/etc/passwd", "table_a1_2"] {
             let e = SceneRef { scenario: Some(bad.into()), ..Default::default() }.pick(c, &scenarios()).unwrap_err();
             assert!(matches!(e, WebError::UnknownScenario { .. }), "{bad}: {e}");

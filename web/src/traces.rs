@@ -51,9 +51,9 @@ pub struct Summary {
     /// The policy's name.
     pub policy: String,
     /// The answer given.
-    pub answer: bool,
+    pub answer: roep_agent::Answer,
     /// The truth, when the file records it.
-    pub truth: Option<bool>,
+    pub truth: Option<roep_agent::Answer>,
     /// Whether the answer was right, when the truth is recorded.
     pub correct: Option<bool>,
     /// Moves made.
@@ -108,7 +108,7 @@ pub struct StepDetail {
     /// `rotate_left`, `rotate_right` or `stop_and_predict`.
     pub action: String,
     /// With `stop_and_predict`: the answer.
-    pub answer: Option<bool>,
+    pub answer: Option<roep_agent::Answer>,
     /// The reasoning.
     pub reasoning: String,
     /// The model calls behind the decision.
@@ -145,7 +145,7 @@ struct Index {
 struct Record {
     trace: Trace,
     label: String,
-    truth: Option<bool>,
+    truth: Option<roep_agent::Answer>,
     correct: Option<bool>,
     /// A scene to draw it on, when the record names one that can be had again.
     scene: Option<String>,
@@ -447,9 +447,9 @@ mod tests {
             file: scene.source.clone(),
             title: scene.title,
             question: q.text,
-            truth: true,
+            truth: roep_agent::Answer::YES,
             answer: trace.answer,
-            correct: trace.answer,
+            correct: trace.answer == roep_agent::Answer::YES,
             moves: trace.moves,
             trace,
             scene: None,

@@ -42,30 +42,127 @@ impl Question {
     pub fn about(spec: &ObjectSpec) -> Self {
         Question::new(format!("Is there {} on the table?", spec.phrase))
     }
+    /// The canonical counting question about a catalog object.
+    pub fn how_many(spec: &ObjectSpec) -> Self {
+        Question::new(format!("How many {} are on the table?", spec.plural))
+    }
     /// The catalog object the question asks about, if it names one.
     pub fn target<'c>(&self, catalog: &'c Catalog) -> Option<&'c ObjectSpec> {
         catalog.find_in_text(&self.text)
     }
 
-    /// The object of a question the robot can answer: whether an object is on the table.
-    /// Anything else (colours, counts, places, an object it does not know) gets the reason,
-    /// so a user is told what it can do instead of hearing a guess.
+    /// What the question asks for: a count ("How many mugs are there?", "Count the coins",
+    /// "the number of keys") or, for anything else, whether the object is there.
+    pub fn asks(&self) -> Ask {
+        let t = self.words();
+        let count = [" how many ", " number of "].iter().any(|w| t.contains(w)) || t.starts_with(" count ");
+        if count {
+            Ask::Count
+        } else {
+            Ask::Exists
+        }
+    }
+
+    /// The object of a question the robot can answer: whether an object is on the table, or
+    /// how many of it are. Anything else (colours, places, an object it does not know) gets
+    /// the reason, so a user is told what it can do instead of hearing a guess.
     pub fn answerable<'c>(&self, catalog: &'c Catalog) -> Result<&'c ObjectSpec, Unanswerable> {
-        let t = format!(" {} ", self.text.to_lowercase().replace(|c: char| !c.is_alphanumeric() && c != '\'', " "));
+        let t = self.words();
         const OTHER: [&str; 9] = [" what ", " which ", " how ", " where ", " why ", " who ", " when ", " colour ", " color "];
         const EXISTS: [&str; 8] = [" is there ", " are there ", " is a ", " is an ", " see ", " find ", " any ", " have "];
-        if OTHER.iter().any(|w| t.contains(w)) || !EXISTS.iter().any(|w| t.contains(w)) {
+        let counts = self.asks() == Ask::Count && ![" colour ", " color ", " where "].iter().any(|w| t.contains(w));
+        if !counts && (OTHER.iter().any(|w| t.contains(w)) || !EXISTS.iter().any(|w| t.contains(w))) {
             return Err(Unanswerable::NotExistence);
         }
         self.target(catalog).ok_or_else(|| Unanswerable::UnknownObject(catalog.objects().iter().map(|o| o.noun().to_string()).collect()))
+    }
+
+    /// The text lower-cased, punctuation as spaces, padded with a space each side.
+    fn words(&self) -> String {
+        let t = self.text.to_lowercase().replace(|c: char| !c.is_alphanumeric() && c != '\'', " ");
+        format!(" {} ", t.split_whitespace().collect::<Vec<_>>().join(" "))
+    }
+}
+
+/// What a question asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Ask {
+    /// Whether the object is on the table: yes or no.
+    Exists,
+    /// How many of the object are on the table: a number.
+    Count,
+}
+
+/// An answer: yes or no to an existence question, a number to a counting one. In traces a
+/// bare `true`/`false` or number, so traces written before counting existed still load.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Answer {
+    /// `true` is yes, the object is on the table.
+    Exists(bool),
+    /// How many of the object are on the table.
+    Count(u8),
+}
+
+impl Answer {
+    /// Yes.
+    pub const YES: Answer = Answer::Exists(true);
+    /// No.
+    pub const NO: Answer = Answer::Exists(false);
+
+    /// The answer a question of kind `ask` gets when the robot saw `seen` instances.
+    pub fn from_sightings(ask: Ask, seen: usize) -> Self {
+        match ask {
+            Ask::Exists => Answer::Exists(seen > 0),
+            Ask::Count => Answer::Count(seen.min(u8::MAX as usize) as u8),
+        }
+    }
+    /// What kind of question this answers.
+    pub fn ask(self) -> Ask {
+        match self {
+            Answer::Exists(_) => Ask::Exists,
+            Answer::Count(_) => Ask::Count,
+        }
+    }
+    /// Whether the answer says the object is on the table (a count above zero).
+    pub fn says_present(self) -> bool {
+        match self {
+            Answer::Exists(b) => b,
+            Answer::Count(n) => n > 0,
+        }
+    }
+    /// How far a count is from `truth` (`None` unless both are counts).
+    pub fn count_error(self, truth: Answer) -> Option<u32> {
+        match (self, truth) {
+            (Answer::Count(a), Answer::Count(b)) => Some(a.abs_diff(b) as u32),
+            _ => None,
+        }
+    }
+}
+
+impl From<bool> for Answer {
+    fn from(b: bool) -> Self {
+        Answer::Exists(b)
+    }
+}
+
+impl std::fmt::Display for Answer {
+    /// `yes`, `no` or the count.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Answer::Exists(true) => f.write_str("yes"),
+            Answer::Exists(false) => f.write_str("no"),
+            Answer::Count(n) => write!(f, "{n}"),
+        }
     }
 }
 
 /// Why a question is not one the robot answers.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum Unanswerable {
-    /// Not a question whether an object is on the table (a colour, a count, a place, ...).
-    #[error("I can only answer whether an object is on the table, for example \"Is there a mug on the table?\". I cannot tell colours, counts or places.")]
+    /// Neither whether an object is on the table nor how many (a colour, a place, ...).
+    #[error("I can only answer whether an object is on the table or how many of it there are, for example \"Is there a mug on the table?\" or \"How many coins are on the table?\". I cannot tell colours or places.")]
     NotExistence,
     /// About an object the catalog does not know; holds the nouns of the objects it does.
     #[error("I do not know that object. I can look for: {}.", .0.join(", "))]
@@ -103,8 +200,8 @@ impl EpisodeView<'_> {
 pub enum Decision {
     /// Move one pose step around the table in this direction.
     Rotate(Direction),
-    /// Stop and answer: `true` is yes, the target is on the table.
-    Answer(bool),
+    /// Stop and answer: yes or no, or a count.
+    Answer(Answer),
 }
 
 impl Decision {
@@ -164,6 +261,9 @@ pub enum PolicyError {
         /// Choices asked about.
         choices: usize,
     },
+    /// The policy answers only yes-or-no questions; holds its name.
+    #[error("the {0} policy answers only yes-or-no questions, not \"how many\" (its count head is not built)")]
+    CannotCount(&'static str),
     /// The RL agent failed to encode an observation or to run its network; holds the message.
     #[error("the RL model failed: {0}")]
     Model(String),
@@ -227,15 +327,21 @@ impl<P: Policy + ?Sized, O: DecisionObserver> Policy for Observed<'_, P, O> {
     }
 }
 
-/// The answer rule of the rule baselines: yes iff the target has been seen.
+/// The answer rule of the rule baselines: yes iff the target has been seen; for a count, the
+/// instances located so far ([`crate::tally`]).
 pub(crate) fn answer_from_sightings(view: &EpisodeView, target: &ObjectSpec) -> PolicyOutput {
+    if view.question.asks() == Ask::Count {
+        let n = crate::tally::count(view.observations, &target.name);
+        let what = if n == 1 { target.noun() } else { target.plural.as_str() };
+        return PolicyOutput::new(Decision::Answer(Answer::Count(n as u8)), format!("I have seen {n} {what}, so the answer is {n}."));
+    }
     let seen = view.seen(&target.name);
     let reasoning = if seen {
         format!("I have seen {}, so the answer is yes.", target.phrase)
     } else {
         format!("I have not seen {}, so the answer is no.", target.phrase)
     };
-    PolicyOutput::new(Decision::Answer(seen), reasoning)
+    PolicyOutput::new(Decision::Answer(seen.into()), reasoning)
 }
 
 pub(crate) fn target_of<'c>(catalog: &'c Catalog, view: &EpisodeView) -> Result<&'c ObjectSpec, PolicyError> {
@@ -247,12 +353,38 @@ mod tests {
     use super::*;
 
     #[test]
+    fn answers_read_and_write_as_bare_values_so_old_traces_load() {
+        assert_eq!(serde_json::to_string(&Answer::YES).unwrap(), "true");
+        assert_eq!(serde_json::to_string(&Answer::Count(3)).unwrap(), "3");
+        assert_eq!(serde_json::from_str::<Answer>("false").unwrap(), Answer::NO);
+        assert_eq!(serde_json::from_str::<Answer>("2").unwrap(), Answer::Count(2));
+        assert!(serde_json::from_str::<Answer>("\"yes\"").is_err());
+        assert!(serde_json::from_str::<Answer>("300").is_err(), "a count is at most 255");
+        let d: Decision = serde_json::from_str(r#"{"answer":true}"#).unwrap();
+        assert_eq!(d, Decision::Answer(Answer::YES));
+        assert_eq!(Answer::Count(3).count_error(Answer::Count(1)), Some(2));
+        assert_eq!(Answer::YES.count_error(Answer::Count(1)), None);
+        assert_eq!(Answer::from_sightings(Ask::Count, 2), Answer::Count(2));
+        assert_eq!(Answer::from_sightings(Ask::Exists, 2), Answer::YES);
+        assert_eq!([Answer::YES.to_string(), Answer::NO.to_string(), Answer::Count(0).to_string()], ["yes", "no", "0"]);
+    }
+
+    #[test]
     fn only_existence_questions_about_known_objects_are_answerable() {
         let c = Catalog::embedded();
         assert_eq!(Question::new("Is there an eraser on the table?").answerable(c).unwrap().name, "eraser");
         assert_eq!(Question::new("do you see a laptop computer").answerable(c).unwrap().name, "laptop");
         assert_eq!(Question::new("What colour is the mug?").answerable(c).unwrap_err(), Unanswerable::NotExistence);
-        assert_eq!(Question::new("How many mugs are there?").answerable(c).unwrap_err(), Unanswerable::NotExistence);
+        assert_eq!(Question::new("How many mugs are there?").answerable(c).unwrap().name, "mug");
+        assert_eq!(Question::new("Count the coins on the table").answerable(c).unwrap().name, "coin");
+        assert_eq!(Question::new("What number of keys do you see?").asks(), Ask::Count);
+        assert_eq!(Question::new("Is there a coin?").asks(), Ask::Exists);
+        assert_eq!(Question::new("Where are the mugs? How many?").answerable(c).unwrap_err(), Unanswerable::NotExistence);
+        assert_eq!(Question::new("How big is the mug?").answerable(c).unwrap_err(), Unanswerable::NotExistence);
+        for o in c.objects() {
+            let q = Question::how_many(o);
+            assert_eq!((q.asks(), q.answerable(c).map(|t| t.id)), (Ask::Count, Ok(o.id)), "{}", q.text);
+        }
         assert!(matches!(Question::new("Is there a giraffe on the table?").answerable(c), Err(Unanswerable::UnknownObject(_))));
     }
 
@@ -276,7 +408,7 @@ mod tests {
         let mut o = Observed { inner: &mut inner, observer: Log::default() };
         assert_eq!(o.name(), "passive");
         let out = o.decide(&view).unwrap();
-        assert_eq!(out.decision, Decision::Answer(false));
-        assert_eq!(o.observer.0, ["before 0", "after 0 Answer(false)"]);
+        assert_eq!(out.decision, Decision::Answer(Answer::NO));
+        assert_eq!(o.observer.0, ["before 0", "after 0 Answer(Exists(false))"]);
     }
 }

@@ -80,6 +80,10 @@ impl Policy for RlPolicy<'_> {
     }
 
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
+        if view.question.asks() == crate::policy::Ask::Count {
+            // Its prediction head is yes/no; a count from the runner's tally would not be its own.
+            return Err(PolicyError::CannotCount("rl"));
+        }
         let (a, p_yes) = self.probabilities(view)?;
         let best = (0..3).fold(0, |b, i| if a[i] > a[b] { i } else { b });
         let reasoning = format!(
@@ -87,10 +91,10 @@ impl Policy for RlPolicy<'_> {
             a[ROTATE_LEFT], a[ROTATE_RIGHT], a[STOP], p_yes
         );
         let decision = match best {
-            _ if view.moves_left == 0 => Decision::Answer(p_yes > 0.5),
+            _ if view.moves_left == 0 => Decision::Answer((p_yes > 0.5).into()),
             ROTATE_LEFT => Decision::Rotate(Direction::Left),
             ROTATE_RIGHT => Decision::Rotate(Direction::Right),
-            _ => Decision::Answer(p_yes > 0.5),
+            _ => Decision::Answer((p_yes > 0.5).into()),
         };
         Ok(PolicyOutput::new(decision, reasoning))
     }

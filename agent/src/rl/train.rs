@@ -353,6 +353,8 @@ fn type_index(t: SceneType) -> usize {
         SceneType::TwoVisible => 1,
         SceneType::TwoOccluded => 2,
         SceneType::Clutter => 3,
+        // Counting tables are not in any curriculum: the agent's prediction head is yes/no.
+        SceneType::Count => unreachable!("the RL curricula hold no counting tables"),
     }
 }
 

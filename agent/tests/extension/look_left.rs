@@ -26,6 +26,6 @@ impl Policy for LookLeftOnce<'_> {
         if view.moves == 0 {
             return Ok(PolicyOutput::new(Decision::Rotate(Direction::Left), "one look from the left first"));
         }
-        Ok(PolicyOutput::new(Decision::Answer(view.seen(&target.name)), "answering from what I saw"))
+        Ok(PolicyOutput::new(Decision::Answer(view.seen(&target.name).into()), "answering from what I saw"))
     }
 }

@@ -84,7 +84,7 @@ pub fn spawn_sim(cfg: Ros2Config, scene: SimScene, opts: SimOptions) -> Running<
 }
 
 /// Each question with its answer and moves, or why it failed.
-pub type Answers = Vec<(String, Result<(bool, usize), String>)>;
+pub type Answers = Vec<(String, Result<(roep_agent::Answer, usize), String>)>;
 
 /// The agent with the `ideal` policy; it ends after `questions` questions.
 pub fn spawn_agent(cfg: Ros2Config, questions: u64) -> Running<Answers> {

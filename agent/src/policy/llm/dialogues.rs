@@ -10,6 +10,7 @@
 //! capacity stated). Size questions of the structured chain (`--sizes ask`) are added with the
 //! catalog's answers. Pairs held out for table 5.5 never appear, in scenes or size questions.
 
+use crate::policy::Answer;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -107,12 +108,13 @@ impl Policy for Teacher<'_> {
 }
 
 /// The action line's text of a decision.
-pub fn action_text(d: Decision) -> &'static str {
+pub fn action_text(d: Decision) -> String {
     match d {
-        Decision::Rotate(roep_sim::world::Direction::Left) => ACTIONS[0],
-        Decision::Rotate(roep_sim::world::Direction::Right) => ACTIONS[1],
-        Decision::Answer(true) => ACTIONS[2],
-        Decision::Answer(false) => ACTIONS[3],
+        Decision::Rotate(roep_sim::world::Direction::Left) => ACTIONS[0].into(),
+        Decision::Rotate(roep_sim::world::Direction::Right) => ACTIONS[1].into(),
+        Decision::Answer(Answer::YES) => ACTIONS[2].into(),
+        Decision::Answer(Answer::NO) => ACTIONS[3].into(),
+        Decision::Answer(Answer::Count(n)) => format!("stop_and_predict => Answer: {n}"),
     }
 }
 

@@ -8,27 +8,42 @@ use roep_llm::{CompletionRequest, Message, Prompt, ReplyGrammar};
 use roep_sim::world::Direction;
 use roep_vision::describe;
 
-use super::parse::parse_action;
+use super::parse::parse_reply;
 use super::prompts::STOP_SEQUENCES;
 use super::{roep_prompt, LlmPolicy, LlmStats, PromptStyle};
-use crate::policy::{Decision, EpisodeView, PolicyError, PolicyOutput};
+use crate::policy::{Answer, Ask, Decision, EpisodeView, PolicyError, PolicyOutput};
 
-/// The four actions a reply may end with, in the grammar's order.
+/// The four actions a reply to a yes-or-no question may end with, in the grammar's order.
 pub const ACTIONS: [&str; 4] = ["rotate_left", "rotate_right", "stop_and_predict => Answer: yes", "stop_and_predict => Answer: no"];
 
-/// The decision of grammar choice `i` (see [`ACTIONS`]).
-pub fn action_of(i: usize) -> Decision {
-    match i {
-        0 => Decision::Rotate(Direction::Left),
-        1 => Decision::Rotate(Direction::Right),
-        2 => Decision::Answer(true),
-        _ => Decision::Answer(false),
+/// The largest count a reply may give: every counting level's tables hold at most six objects.
+pub const MAX_COUNT: u8 = 6;
+
+/// The actions a reply to a question of kind `ask` may end with, in the grammar's order: the
+/// two moves, then the answers (yes, no; or each count from 0 to [`MAX_COUNT`]).
+pub fn actions(ask: Ask) -> Vec<String> {
+    match ask {
+        Ask::Exists => ACTIONS.iter().map(|s| s.to_string()).collect(),
+        Ask::Count => {
+            ACTIONS[..2].iter().map(|s| s.to_string()).chain((0..=MAX_COUNT).map(|n| format!("stop_and_predict => Answer: {n}"))).collect()
+        }
     }
 }
 
-/// Free reasoning of at most `max_bytes`, then `Action: ` and one of [`ACTIONS`].
-pub fn action_grammar(max_bytes: usize) -> ReplyGrammar {
-    ReplyGrammar { max_reasoning: max_bytes.max(1), marker: "\nAction: ".into(), choices: ACTIONS.iter().map(|s| s.to_string()).collect() }
+/// The decision of grammar choice `i` of [`actions`]`(ask)`.
+pub fn action_of(ask: Ask, i: usize) -> Decision {
+    match (i, ask) {
+        (0, _) => Decision::Rotate(Direction::Left),
+        (1, _) => Decision::Rotate(Direction::Right),
+        (2, Ask::Exists) => Decision::Answer(Answer::YES),
+        (_, Ask::Exists) => Decision::Answer(Answer::NO),
+        (k, Ask::Count) => Decision::Answer(Answer::Count((k - 2).min(MAX_COUNT as usize) as u8)),
+    }
+}
+
+/// Free reasoning of at most `max_bytes`, then `Action: ` and one of [`actions`]`(ask)`.
+pub fn action_grammar(max_bytes: usize, ask: Ask) -> ReplyGrammar {
+    ReplyGrammar { max_reasoning: max_bytes.max(1), marker: "\nAction: ".into(), choices: actions(ask) }
 }
 
 /// The reply's last action line under `grammar` (after its marker), or the whole reply.
@@ -42,7 +57,8 @@ impl LlmPolicy<'_> {
         let mut attempt = self.messages.clone();
         let mut notes = Vec::new();
         // About four bytes a token: the reasoning ends where max_tokens would.
-        let grammar = self.config.constrained.then(|| action_grammar(self.config.max_tokens * 4));
+        let ask = view.question.asks();
+        let grammar = self.config.constrained.then(|| action_grammar(self.config.max_tokens * 4, ask));
         for tries in 0..=self.config.max_retries {
             let mut req = CompletionRequest::new(Prompt::Chat(attempt.clone()))
                 .max_tokens(self.config.max_tokens)
@@ -60,12 +76,12 @@ impl LlmPolicy<'_> {
             // grammar guarantees (the last guard). The reasoning before it may name any action
             // while it weighs them, so it is not parsed.
             let decided = match completion.parsed.as_ref() {
-                Some(p) => match parse_action(action_line(&completion.text, grammar.as_ref())) {
-                    Ok(d) if d == action_of(p.choice) => Ok(d),
-                    Ok(d) => Err(format!("the grammar read {:?} but the parser {d:?}", action_of(p.choice))),
-                    Err(e) => Err(format!("the grammar read {:?} but the parser found {e}", action_of(p.choice))),
+                Some(p) => match parse_reply(action_line(&completion.text, grammar.as_ref()), ask) {
+                    Ok(d) if d == action_of(ask, p.choice) => Ok(d),
+                    Ok(d) => Err(format!("the grammar read {:?} but the parser {d:?}", action_of(ask, p.choice))),
+                    Err(e) => Err(format!("the grammar read {:?} but the parser found {e}", action_of(ask, p.choice))),
                 },
-                None => parse_action(&reply).map_err(|e| e.to_string()),
+                None => parse_reply(&reply, ask).map_err(|e| e.to_string()),
             };
             match decided {
                 Ok(decision) => {
@@ -88,18 +104,15 @@ impl LlmPolicy<'_> {
             }
         }
         LlmStats::bump(&self.stats.fallbacks);
-        let seen = view.question.target(self.catalog).is_some_and(|t| view.seen(&t.name));
-        let decision = Decision::Answer(seen);
-        let reply = format!("Action: stop_and_predict => Answer: {}", if seen { "yes" } else { "no" });
-        self.messages.push(Message::assistant(reply));
+        let answer = match view.question.target(self.catalog) {
+            Some(t) if ask == Ask::Count => Answer::from_sightings(ask, crate::tally::count(view.observations, &t.name)),
+            Some(t) => Answer::from_sightings(ask, view.seen(&t.name) as usize),
+            None => Answer::from_sightings(ask, 0),
+        };
+        self.messages.push(Message::assistant(format!("Action: stop_and_predict => Answer: {answer}")));
         Ok(PolicyOutput::new(
-            decision,
-            format!(
-                "Fallback after {} unreadable replies ({}): answering from what I saw, {}.",
-                notes.len(),
-                notes.join("; "),
-                if seen { "yes" } else { "no" }
-            ),
+            Decision::Answer(answer),
+            format!("Fallback after {} unreadable replies ({}): answering from what I saw, {answer}.", notes.len(), notes.join("; ")),
         ))
     }
 
@@ -149,13 +162,28 @@ mod tests {
 
     #[test]
     fn only_the_grammars_action_line_is_parsed() {
-        let g = action_grammar(100);
+        let g = action_grammar(100, Ask::Exists);
         // A base-model reply that weighs both turns before the action line.
         let reply = "The action rotate_left or the action rotate_right could work.\nAction: rotate_right";
         assert_eq!(action_line(reply, Some(&g)), "rotate_right");
-        assert_eq!(parse_action(action_line(reply, Some(&g))), Ok(Decision::Rotate(roep_sim::world::Direction::Right)));
-        assert!(parse_action(reply).is_err(), "the whole reply names two actions");
+        assert_eq!(parse_reply(action_line(reply, Some(&g)), Ask::Exists), Ok(Decision::Rotate(roep_sim::world::Direction::Right)));
+        assert!(parse_reply(reply, Ask::Exists).is_err(), "the whole reply names two actions");
         // Without a grammar the strict parser reads the whole reply.
         assert_eq!(action_line(reply, None), reply);
+    }
+
+    #[test]
+    fn every_choice_of_a_counting_grammar_parses_to_its_own_decision() {
+        for ask in [Ask::Exists, Ask::Count] {
+            let g = action_grammar(100, ask);
+            assert_eq!(g.choices.len(), if ask == Ask::Count { 2 + MAX_COUNT as usize + 1 } else { 4 });
+            for (i, c) in g.choices.iter().enumerate() {
+                let d = parse_reply(c, ask).unwrap();
+                assert_eq!(d, action_of(ask, i), "{c}");
+                if let Decision::Answer(a) = d {
+                    assert_eq!(a.ask(), ask);
+                }
+            }
+        }
     }
 }

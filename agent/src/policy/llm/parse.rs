@@ -6,7 +6,10 @@
 
 use roep_sim::world::Direction;
 
-use crate::policy::Decision;
+use crate::policy::{Answer, Ask, Decision};
+
+/// Number words a count may be written as, by value.
+const NUMBERS: [&str; 11] = ["zero", "one", "two", "three", "four", "five", "six", "seven", "eight", "nine", "ten"];
 
 /// Why no decision could be read from a reply.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -20,6 +23,9 @@ pub enum ParseError {
     /// `stop_and_predict` with no yes or no after it.
     #[error("stop_and_predict without a yes or no answer")]
     MissingAnswer,
+    /// `stop_and_predict` with no number after it, to a counting question.
+    #[error("stop_and_predict without a number for the count")]
+    MissingCount,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -29,8 +35,14 @@ enum Act {
     Stop,
 }
 
-/// The decision a reply names.
+/// The decision a reply to a yes-or-no question names.
 pub fn parse_action(reply: &str) -> Result<Decision, ParseError> {
+    parse_reply(reply, Ask::Exists)
+}
+
+/// The decision a reply to a question of kind `ask` names: after `stop_and_predict`, the first
+/// yes or no, or for a count the first number (digits, or a word from zero to ten; "none" is 0).
+pub fn parse_reply(reply: &str, ask: Ask) -> Result<Decision, ParseError> {
     let lower = reply.to_lowercase();
     // Words of letters and digits; `rotate_left`, `Rotate-Left` and `rotate left` all become
     // the two words "rotate left".
@@ -54,13 +66,20 @@ pub fn parse_action(reply: &str) -> Result<Decision, ParseError> {
         Act::Right => Ok(Decision::Rotate(Direction::Right)),
         Act::Stop => words[end..]
             .iter()
-            .find_map(|w| match *w {
-                "yes" => Some(true),
-                "no" => Some(false),
-                _ => None,
+            .find_map(|w| match (*w, ask) {
+                ("yes", Ask::Exists) => Some(Answer::YES),
+                ("no", Ask::Exists) => Some(Answer::NO),
+                (_, Ask::Exists) => None,
+                ("none" | "no", Ask::Count) => Some(Answer::Count(0)),
+                (w, Ask::Count) => {
+                    NUMBERS.iter().position(|n| *n == w).map(|n| n as u8).or_else(|| w.parse::<u8>().ok()).map(Answer::Count)
+                }
             })
             .map(Decision::Answer)
-            .ok_or(ParseError::MissingAnswer),
+            .ok_or(match ask {
+                Ask::Exists => ParseError::MissingAnswer,
+                Ask::Count => ParseError::MissingCount,
+            }),
     }
 }
 
@@ -87,11 +106,24 @@ mod tests {
     #[test]
     fn reads_the_thesis_formats() {
         let r = "The robot observes three objects. Therefore, the robot should take the action: stop_and_predict => The answer is: YES!";
-        assert_eq!(parse_action(r), Ok(Decision::Answer(true)));
+        assert_eq!(parse_action(r), Ok(Decision::Answer(Answer::YES)));
         assert_eq!(parse_action("Therefore, the robot should take the action: rotate_right."), Ok(RIGHT));
-        assert_eq!(parse_action("Action: stop_and_predict => Answer: no"), Ok(Decision::Answer(false)));
+        assert_eq!(parse_action("Action: stop_and_predict => Answer: no"), Ok(Decision::Answer(Answer::NO)));
         assert_eq!(parse_action("  ACTION:Rotate-Left  "), Ok(LEFT));
         assert_eq!(parse_action("I will rotate left"), Ok(LEFT));
+    }
+
+    #[test]
+    fn reads_counts_for_counting_questions_only() {
+        let count = |r| parse_reply(r, Ask::Count);
+        assert_eq!(count("Action: stop_and_predict => Answer: 2"), Ok(Decision::Answer(Answer::Count(2))));
+        assert_eq!(count("stop_and_predict. The answer is three."), Ok(Decision::Answer(Answer::Count(3))));
+        assert_eq!(count("stop_and_predict => none"), Ok(Decision::Answer(Answer::Count(0))));
+        assert_eq!(count("Action: rotate_left"), Ok(LEFT));
+        assert_eq!(count("stop_and_predict => yes"), Err(ParseError::MissingCount));
+        assert_eq!(count("stop_and_predict => 999"), Err(ParseError::MissingCount));
+        // A number in a reply to a yes-or-no question is no answer to it.
+        assert_eq!(parse_action("stop_and_predict => 2"), Err(ParseError::MissingAnswer));
     }
 
     #[test]
@@ -118,8 +150,8 @@ mod tests {
         prop_oneof![
             Just(("rotate_left".to_string(), LEFT)),
             Just(("Rotate Right".to_string(), RIGHT)),
-            Just(("stop_and_predict => The answer is: Yes".to_string(), Decision::Answer(true))),
-            Just(("STOP-AND-PREDICT. answer = no.".to_string(), Decision::Answer(false))),
+            Just(("stop_and_predict => The answer is: Yes".to_string(), Decision::Answer(Answer::YES))),
+            Just(("STOP-AND-PREDICT. answer = no.".to_string(), Decision::Answer(Answer::NO))),
         ]
     }
 

@@ -7,6 +7,7 @@
 //! dialogues are made of these), and [`check_reasoning`] checks that a reply's reasoning
 //! supports its action, whoever wrote it.
 
+use crate::policy::Answer;
 use roep_llm::Message;
 use roep_sim::catalog::Category;
 use roep_sim::{Catalog, ObjectSpec};
@@ -99,20 +100,21 @@ pub fn teacher(view: &EpisodeView, target: &ObjectSpec, catalog: &Catalog, max_o
     let noun = |d: &Detection| catalog.by_name(&d.label).map_or(d.label.clone(), |o| o.noun().to_string());
     let now = view.current().detections.iter().any(|d| d.label == target.name);
     match step {
-        Step::Answer { seen: true } if now => (format!("{head} The {t} is in view: the answer is yes."), Decision::Answer(true)),
-        Step::Answer { seen: true } => (format!("{head} I have seen the {t}: the answer is yes."), Decision::Answer(true)),
+        Step::Answer { seen: true } if now => (format!("{head} The {t} is in view: the answer is yes."), Decision::Answer(Answer::YES)),
+        Step::Answer { seen: true } => (format!("{head} I have seen the {t}: the answer is yes."), Decision::Answer(Answer::YES)),
         Step::Answer { seen: false } => {
-            (format!("{head} No {t}, and I have made {} moves: the answer is no.", view.moves), Decision::Answer(false))
+            (format!("{head} No {t}, and I have made {} moves: the answer is no.", view.moves), Decision::Answer(Answer::NO))
         }
-        Step::NothingCouldHide { .. } => {
-            (format!("{head} No {t}, and nothing in view is larger: nothing could hide it, so the answer is no."), Decision::Answer(false))
-        }
+        Step::NothingCouldHide { .. } => (
+            format!("{head} No {t}, and nothing in view is larger: nothing could hide it, so the answer is no."),
+            Decision::Answer(Answer::NO),
+        ),
         Step::TableFull { count } => (
             format!("{head} No {t}. The table holds at most {} objects and I see {count}: the answer is no.", max_objects.unwrap_or(count)),
-            Decision::Answer(false),
+            Decision::Answer(Answer::NO),
         ),
         Step::LookedBehind { occluder } => {
-            (format!("{head} No {t}. I have looked behind the {}: the answer is no.", noun(occluder)), Decision::Answer(false))
+            (format!("{head} No {t}. I have looked behind the {}: the answer is no.", noun(occluder)), Decision::Answer(Answer::NO))
         }
         Step::LookBehind { occluder, side } => {
             (format!("{head} No {t}. The {} is larger and could hide it, so I look behind it.", noun(occluder)), Decision::Rotate(side))
@@ -150,7 +152,7 @@ pub fn check_reasoning(
                 Err("a move, but no larger object seen is named as what could hide the target".into())
             }
         }
-        Decision::Answer(true) => {
+        Decision::Answer(Answer::YES) => {
             let says = text.contains(&format!("the {t} is in view")) || text.contains(&format!("i have seen the {t}"));
             if says && view.seen(&target.name) {
                 Ok(())
@@ -158,7 +160,8 @@ pub fn check_reasoning(
                 Err("a yes, but the target is not named as seen (or was not seen)".into())
             }
         }
-        Decision::Answer(false) => {
+        Decision::Answer(Answer::Count(_)) => Err("the reasoning check covers yes-or-no answers only, not counts".into()),
+        Decision::Answer(Answer::NO) => {
             let reasons = ["nothing could hide it", "i have looked behind", "the table holds at most", "moves: the answer is no"];
             if view.seen(&target.name) {
                 return Err("a no, although the target was seen".into());
@@ -210,19 +213,19 @@ mod tests {
         let two = vec![first[0].clone(), obs(1, vec![det("mug", 100.0), det("eraser", 150.0), det("laptop", 210.0)])];
         let view = EpisodeView { question: &q, observations: &two, moves: 1, moves_left: 5 };
         let (r, d) = teacher(&view, eraser, c, None);
-        assert_eq!(d, Decision::Answer(true));
+        assert_eq!(d, Decision::Answer(Answer::YES));
         check_reasoning(&r, d, &view, eraser, c).unwrap();
         // A laptop cannot hide behind a pencil and a mug: no at once.
         let laptop = c.by_name("laptop").unwrap();
         let small = vec![obs(0, vec![det("pencil", 40.0), det("mug", 120.0)])];
         let view = EpisodeView { question: &q, observations: &small, moves: 0, moves_left: 6 };
         let (r, d) = teacher(&view, laptop, c, None);
-        assert_eq!(d, Decision::Answer(false));
+        assert_eq!(d, Decision::Answer(Answer::NO));
         assert!(r.contains("nothing could hide it"), "{r}");
         check_reasoning(&r, d, &view, laptop, c).unwrap();
         // Reasoning that names a smaller object as the hiding place does not pass.
         let bad = "Target: laptop (large). In view: pencil (small), mug (medium). No laptop. The pencil is larger and could hide it, so I look behind it.";
         assert!(check_reasoning(bad, Decision::Rotate(Direction::Left), &view, laptop, c).is_err());
-        assert!(check_reasoning("Target: laptop (large). The answer is no.", Decision::Answer(false), &view, laptop, c).is_err());
+        assert!(check_reasoning("Target: laptop (large). The answer is no.", Decision::Answer(Answer::NO), &view, laptop, c).is_err());
     }
 }

@@ -26,7 +26,7 @@ use super::roep_prompt::{self, size_word};
 use super::{LlmPolicy, LlmStats, PromptStyle, Sizes};
 use crate::policy::ideal::capitalise;
 use crate::policy::table52::{next_step, Step};
-use crate::policy::{answer_from_sightings, Decision, EpisodeView, PolicyError, PolicyOutput};
+use crate::policy::{answer_from_sightings, Answer, Ask, Decision, EpisodeView, PolicyError, PolicyOutput};
 
 /// How an observed object compares in size with the target.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -212,12 +212,21 @@ impl<'c> LlmPolicy<'c> {
         let target = self.structured_target(view)?;
         let mut chain: Vec<String> = self.memory.target_note.iter().cloned().collect();
         chain.push(format!("The question asks about {}.", target.phrase));
-        let seen = view.seen(&target.name);
+        // A count is not settled by one sighting, nor by how many objects the table holds: the
+        // walk goes on until nothing unseen could hide another one.
+        let counting = view.question.asks() == Ask::Count;
+        let seen = !counting && view.seen(&target.name);
         if seen || view.moves_left == 0 {
-            chain.push(answer_from_sightings(view, target).reasoning);
-            return Ok(PolicyOutput::new(Decision::Answer(seen), chain.join(" ")));
+            let out = answer_from_sightings(view, target);
+            chain.push(out.reasoning);
+            return Ok(PolicyOutput::new(out.decision, chain.join(" ")));
         }
-        chain.push(format!("I have not seen {}.", target.phrase));
+        if counting {
+            let n = crate::tally::count(view.observations, &target.name);
+            chain.push(format!("I have located {n} of them so far."));
+        } else {
+            chain.push(format!("I have not seen {}.", target.phrase));
+        }
         // What could hide the target: every known object seen so far (the first view's on a
         // thesis table; on a cluttered one objects that came into view later count too),
         // each judged once.
@@ -278,18 +287,19 @@ impl<'c> LlmPolicy<'c> {
                 _ => score_larger(j),
             })
         };
-        let step = next_step(view, seen, could_hide, self.config.max_objects, self.config.reveal_moves);
+        let capacity = if counting { None } else { self.config.max_objects };
+        let step = next_step(view, seen, could_hide, capacity, self.config.reveal_moves);
         let occluder_phrase = |d: &Detection| &catalog.by_name(&d.label).expect("judged objects are catalog objects").phrase;
         let decision = match step {
-            Step::Answer { seen } => Decision::Answer(seen),
+            Step::Answer { seen } => Decision::Answer((seen).into()),
             Step::NothingCouldHide { .. } => {
                 let what = if known.is_empty() { "nothing" } else { "nothing larger than it" };
                 chain.push(format!("I see {what} that could hide {}, so the answer is no.", target.phrase));
-                Decision::Answer(false)
+                Decision::Answer(Answer::NO)
             }
             Step::TableFull { count } => {
                 chain.push(format!("I see {count} objects, as many as the table holds, so the answer is no."));
-                Decision::Answer(false)
+                Decision::Answer(Answer::NO)
             }
             Step::LookedBehind { occluder } => {
                 chain.push(format!(
@@ -297,7 +307,7 @@ impl<'c> LlmPolicy<'c> {
                     occluder_phrase(occluder),
                     target.phrase
                 ));
-                Decision::Answer(false)
+                Decision::Answer(Answer::NO)
             }
             Step::LookBehind { occluder, side } => {
                 chain.push(format!(
@@ -308,6 +318,20 @@ impl<'c> LlmPolicy<'c> {
                 ));
                 Decision::Rotate(side)
             }
+        };
+        let decision = match decision {
+            // The rule's reasons to stop hold for a count too; the number is the tally's.
+            Decision::Answer(_) if counting => {
+                let out = answer_from_sightings(view, target);
+                if let Some(last) = chain.last_mut() {
+                    *last = last
+                        .replace("so the answer is no", "so I have seen all there are")
+                        .replace("the answer is no", "I have seen all there are");
+                }
+                chain.push(out.reasoning);
+                out.decision
+            }
+            d => d,
         };
         let mut out = PolicyOutput::new(decision, chain.join(" "));
         out.sizes = new_judgements;
