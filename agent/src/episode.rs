@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::policy::{Answer, Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec, Question};
+use crate::policy::{sightings_answer, Answer, Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec, Question};
 use crate::robot::{MoveReport, Observation, Robot, RobotError};
 use roep_sim::world::{PoseIndex, MAX_MOVES};
 use roep_sim::Catalog;
@@ -108,7 +108,7 @@ pub fn run_episode(
         if let Some((why, words)) = stepped_in {
             interventions.push(why);
             output = PolicyOutput {
-                decision: Decision::Answer(answer_from_sightings(&view, catalog)),
+                decision: Decision::Answer(sightings_answer(&view, catalog)),
                 reasoning: format!("{} ({words}: answering from what I saw.)", output.reasoning),
                 calls: std::mem::take(&mut output.calls),
                 sizes: std::mem::take(&mut output.sizes),
@@ -143,15 +143,4 @@ pub fn run_episode(
             }
         }
     }
-}
-
-/// The fallback answer: yes iff an observation detected the object the question names; for a
-/// count, how many of it the observations located.
-fn answer_from_sightings(view: &EpisodeView, catalog: &Catalog) -> Answer {
-    let Some(t) = view.question.target(catalog) else { return Answer::from_sightings(view.question.asks(), 0) };
-    let seen = match view.question.asks() {
-        crate::policy::Ask::Exists => view.seen(&t.name) as usize,
-        crate::policy::Ask::Count => crate::tally::count(view.observations, &t.name),
-    };
-    Answer::from_sightings(view.question.asks(), seen)
 }

@@ -344,6 +344,19 @@ pub(crate) fn answer_from_sightings(view: &EpisodeView, target: &ObjectSpec) -> 
     PolicyOutput::new(Decision::Answer(seen.into()), reasoning)
 }
 
+/// The answer from the sightings alone, for whoever must answer without the policy (the
+/// runner stepping in, an LLM chain's fallback): yes iff the object the question names was
+/// detected; for a count, how many of it the observations located. Nothing named: no, or 0.
+pub(crate) fn sightings_answer(view: &EpisodeView, catalog: &Catalog) -> Answer {
+    let ask = view.question.asks();
+    let seen = match (view.question.target(catalog), ask) {
+        (None, _) => 0,
+        (Some(t), Ask::Exists) => view.seen(&t.name) as usize,
+        (Some(t), Ask::Count) => crate::tally::count(view.observations, &t.name),
+    };
+    Answer::from_sightings(ask, seen)
+}
+
 pub(crate) fn target_of<'c>(catalog: &'c Catalog, view: &EpisodeView) -> Result<&'c ObjectSpec, PolicyError> {
     view.question.target(catalog).ok_or_else(|| PolicyError::UnknownTarget(view.question.text.clone()))
 }

@@ -104,11 +104,7 @@ impl LlmPolicy<'_> {
             }
         }
         LlmStats::bump(&self.stats.fallbacks);
-        let answer = match view.question.target(self.catalog) {
-            Some(t) if ask == Ask::Count => Answer::from_sightings(ask, crate::tally::count(view.observations, &t.name)),
-            Some(t) => Answer::from_sightings(ask, view.seen(&t.name) as usize),
-            None => Answer::from_sightings(ask, 0),
-        };
+        let answer = crate::policy::sightings_answer(view, self.catalog);
         self.messages.push(Message::assistant(format!("Action: stop_and_predict => Answer: {answer}")));
         Ok(PolicyOutput::new(
             Decision::Answer(answer),
