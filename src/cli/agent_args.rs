@@ -193,8 +193,11 @@ impl LlmArgs {
 #[derive(clap::Args, Debug, Clone)]
 pub struct PolicyArgs {
     /// With `--policy rl`: the checkpoint directory (default: the shipped
-    /// agent/models/rl-detections). A `pixels` checkpoint (roep train --obs pixels) reads the
-    /// trained detector's features of the rendered view and needs the detector it was trained with.
+    /// agent/models/rl-detections for yes-or-no questions and agent/models/rl-count, trained
+    /// with --curriculum count, for "how many"). A checkpoint given here answers alone: only
+    /// the kind of question its head was trained on. A `pixels` checkpoint (roep train --obs
+    /// pixels) reads the trained detector's features of the rendered view and needs the
+    /// detector it was trained with.
     #[arg(long, value_name = "DIR")]
     pub checkpoint: Option<PathBuf>,
     #[command(flatten)]
@@ -206,7 +209,11 @@ impl PolicyArgs {
     pub fn spec(&self, name: &str) -> anyhow::Result<PolicySpec> {
         Ok(match name.parse::<PolicySpec>()? {
             PolicySpec::Llm { .. } => self.llm.spec(),
-            PolicySpec::Rl { checkpoint } => PolicySpec::Rl { checkpoint: self.checkpoint.clone().unwrap_or(checkpoint) },
+            // A checkpoint given is the whole policy: it answers what its head answers.
+            PolicySpec::Rl { checkpoint, counting } => match &self.checkpoint {
+                Some(dir) => PolicySpec::Rl { checkpoint: dir.clone(), counting: None },
+                None => PolicySpec::Rl { checkpoint, counting },
+            },
             rule => rule,
         })
     }

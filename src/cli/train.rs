@@ -36,6 +36,7 @@ use super::common::{parse_count, parse_seed};
 ///   roep train --algo reinforce --reward ch5 --curriculum thesis --episodes 300000 --out runs/rl
 ///   roep train --algo ppo --reward clipped-linear --curriculum none --episodes 50000 --seed 2 --out runs/ppo
 ///   roep train --holdout 21 --holdout-seed 0 --episodes 300000 --out runs/holdout21
+///   roep train --curriculum count --obs sizes --algo ppo --reward clipped-linear --episodes 100000 --out runs/count
 ///   roep train --obs pixels --curriculum thesis --stage-episodes 0,0,200000,500000 --one-pool --requery \
 ///     --entropy 0.2 --pool 8000 --val-episodes 500 --eval-every 20000 --batch 128 --out runs/pixels
 #[derive(clap::Args, Debug)]
@@ -47,8 +48,10 @@ pub struct Args {
     /// ch5 (r_acc + r_lat), accuracy, log, clipped-log, linear or clipped-linear.
     #[arg(long, default_value = "ch5")]
     pub reward: RewardKind,
-    /// thesis (L1 -> L2 -> L3 -> L4, 9:9:4:4), none (L4 only) or clutter (the thesis's stages,
-    /// then L5-clutter and L6-overall, 9:9:4:4:4:4; the final evaluation covers all six).
+    /// thesis (L1 -> L2 -> L3 -> L4, 9:9:4:4), none (L4 only), clutter (the thesis's stages,
+    /// then L5-clutter and L6-overall, 9:9:4:4:4:4; the final evaluation covers all six) or
+    /// count ("How many X are on the table?": C1-count then C2-count, 1:1; the model gets a
+    /// count head over 0..3 instead of yes/no, validates on C2-count and is evaluated on both).
     #[arg(long, default_value = "thesis")]
     pub curriculum: Curriculum,
     /// detections (the detector's output: class, box, score), sizes (box and score, each box's
@@ -183,6 +186,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Some(None) => bail!("--obs pixels needs a detector whose features have a fixed shape"),
         // Cluttered tables hold up to six objects; the thesis's at most two.
         None if args.curriculum == Curriculum::Clutter => Encoding::detections_with_slots(catalog, *roep_sim::generator::CLUTTER_OBJECTS.end()),
+        // Counting tables hold up to six objects too (three of the class asked about, three others).
+        None if args.curriculum == Curriculum::Count => {
+            Encoding::detections_with_slots(catalog, Level::COUNTING.iter().map(|l| l.max_objects()).max().unwrap_or(6))
+        }
         None => Encoding::detections(catalog),
     };
     let enc = if args.obs == ObsKind::Sizes { enc.with_sizes() } else { enc };
@@ -192,7 +199,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let config = train_config(&args)?;
     let model = match &args.init {
         Some(dir) => checkpoint::load(dir, catalog).with_context(|| format!("loading {}", dir.display()))?.0,
-        None => RlModel::new(ModelConfig::thesis(enc, catalog.len()), args.seed)?,
+        None => RlModel::new(ModelConfig { head: args.curriculum.head(), ..ModelConfig::thesis(enc, catalog.len()) }, args.seed)?,
     };
     let outcome = train(&args, &config, Trainer::new(config.clone(), &train_gen, perception.clone(), enc), model)?;
     let ck = CheckpointConfig {
@@ -204,7 +211,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         detector: stamp,
     };
     checkpoint::save(&args.out, &outcome.model, &ck)?;
-    std::fs::write(args.out.join("curves.svg"), curves_svg(&outcome.rows))?;
+    std::fs::write(args.out.join("curves.svg"), curves_svg(&outcome.rows, config.curriculum))?;
     let eps = outcome.episodes_per_second(config.episodes);
     eprintln!(
         "trained {} episodes in {:.1} s of updates ({:.0} episodes/s) + {:.1} s caching scenes; {} parameters",
@@ -268,13 +275,20 @@ fn train_config(args: &Args) -> anyhow::Result<TrainConfig> {
         Some(v) if args.curriculum == Curriculum::Clutter && v.len() != 6 => {
             bail!("--stage-episodes needs six counts with --curriculum clutter (L1,L2,L3,L4,L5,L6), got {}", v.len())
         }
-        Some(_) if args.curriculum == Curriculum::None => bail!("--stage-episodes needs --curriculum thesis or clutter"),
-        Some(v) => Some(v.clone()),
-        None if args.one_pool && args.curriculum == Curriculum::Clutter => {
-            bail!("--one-pool draws every stage from one L4 pool, which holds no cluttered tables: leave it out with --curriculum clutter")
+        Some(v) if args.curriculum == Curriculum::Count && v.len() != 2 => {
+            bail!("--stage-episodes needs two counts with --curriculum count (C1-count,C2-count), got {}", v.len())
         }
+        Some(_) if args.curriculum == Curriculum::None => bail!("--stage-episodes needs --curriculum thesis, clutter or count"),
+        Some(v) => Some(v.clone()),
         None => None,
     };
+    if args.one_pool && matches!(args.curriculum, Curriculum::Clutter | Curriculum::Count) {
+        bail!(
+            "--one-pool draws every stage from one L4 pool, which holds no {} tables: leave it out with --curriculum {}",
+            if args.curriculum == Curriculum::Count { "counting" } else { "cluttered" },
+            args.curriculum
+        );
+    }
     let episodes = stage_episodes.as_ref().map(|s| s.iter().sum::<usize>() as u64).unwrap_or(args.episodes);
     Ok(TrainConfig {
         algo: args.algo,
@@ -348,7 +362,7 @@ fn final_evaluation(
     }
     let mut ctx = BuildContext::new(catalog);
     ctx.detector_dir = senses.and_then(|s| s.detectors.dir());
-    let maker = PolicySpec::Rl { checkpoint: args.out.clone() }.prepare(&ctx)?;
+    let maker = PolicySpec::Rl { checkpoint: args.out.clone(), counting: None }.prepare(&ctx)?;
     let robot = sim_robot(catalog, perception.clone());
     let run = |gen: &Generator, levels: &[Level]| -> anyhow::Result<Vec<LevelResult>> {
         let mut out = Vec::new();
@@ -358,8 +372,7 @@ fn final_evaluation(
         }
         Ok(out)
     };
-    let all: &[Level] = if args.curriculum == Curriculum::Clutter { &Level::EVERY } else { &Level::ALL };
-    let levels = run(&Generator::new(catalog, GeneratorConfig::default()), all)?;
+    let levels = run(&Generator::new(catalog, GeneratorConfig::default()), args.curriculum.evaluation_levels())?;
     let hold = match held {
         Some(h) => {
             let n = h.pairs.len();
@@ -370,7 +383,8 @@ fn final_evaluation(
     };
     println!("{:<12} {:>9} {:>8}", "level", "accuracy", "moves");
     for l in &levels {
-        println!("{:<12} {:>8.1}% {:>8.2}", l.level.name(), 100.0 * l.accuracy, l.mean_moves);
+        let mae = l.count_mae.map(|m| format!("   count MAE {m:.3}")).unwrap_or_default();
+        println!("{:<12} {:>8.1}% {:>8.2}{mae}", l.level.name(), 100.0 * l.accuracy, l.mean_moves);
     }
     if let Some(h) = &hold {
         println!(
@@ -384,9 +398,18 @@ fn final_evaluation(
     Ok((levels, hold))
 }
 
-fn curves_svg(rows: &[MetricRow]) -> String {
+fn curves_svg(rows: &[MetricRow], curriculum: Curriculum) -> String {
     let pts = |f: fn(&MetricRow) -> f64| rows.iter().map(|r| (r.episodes as f64, f(r))).collect::<Vec<_>>();
     let s = |name: &str, f: fn(&MetricRow) -> f64| Series { name: name.into(), points: pts(f), band: vec![] };
+    if curriculum == Curriculum::Count {
+        return line_chart(
+            "validation exact-count accuracy (C2-count) vs training episodes",
+            "episodes",
+            "exact-count accuracy",
+            &[s("C2-count", |r| r.val_accuracy)],
+            Some((0.0, 1.0)),
+        );
+    }
     line_chart(
         "validation accuracy (L4 mix) vs training episodes",
         "episodes",
@@ -439,11 +462,23 @@ fn summarize(dir: &Path, out: &Path) -> anyhow::Result<()> {
     }
     std::fs::write(
         format!("{base}-accuracy.svg"),
-        line_chart("validation accuracy (L4 mix), mean ± sd over seeds", "training episodes", "accuracy", &series(1), Some((0.4, 1.0))),
+        line_chart(
+            "validation accuracy (L4 mix; C2-count exact counts for --curriculum count), mean ± sd over seeds",
+            "training episodes",
+            "accuracy",
+            &series(1),
+            Some((0.4, 1.0)),
+        ),
     )?;
     std::fs::write(
         format!("{base}-moves.svg"),
-        line_chart("validation mean moves (L4 mix), mean ± sd over seeds", "training episodes", "mean moves", &series(2), Some((0.0, 6.0))),
+        line_chart(
+            "validation mean moves (L4 mix; C2-count for --curriculum count), mean ± sd over seeds",
+            "training episodes",
+            "mean moves",
+            &series(2),
+            Some((0.0, 6.0)),
+        ),
     )?;
     println!("| run | seeds | final val accuracy | final val moves |");
     println!("|---|---|---|---|");

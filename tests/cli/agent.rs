@@ -92,24 +92,20 @@ fn an_asked_episode_saved_with_traces_replays_and_opens_as_a_scenario_record() {
     assert!(r.get("truth").is_none() && r["steps"].is_array(), "{r}");
 }
 
-/// A counting question end to end on rendered views: the ideal walk looks behind the laptop,
-/// locates the coin it finds there, and does not count the two it sees again; the RL agent,
-/// whose prediction head is yes/no, refuses instead of passing off the runner's tally.
+/// `roep ask` on scenarios/counting/coins.toml with ground-truth perception and teleport motion,
+/// `extra` flags (the policy and its settings) before `--json`.
+fn ask_coins(extra: &[&str]) -> std::process::Output {
+    let mut args = vec!["ask", "--scenario", "scenarios/counting/coins.toml", "--detector", "gt", "--motion", "teleport"];
+    args.extend_from_slice(extra);
+    roep(&args)
+}
+
+/// A counting question end to end: the ideal walk looks behind the laptop, locates the coin it
+/// finds there, and does not count the two it sees again; plain `rl` counts with its count head;
+/// a yes/no RL checkpoint refuses instead of passing off the runner's tally.
 #[test]
 fn ask_counts_the_coins_including_the_one_behind_the_laptop() {
-    let out = roep(&[
-        "ask",
-        "--scenario",
-        "scenarios/counting/coins.toml",
-        "--policy",
-        "ideal",
-        "--detector",
-        "gt",
-        "--motion",
-        "teleport",
-        "--json",
-    ]);
-    let v: serde_json::Value = serde_json::from_str(&ok(&out)).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&ok(&ask_coins(&["--policy", "ideal", "--json"]))).unwrap();
     assert_eq!((v["answer"].as_str(), v["truth"].as_str(), v["correct"].as_bool()), (Some("3"), Some("3"), Some(true)), "{v}");
     assert!(v["moves"].as_u64().unwrap() >= 1, "{v}");
     assert!(v["reasoning"].as_str().unwrap().contains("I count 3 coins"), "{v}");
@@ -127,7 +123,13 @@ fn ask_counts_the_coins_including_the_one_behind_the_laptop() {
     ]);
     let v: serde_json::Value = serde_json::from_str(&ok(&out)).unwrap();
     assert_eq!((v["answer"].as_str(), v["moves"].as_u64()), (Some("yes"), Some(0)), "{v}");
-    let out = roep(&["ask", "--scenario", "scenarios/counting/coins.toml", "--policy", "rl", "--detector", "gt", "--motion", "teleport"]);
+    // Plain `rl` counts with the shipped count head (agent/models/rl-count): its answer is a
+    // number and its reasoning the head's distribution over the counts.
+    let v: serde_json::Value = serde_json::from_str(&ok(&ask_coins(&["--policy", "rl", "--json"]))).unwrap();
+    assert!(v["answer"].as_str().unwrap().parse::<u8>().is_ok(), "{v}");
+    assert!(v["reasoning"].as_str().unwrap().contains("p(count)=[0:"), "{v}");
+    // A yes/no checkpoint given alone refuses to count rather than answer from a tally.
+    let out = ask_coins(&["--policy", "rl", "--checkpoint", "agent/models/rl-detections"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("answers only yes-or-no questions"), "{}", String::from_utf8_lossy(&out.stderr));
 }

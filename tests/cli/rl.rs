@@ -84,6 +84,79 @@ fn a_sizes_agent_trains_on_ray_casts_and_evaluates_on_the_trained_detectors_boxe
     assert!(s.contains("rl"), "{s}");
 }
 
+/// `--curriculum count` gives the model a count head (0..3) and trains it on C1 then C2;
+/// `roep train` evaluates it on the counting levels with their count error, `roep eval` answers
+/// counting questions with it (each answer a number) and refuses yes/no levels.
+#[test]
+fn a_count_agent_trains_with_ppo_and_answers_only_counting_questions() {
+    let out = tmp("count");
+    let o = out.to_str().unwrap();
+    let table = ok(&roep(&[
+        "train",
+        "--curriculum",
+        "count",
+        "--obs",
+        "sizes",
+        "--algo",
+        "ppo",
+        "--reward",
+        "clipped-linear",
+        "--episodes",
+        "128",
+        "--batch",
+        "32",
+        "--pool",
+        "8",
+        "--val-episodes",
+        "4",
+        "--eval-every",
+        "64",
+        "--eval-episodes",
+        "3",
+        "--quiet",
+        "--out",
+        o,
+    ]));
+    assert!(table.contains("C1-count") && table.contains("C2-count") && table.contains("count MAE"), "{table}");
+    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["model"]["head"], serde_json::json!({"count": 3}), "{cfg}");
+    assert_eq!(cfg["model"]["encoding"], serde_json::json!({"classes": 27, "slots": 6, "sizes": true}), "{cfg}");
+    let metrics: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let levels: Vec<&str> = metrics["levels"].as_array().unwrap().iter().map(|l| l["level"].as_str().unwrap()).collect();
+    assert_eq!(levels, ["C1-count", "C2-count"], "{metrics}");
+    assert!(std::fs::read_to_string(out.join("metrics.csv")).unwrap().lines().next().unwrap().ends_with(",val_count_mae"));
+
+    let traces = tmp("count-traces.jsonl");
+    ok(&roep(&[
+        "eval",
+        "--policy",
+        "rl",
+        "--checkpoint",
+        o,
+        "--detector",
+        "gt",
+        "--level",
+        "C2",
+        "--episodes",
+        "3",
+        "--quiet",
+        "--traces",
+        traces.to_str().unwrap(),
+    ]));
+    let text = std::fs::read_to_string(&traces).unwrap();
+    assert_eq!(text.lines().count(), 3, "{text}");
+    for line in text.lines() {
+        let r: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert!(r["trace"]["answer"].as_u64().is_some_and(|n| n <= 3) && r["truth"].is_u64(), "{r}");
+        assert_eq!(r["trace"]["policy"], "rl", "{r}");
+    }
+    let e = roep(&["eval", "--policy", "rl", "--checkpoint", o, "--detector", "gt", "--level", "L4", "--episodes", "2", "--quiet"]);
+    assert!(!e.status.success());
+    assert!(String::from_utf8_lossy(&e.stderr).contains("answers only \"how many\" questions"), "{}", String::from_utf8_lossy(&e.stderr));
+    let e = roep(&["train", "--curriculum", "count", "--one-pool", "--out", tmp("count-one-pool").to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&e.stderr).contains("holds no counting tables"), "{}", String::from_utf8_lossy(&e.stderr));
+}
+
 /// Accuracy of a shipped checkpoint over 40 episodes (eval seed 3) of `level`, seen through
 /// roep's trained detector on rendered views; `extra` flags go to `roep eval` as they are.
 fn shipped_accuracy(checkpoint: &str, level: &str, extra: &[&str]) -> f64 {

@@ -262,8 +262,11 @@ pub enum PolicyError {
         choices: usize,
     },
     /// The policy answers only yes-or-no questions; holds its name.
-    #[error("the {0} policy answers only yes-or-no questions, not \"how many\" (its count head is not built)")]
+    #[error("the {0} policy's checkpoint answers only yes-or-no questions, not \"how many\": give it one trained with `roep train --curriculum count` (the shipped agent/models/rl-count)")]
     CannotCount(&'static str),
+    /// The policy's checkpoint was trained to count and answers only "how many"; holds its name.
+    #[error("the {0} policy's checkpoint answers only \"how many\" questions, not yes-or-no: give it one trained with a yes/no curriculum (thesis, none or clutter)")]
+    OnlyCounts(&'static str),
     /// The RL agent failed to encode an observation or to run its network; holds the message.
     #[error("the RL model failed: {0}")]
     Model(String),

@@ -30,6 +30,11 @@ pub enum PolicySpec {
     Rl {
         /// The checkpoint directory.
         checkpoint: PathBuf,
+        /// A second checkpoint, with a count head, that answers the "how many" questions
+        /// `checkpoint`'s head cannot (plain `rl`: the shipped agent/models/rl-count). Traces
+        /// written before counting have none.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        counting: Option<PathBuf>,
     },
     /// An LLM prompt chain and the backend that runs it.
     Llm {
@@ -92,7 +97,10 @@ impl PolicySpec {
     /// `name` against the rules of `rules` (see [`str::parse`]).
     pub fn parse(name: &str, rules: &Rules) -> Result<Self, SpecError> {
         match name {
-            "rl" => Ok(PolicySpec::Rl { checkpoint: crate::rl::default_checkpoint_dir() }),
+            "rl" => Ok(PolicySpec::Rl {
+                checkpoint: crate::rl::default_checkpoint_dir(),
+                counting: Some(crate::rl::checkpoint::default_counting_dir()),
+            }),
             "llm" => Ok(PolicySpec::Llm { config: LlmConfig::embedded_default(), backend: BackendSpec::default() }),
             n if rules.get(n).is_some() => Ok(PolicySpec::rule(n)),
             n => Err(SpecError::UnknownPolicy { name: n.into(), known: rules.names().join(", ") }),
@@ -146,16 +154,19 @@ impl PolicySpec {
                 Some(rule) => Kind::Rule(*rule, *options),
                 None => return Err(SpecError::UnknownPolicy { name: name.clone(), known: ctx.rules.names().join(", ") }),
             },
-            PolicySpec::Rl { checkpoint } => {
-                let (model, ck) = crate::rl::checkpoint::load(checkpoint, ctx.catalog)
-                    .map_err(|source| SpecError::Checkpoint { dir: checkpoint.clone(), source })?;
-                if live && ck.obs == crate::rl::ObsKind::Pixels {
-                    match &ctx.detector_dir {
-                        Some(det) => ck.check_detector(det).map_err(|source| SpecError::Checkpoint { dir: checkpoint.clone(), source })?,
-                        None => return Err(SpecError::PixelsWithoutDetector { dir: checkpoint.clone(), detector: ctx.detector.clone() }),
+            PolicySpec::Rl { checkpoint, counting } => {
+                let load = |dir: &PathBuf| -> Result<(RlModel, PathBuf), SpecError> {
+                    let (model, ck) = crate::rl::checkpoint::load(dir, ctx.catalog)
+                        .map_err(|source| SpecError::Checkpoint { dir: dir.clone(), source })?;
+                    if live && ck.obs == crate::rl::ObsKind::Pixels {
+                        match &ctx.detector_dir {
+                            Some(det) => ck.check_detector(det).map_err(|source| SpecError::Checkpoint { dir: dir.clone(), source })?,
+                            None => return Err(SpecError::PixelsWithoutDetector { dir: dir.clone(), detector: ctx.detector.clone() }),
+                        }
                     }
-                }
-                Kind::Rl(model, checkpoint.clone())
+                    Ok((model, dir.clone()))
+                };
+                Kind::Rl(Box::new(load(checkpoint)?), counting.as_ref().map(load).transpose()?.map(Box::new))
             }
             PolicySpec::Llm { config, backend } => {
                 if live && config.needs_model() {
@@ -202,7 +213,8 @@ impl<'c> BuildContext<'c> {
 
 enum Kind {
     Rule(Rule, RuleOptions),
-    Rl(RlModel, PathBuf),
+    /// The model and its checkpoint, and the counting one if any (boxed: two models are large).
+    Rl(Box<(RlModel, PathBuf)>, Option<Box<(RlModel, PathBuf)>>),
     Llm(LlmConfig, BackendSpec),
 }
 
@@ -237,7 +249,13 @@ impl<'c> PolicyMaker<'c> {
     fn build_llm(&self, backend: Option<Box<dyn LlmBackend>>) -> Result<Box<dyn Policy + Send + 'c>, SpecError> {
         Ok(match &self.kind {
             Kind::Rule(rule, options) => (rule.build)(self.catalog, *options),
-            Kind::Rl(model, dir) => Box::new(RlPolicy::new(self.catalog, model.clone(), dir.clone())),
+            Kind::Rl(own, counting) => {
+                let p = RlPolicy::new(self.catalog, own.0.clone(), own.1.clone());
+                Box::new(match counting {
+                    Some(c) => p.with_counting(c.0.clone(), c.1.clone()),
+                    None => p,
+                })
+            }
             Kind::Llm(config, spec) => {
                 let backend = backend.map(|b| b as Box<dyn LlmBackend + 'c>);
                 Box::new(
@@ -283,7 +301,7 @@ mod tests {
             PolicySpec::Llm { config: LlmConfig::new(Chain::Structured).sizes(Sizes::Catalog), backend: BackendSpec::default() };
         let p = structured.prepare(&ctx).unwrap().build().unwrap();
         assert_eq!(p.spec(), structured);
-        let missing = PolicySpec::Rl { checkpoint: "/no/such/checkpoint".into() };
+        let missing = PolicySpec::Rl { checkpoint: "/no/such/checkpoint".into(), counting: None };
         let e = missing.prepare(&ctx).err().unwrap().to_string();
         assert!(e.contains("/no/such/checkpoint"), "{e}");
     }

@@ -95,6 +95,12 @@ pub fn default_checkpoint_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join("rl-detections")
 }
 
+/// The counting checkpoint shipped with roep (count head, `roep train --curriculum count`): what
+/// plain `--policy rl` answers "how many" questions with.
+pub fn default_counting_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("models").join("rl-count")
+}
+
 /// Writes `model` (as F16) and `config` into `dir`, creating it.
 pub fn save(dir: &Path, model: &RlModel, config: &CheckpointConfig) -> Result<(), RlError> {
     std::fs::create_dir_all(dir).map_err(|e| RlError::Io(dir.display().to_string(), e))?;
@@ -233,6 +239,17 @@ mod tests {
         assert_eq!(cfg.obs, ObsKind::Detections);
         assert!(matches!(model.config.encoding, Encoding::Detections { classes: 27, slots: 4, sizes: false }));
         assert!(cfg.detector.is_none());
+        assert_eq!(model.config.head, crate::rl::model::Head::YesNo);
+    }
+
+    /// The shipped counting checkpoint has a count head over 0..3 and six size-measured slots.
+    #[test]
+    fn the_shipped_counting_checkpoint_has_a_count_head() {
+        let (model, cfg) = load(&default_counting_dir(), Catalog::embedded()).unwrap();
+        assert_eq!(cfg.obs, ObsKind::Sizes);
+        assert_eq!(model.config.head, crate::rl::model::Head::Count(3));
+        assert_eq!(model.config.encoding, Encoding::Detections { classes: 27, slots: 6, sizes: true });
+        assert_eq!(cfg.train.curriculum, crate::rl::Curriculum::Count);
     }
 
     /// Hostile checkpoints found by the hardening review: each is an error naming the file, not a

@@ -16,6 +16,7 @@ use roep_vision::Detection;
 use std::sync::Arc;
 
 use crate::perception::Perception;
+use crate::policy::Answer;
 use crate::robot::{Observation, Robot, RobotError};
 use crate::sim_robot::SimRobot;
 
@@ -236,8 +237,9 @@ pub fn move_between(prev: &Observation, next: &Observation) -> Option<Direction>
 pub struct CachedScene {
     /// Catalog index of the object asked about.
     pub query: u32,
-    /// Whether that object is on the table.
-    pub truth: bool,
+    /// The true answer: whether that object is on the table, or on a counting level how many of
+    /// it are.
+    pub truth: Answer,
     /// What kind of scene the generator drew.
     pub scene_type: SceneType,
     /// Catalog indices of the objects on the table.
@@ -253,8 +255,13 @@ impl CachedScene {
     /// The same scene and views with a new question, drawn as the generator draws one for a
     /// scene like it: yes or no with probability 1/2 each; a yes asks about one of the objects on
     /// the table, a no about one of `ids` (the object set) that is not. A pool of rendered scenes
-    /// then stands for about 27 times as many episodes at no rendering cost.
+    /// then stands for about 27 times as many episodes at no rendering cost. A counting scene
+    /// keeps its question: its goal class was drawn to be hidden and evenly counted, which
+    /// another class on the table would not be.
     pub fn requeried(&self, ids: &[u32], rng: &mut impl Rng) -> CachedScene {
+        if matches!(self.truth, Answer::Count(_)) {
+            return self.clone();
+        }
         let truth = rng.gen_bool(0.5);
         let absent: Vec<u32>;
         let from = if truth {
@@ -264,7 +271,7 @@ impl CachedScene {
             &absent
         };
         match from.choose(rng) {
-            Some(&query) => CachedScene { query, truth, ..self.clone() },
+            Some(&query) => CachedScene { query, truth: Answer::Exists(truth), ..self.clone() },
             // No object on the table, or every object on it: keep the generator's question.
             None => self.clone(),
         }
@@ -323,7 +330,11 @@ impl ScenePool {
                 }
                 Ok(CachedScene {
                     query: sample.query.index() as u32,
-                    truth: sample.truth,
+                    truth: match sample.count {
+                        // The counting levels put at most a handful on a table.
+                        Some(n) => Answer::Count(n.min(u8::MAX as usize) as u8),
+                        None => Answer::Exists(sample.truth),
+                    },
                     scene_type: sample.scene_type,
                     objects,
                     feats: feats.into(),
@@ -486,18 +497,44 @@ mod tests {
         for (i, s) in pool.scenes.iter().enumerate() {
             let placed: Vec<u32> = generator.sample(3, Level::L4, i as u64).scene.objects.iter().map(|o| o.id.index() as u32).collect();
             assert_eq!(s.objects, placed, "scene {i} records the objects on its table");
-            assert_eq!(s.truth, s.objects.contains(&s.query), "the generator's own question agrees with `objects`");
+            assert_eq!(s.truth, Answer::Exists(s.objects.contains(&s.query)), "the generator's own question agrees with `objects`");
             let (mut yes, mut queries) = (0, std::collections::BTreeSet::new());
             for _ in 0..400 {
                 let q = s.requeried(&ids, &mut rng);
-                assert_eq!(q.truth, s.objects.contains(&q.query), "truth follows the table");
+                assert_eq!(q.truth, Answer::Exists(q.objects.contains(&q.query)), "truth follows the table");
                 assert!(Arc::ptr_eq(&q.feats, &s.feats) && Arc::ptr_eq(&q.mask, &s.mask), "views are shared, not copied");
                 assert_eq!((q.scene_type, &q.objects), (s.scene_type, &s.objects));
-                yes += q.truth as usize;
+                yes += (q.truth == Answer::YES) as usize;
                 queries.insert(q.query);
             }
             assert!((150..250).contains(&yes), "yes about half the time: {yes}/400");
             assert!(queries.len() > 20, "questions spread over the object set: {}", queries.len());
+        }
+    }
+
+    /// A counting scene's truth is the generator's count of the class asked about, which is
+    /// how many of that class `objects` holds; requerying keeps its question.
+    #[test]
+    fn a_counting_scene_holds_its_count_and_keeps_its_question() {
+        let catalog = Catalog::embedded();
+        let generator = Generator::new(catalog, Default::default());
+        let pool = ScenePool::generate(
+            &generator,
+            Encoding::detections_with_slots(catalog, 6),
+            Level::C2,
+            2,
+            8,
+            &Perception::ray_cast_default(catalog, Default::default()),
+        )
+        .unwrap();
+        let ids: Vec<u32> = generator.objects().iter().map(|o| o.index() as u32).collect();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        for (i, s) in pool.scenes.iter().enumerate() {
+            let n = generator.sample(2, Level::C2, i as u64).count.expect("a counting sample has a count");
+            assert_eq!(s.truth, Answer::Count(n as u8));
+            assert_eq!(s.objects.iter().filter(|&&o| o == s.query).count(), n);
+            let q = s.requeried(&ids, &mut rng);
+            assert_eq!((q.query, q.truth), (s.query, s.truth));
         }
     }
 

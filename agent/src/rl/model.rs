@@ -6,7 +6,8 @@
 //! word embedding (10-d, learned) -> w
 //! memory, eq. 5.1: m_t = ReLU(W_m m_{t-1} + W_c [v_t, w] + b)   (256)
 //! action head: MLP 256 -> 128 -> 3 (rotate_left, rotate_right, stop) on detach(m_t)
-//! prediction head: linear 256 -> 2 (no, yes) on m_t
+//! prediction head: linear 256 -> 2 (no, yes) on m_t, or 256 -> N+1 (counts 0..=N) for
+//!   "how many" questions (chapter 6's counting task, [`Head::Count`])
 //! baseline head: linear 256 -> 1 on detach(m_t)
 //!
 //! The action and baseline heads read a detached m_t, so L_a and L_b (eq. 5.4, 5.6) never
@@ -20,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
 use super::features::{Encoding, MOVE_FEATURES};
+use crate::policy::Answer;
 
 /// Action index of `rotate_left` in the action head's softmax.
 pub const ROTATE_LEFT: usize = 0;
@@ -29,6 +31,58 @@ pub const ROTATE_RIGHT: usize = 1;
 pub const STOP: usize = 2;
 /// Outputs of the action head.
 pub const N_ACTIONS: usize = 3;
+
+/// The largest count a [`Head::Count`] may hold (a config from outside must not ask for an
+/// unbounded layer; the counting levels go to 3, the LLM's grammar to 6).
+pub const MAX_HEAD_COUNT: u8 = 32;
+
+/// What the prediction head answers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Head {
+    /// Yes or no (the thesis's): softmax over (no, yes).
+    #[default]
+    YesNo,
+    /// How many, from 0 to the number held: softmax over the counts.
+    Count(u8),
+}
+
+impl Head {
+    /// Outputs of the head.
+    pub fn answers(self) -> usize {
+        match self {
+            Head::YesNo => 2,
+            Head::Count(max) => max as usize + 1,
+        }
+    }
+
+    /// The head's output that stands for `answer`; `None` if the head cannot give it (a count to
+    /// a yes/no head, a yes/no to a count head, a count above its largest).
+    pub fn label(self, answer: Answer) -> Option<usize> {
+        match (self, answer) {
+            (Head::YesNo, Answer::Exists(yes)) => Some(yes as usize),
+            (Head::Count(max), Answer::Count(n)) if n <= max => Some(n as usize),
+            _ => None,
+        }
+    }
+
+    /// The answer output `label` stands for.
+    pub fn answer(self, label: usize) -> Answer {
+        match self {
+            Head::YesNo => Answer::Exists(label == 1),
+            Head::Count(max) => Answer::Count((label as u8).min(max)),
+        }
+    }
+
+    /// The most probable answer of the head's distribution `probs` (ties: the lower label).
+    pub fn argmax(self, probs: &[f32]) -> Answer {
+        self.answer((0..probs.len()).fold(0, |b, i| if probs[i] > probs[b] { i } else { b }))
+    }
+
+    fn is_yes_no(&self) -> bool {
+        *self == Head::YesNo
+    }
+}
 
 /// Layer sizes. The defaults are the thesis's where it gives them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -47,6 +101,10 @@ pub struct ModelConfig {
     pub memory: usize,
     /// Action head hidden units (thesis: 128).
     pub action_hidden: usize,
+    /// What the prediction head answers; yes/no when a config does not say (every checkpoint
+    /// before counting questions).
+    #[serde(default, skip_serializing_if = "Head::is_yes_no")]
+    pub head: Head,
 }
 
 /// The widest layer a checkpoint may ask for: a config file from outside must not be able to
@@ -79,12 +137,17 @@ impl ModelConfig {
         if !(1..=64).contains(&side) {
             return Err(format!("`{side_name}` is {side}: expected 1 to 64"));
         }
+        if let Head::Count(max) = self.head {
+            if !(1..=MAX_HEAD_COUNT).contains(&max) {
+                return Err(format!("`head` counts to {max}: expected 1 to {MAX_HEAD_COUNT}"));
+            }
+        }
         Ok(())
     }
 
     /// The thesis's widths where it gives them (see the fields), with `det_hidden` 64.
     pub fn thesis(encoding: Encoding, vocab: usize) -> Self {
-        ModelConfig { encoding, vocab, det_hidden: 64, visual: 256, word: 10, memory: 256, action_hidden: 128 }
+        ModelConfig { encoding, vocab, det_hidden: 64, visual: 256, word: 10, memory: 256, action_hidden: 128, head: Head::YesNo }
     }
 }
 
@@ -136,7 +199,7 @@ pub struct StepOutput {
     pub memory: Tensor,
     /// `[B, 3]` logits of rotate_left, rotate_right, stop.
     pub action_logits: Tensor,
-    /// `[B, 2]` logits of no, yes.
+    /// `[B, answers]` logits of the head's answers (no, yes; or the counts).
     pub prediction_logits: Tensor,
     /// `[B]` the baseline b_t.
     pub baseline: Tensor,
@@ -182,7 +245,7 @@ impl RlModel {
         let w_c = Linear::init(&mut rng, c.visual + c.word, c.memory, true)?;
         let action1 = Linear::init(&mut rng, c.memory, c.action_hidden, true)?;
         let action2 = Linear::init(&mut rng, c.action_hidden, N_ACTIONS, true)?;
-        let prediction = Linear::init(&mut rng, c.memory, 2, true)?;
+        let prediction = Linear::init(&mut rng, c.memory, c.head.answers(), true)?;
         let baseline = Linear::init(&mut rng, c.memory, 1, true)?;
         Ok(RlModel { config, vision, embedding, w_m, w_c, action1, action2, prediction, baseline })
     }
@@ -313,6 +376,7 @@ mod tests {
             word: 2,
             memory: 5,
             action_hidden: 4,
+            head: Head::YesNo,
         }
     }
 
@@ -401,6 +465,38 @@ mod tests {
         let det = RlModel::new(tiny(), 2).unwrap();
         let err = RlModel::from_tensors(cfg, &det.tensors(DType::F32).unwrap()).unwrap_err().to_string();
         assert!(err.contains("visual.det1.weight"), "{err}");
+    }
+
+    /// A count head has one output per count, maps answers to labels and back, refuses answers
+    /// it cannot give, and its config round-trips; configs that do not name a head are yes/no.
+    #[test]
+    fn a_count_head_answers_counts_and_old_configs_are_yes_no() {
+        let cfg = ModelConfig { head: Head::Count(3), ..tiny() };
+        let m = RlModel::new(cfg, 1).unwrap();
+        let word = m.embed(&Tensor::new(&[0u32], &Device::Cpu).unwrap()).unwrap();
+        let out = m.step(&m.initial_memory(1).unwrap(), &word, &input(1)).unwrap();
+        assert_eq!(out.prediction_logits.dims(), &[1, 4]);
+        let h = Head::Count(3);
+        assert_eq!(h.label(Answer::Count(2)), Some(2));
+        assert_eq!(h.label(Answer::Count(4)), None);
+        assert_eq!(h.label(Answer::YES), None);
+        assert_eq!(Head::YesNo.label(Answer::Count(0)), None);
+        assert_eq!(Head::YesNo.label(Answer::YES), Some(1));
+        assert_eq!(h.argmax(&[0.1, 0.2, 0.6, 0.1]), Answer::Count(2));
+        assert_eq!(Head::YesNo.argmax(&[0.3, 0.7]), Answer::YES);
+        let json = serde_json::to_string(&cfg).unwrap();
+        assert!(json.contains(r#""head":{"count":3}"#), "{json}");
+        assert_eq!(serde_json::from_str::<ModelConfig>(&json).unwrap(), cfg);
+        let plain = serde_json::to_string(&tiny()).unwrap();
+        assert!(!plain.contains("head"), "a yes/no config is written as before: {plain}");
+        assert_eq!(serde_json::from_str::<ModelConfig>(&plain).unwrap().head, Head::YesNo);
+        for bad in [0, MAX_HEAD_COUNT + 1] {
+            let e = ModelConfig { head: Head::Count(bad), ..tiny() }.check().unwrap_err();
+            assert!(e.contains("head"), "{e}");
+        }
+        // A yes/no checkpoint's prediction layer does not load into a count model.
+        let e = RlModel::from_tensors(cfg, &RlModel::new(tiny(), 1).unwrap().tensors(DType::F32).unwrap()).unwrap_err().to_string();
+        assert!(e.contains("prediction.weight"), "{e}");
     }
 
     #[test]

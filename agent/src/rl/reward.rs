@@ -2,7 +2,8 @@
 //!
 //! Chapter 5 (eq. 5.2): `r_T = r_acc + r_lat`, `r_acc = ±1`, `r_lat = 1/(T+2)`, zero before the
 //! end. Chapter 6 (IRRL, eq. 6.1-6.9): rewards computed from the discriminator's posterior
-//! `q(y|tau)` of the true label, here the prediction head's softmax, with prior `p(y) = 1/2`.
+//! `q(y|tau)` of the true label, here the prediction head's softmax, against the label's prior
+//! `p(y)`: 1/2 for yes/no, `1/(N+1)` for a count drawn evenly from 0..=N.
 
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -47,16 +48,15 @@ impl RewardKind {
     }
 
     /// The terminal reward of an episode that made `moves` moves and whose prediction head gave
-    /// the true label probability `q_y` (so `q_y > 1/2` means the argmax answer is right).
-    pub fn reward(self, q_y: f32, moves: usize) -> f32 {
-        let correct = q_y > P_Y;
+    /// the true label probability `q.q_y`.
+    pub fn reward(self, q: Posterior, moves: usize) -> f32 {
         match self {
-            RewardKind::Ch5 => r_acc(correct) + r_lat(moves),
-            RewardKind::Accuracy => accuracy(correct),
-            RewardKind::Log => log(q_y),
-            RewardKind::ClippedLog => clipped_log(q_y),
-            RewardKind::Linear => linear(q_y),
-            RewardKind::ClippedLinear => clipped_linear(q_y),
+            RewardKind::Ch5 => r_acc(q.correct) + r_lat(moves),
+            RewardKind::Accuracy => accuracy(q.correct),
+            RewardKind::Log => log(q.q_y, q.prior),
+            RewardKind::ClippedLog => clipped_log(q.q_y, q.prior),
+            RewardKind::Linear => linear(q.q_y, q.prior),
+            RewardKind::ClippedLinear => clipped_linear(q.q_y, q.prior),
         }
     }
 }
@@ -74,6 +74,32 @@ impl FromStr for RewardKind {
             .into_iter()
             .find(|r| r.name() == s)
             .ok_or_else(|| format!("unknown reward `{s}`: expected ch5, accuracy, log, clipped-log, linear or clipped-linear"))
+    }
+}
+
+/// What the prediction head said of the true label when the episode stopped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Posterior {
+    /// `q(y|tau)`: the head's probability of the true label.
+    pub q_y: f32,
+    /// Whether the head's most probable label is the true one. With two labels it is `q_y > 1/2`;
+    /// with more, a true label at 0.4 can still be the argmax (or not), so it is given.
+    pub correct: bool,
+    /// `p(y)`: the true label's prior under the training distribution.
+    pub prior: f32,
+}
+
+impl Posterior {
+    /// The posterior of label `y` in the head's distribution `probs` (ties go to the lower
+    /// label, as the policy's argmax does), against `prior`.
+    pub fn of(probs: &[f32], y: usize, prior: f32) -> Self {
+        let best = (0..probs.len()).fold(0, |b, i| if probs[i] > probs[b] { i } else { b });
+        Posterior { q_y: probs.get(y).copied().unwrap_or(0.0), correct: best == y, prior }
+    }
+
+    /// A yes/no posterior: `q_y` of the true label, prior 1/2.
+    pub fn yes_no(q_y: f32) -> Self {
+        Posterior { q_y, correct: q_y > P_Y, prior: P_Y }
     }
 }
 
@@ -104,23 +130,23 @@ pub fn accuracy(correct: bool) -> f32 {
 const Q_FLOOR: f32 = 1e-6;
 
 /// Eq. 6.4: `log q(y|tau) - log p(y)`.
-pub fn log(q_y: f32) -> f32 {
-    q_y.max(Q_FLOOR).ln() - P_Y.ln()
+pub fn log(q_y: f32, p_y: f32) -> f32 {
+    q_y.max(Q_FLOOR).ln() - p_y.ln()
 }
 
 /// The clipped logarithmic reward: `max(log q - log p, 0)`.
-pub fn clipped_log(q_y: f32) -> f32 {
-    log(q_y).max(0.0)
+pub fn clipped_log(q_y: f32, p_y: f32) -> f32 {
+    log(q_y, p_y).max(0.0)
 }
 
 /// Eq. 6.8: `q(y|tau) - p(y)`.
-pub fn linear(q_y: f32) -> f32 {
-    q_y - P_Y
+pub fn linear(q_y: f32, p_y: f32) -> f32 {
+    q_y - p_y
 }
 
 /// Eq. 6.9: `max(q(y|tau), p(y)) - p(y)`.
-pub fn clipped_linear(q_y: f32) -> f32 {
-    q_y.max(P_Y) - P_Y
+pub fn clipped_linear(q_y: f32, p_y: f32) -> f32 {
+    q_y.max(p_y) - p_y
 }
 
 #[cfg(test)]
@@ -136,38 +162,59 @@ mod tests {
         assert!(close(r_lat(0), 0.5));
         assert!(close(r_lat(1), 1.0 / 3.0));
         assert!(close(r_lat(6), 0.125));
-        assert!(close(RewardKind::Ch5.reward(0.9, 0), 1.5));
-        assert!(close(RewardKind::Ch5.reward(0.9, 2), 1.25));
+        let (right, wrong) = (Posterior::yes_no(0.9), Posterior::yes_no(0.1));
+        assert!(close(RewardKind::Ch5.reward(right, 0), 1.5));
+        assert!(close(RewardKind::Ch5.reward(right, 2), 1.25));
         for t in 0..=6 {
-            assert!(RewardKind::Ch5.reward(0.1, t) < 0.0, "a wrong answer must cost, T = {t}");
+            assert!(RewardKind::Ch5.reward(wrong, t) < 0.0, "a wrong answer must cost, T = {t}");
         }
         // Fewer moves pay more for the same answer.
-        assert!(RewardKind::Ch5.reward(0.9, 0) > RewardKind::Ch5.reward(0.9, 1));
+        assert!(RewardKind::Ch5.reward(right, 0) > RewardKind::Ch5.reward(right, 1));
     }
 
     #[test]
     fn accuracy_reward_is_one_for_the_argmax_label() {
-        assert_eq!(RewardKind::Accuracy.reward(0.51, 3), 1.0);
-        assert_eq!(RewardKind::Accuracy.reward(0.49, 0), 0.0);
+        assert_eq!(RewardKind::Accuracy.reward(Posterior::yes_no(0.51), 3), 1.0);
+        assert_eq!(RewardKind::Accuracy.reward(Posterior::yes_no(0.49), 0), 0.0);
+    }
+
+    /// With more than two labels the argmax decides correctness, not `q_y > 1/2`, and the
+    /// internal rewards measure against the count's prior.
+    #[test]
+    fn count_posteriors_use_the_argmax_and_the_counts_prior() {
+        let probs = [0.1, 0.4, 0.3, 0.2];
+        let q = Posterior::of(&probs, 1, 0.25);
+        assert_eq!(q, Posterior { q_y: 0.4, correct: true, prior: 0.25 });
+        assert_eq!(RewardKind::Accuracy.reward(q, 2), 1.0);
+        assert!(close(RewardKind::ClippedLinear.reward(q, 2), 0.15));
+        assert!(close(RewardKind::Log.reward(q, 2), (0.4f32 / 0.25).ln()));
+        let wrong = Posterior::of(&probs, 3, 0.25);
+        assert!(!wrong.correct);
+        assert_eq!(RewardKind::ClippedLinear.reward(wrong, 0), 0.0);
+        assert!(RewardKind::Linear.reward(wrong, 0) < 0.0);
+        // A label the head does not have has posterior 0.
+        assert_eq!(Posterior::of(&probs, 9, 0.25).q_y, 0.0);
+        // Ties go to the lower label.
+        assert!(Posterior::of(&[0.5, 0.5], 0, 0.5).correct);
     }
 
     #[test]
     fn logarithmic_rewards_are_log_ratios_to_the_prior() {
-        assert!(close(log(0.5), 0.0));
-        assert!(close(log(1.0), 2f32.ln()));
-        assert!(close(log(0.25), -(2f32.ln())));
-        assert!(close(clipped_log(0.25), 0.0));
-        assert!(close(clipped_log(1.0), 2f32.ln()));
-        assert!(log(0.0).is_finite());
+        assert!(close(log(0.5, P_Y), 0.0));
+        assert!(close(log(1.0, P_Y), 2f32.ln()));
+        assert!(close(log(0.25, P_Y), -(2f32.ln())));
+        assert!(close(clipped_log(0.25, P_Y), 0.0));
+        assert!(close(clipped_log(1.0, P_Y), 2f32.ln()));
+        assert!(log(0.0, P_Y).is_finite());
     }
 
     #[test]
     fn linear_rewards_are_differences_to_the_prior() {
-        assert!(close(linear(0.8), 0.3));
-        assert!(close(linear(0.2), -0.3));
-        assert!(close(clipped_linear(0.2), 0.0));
-        assert!(close(clipped_linear(0.8), 0.3));
-        assert!(close(RewardKind::ClippedLinear.reward(0.75, 5), 0.25));
+        assert!(close(linear(0.8, P_Y), 0.3));
+        assert!(close(linear(0.2, P_Y), -0.3));
+        assert!(close(clipped_linear(0.2, P_Y), 0.0));
+        assert!(close(clipped_linear(0.8, P_Y), 0.3));
+        assert!(close(RewardKind::ClippedLinear.reward(Posterior::yes_no(0.75), 5), 0.25));
     }
 
     #[test]

@@ -26,8 +26,9 @@ pub struct Rollout {
     pub actions: Vec<Vec<usize>>,
     /// Per episode: the step of the prediction, which is also the number of moves made.
     pub stop: Vec<usize>,
-    /// Per episode: p(yes) of the prediction head at the stop.
-    pub p_yes: Vec<f32>,
+    /// Per episode: the prediction head's distribution over its answers at the stop (no, yes;
+    /// or the counts).
+    pub pred: Vec<Vec<f32>>,
 }
 
 impl Rollout {
@@ -59,7 +60,7 @@ pub fn rollout(model: &RlModel, scenes: &[&CachedScene], mut act: Act) -> Result
     let mut alive = vec![true; b];
     let mut actions = vec![Vec::new(); b];
     let mut stop = vec![MAX_MOVES; b];
-    let mut p_yes = vec![0.5f32; b];
+    let mut answers = vec![Vec::new(); b];
     let mut outs = Vec::with_capacity(MAX_MOVES + 1);
     let (mut det, mut mask, mut mv) = (vec![0f32; b * pv], vec![0f32; b * k], vec![0f32; b * MOVE_FEATURES]);
     for t in 0..=MAX_MOVES {
@@ -102,7 +103,7 @@ pub fn rollout(model: &RlModel, scenes: &[&CachedScene], mut act: Act) -> Result
                 None => {
                     alive[i] = false;
                     stop[i] = t;
-                    p_yes[i] = pred[i][1];
+                    answers[i] = pred[i].clone();
                 }
             }
         }
@@ -112,7 +113,7 @@ pub fn rollout(model: &RlModel, scenes: &[&CachedScene], mut act: Act) -> Result
             break;
         }
     }
-    Ok(Rollout { outs, actions, stop, p_yes })
+    Ok(Rollout { outs, actions, stop, pred: answers })
 }
 
 fn argmax(p: &[f32]) -> usize {
@@ -131,7 +132,7 @@ fn sample(p: &[f32], rng: &mut ChaCha8Rng) -> usize {
     N_ACTIONS - 1
 }
 
-/// The per-step outputs stacked over time: log pi `[B,T,3]`, log q `[B,T,2]`, b_t `[B,T]`.
+/// The per-step outputs stacked over time: log pi `[B,T,3]`, log q `[B,T,answers]`, b_t `[B,T]`.
 pub fn stacked(outs: &[StepOutput]) -> Result<(Tensor, Tensor, Tensor)> {
     let a: Vec<&Tensor> = outs.iter().map(|o| &o.action_logits).collect();
     let p: Vec<&Tensor> = outs.iter().map(|o| &o.prediction_logits).collect();
@@ -155,7 +156,7 @@ mod tests {
         let n = roep_sim::world::N_POSES as usize;
         CachedScene {
             query: 1,
-            truth: true,
+            truth: crate::policy::Answer::YES,
             scene_type: SceneType::One,
             objects: vec![1],
             feats: (0..n * enc.per_view()).map(|i| (i % 7) as f32 / 7.0).collect(),
@@ -166,7 +167,16 @@ mod tests {
     #[test]
     fn episodes_stop_within_the_budget_and_replay_reproduces_them() {
         let enc = Encoding::Detections { classes: 3, slots: crate::rl::features::MAX_DETECTIONS, sizes: false };
-        let cfg = ModelConfig { encoding: enc, vocab: 3, det_hidden: 8, visual: 8, word: 2, memory: 8, action_hidden: 8 };
+        let cfg = ModelConfig {
+            encoding: enc,
+            vocab: 3,
+            det_hidden: 8,
+            visual: 8,
+            word: 2,
+            memory: 8,
+            action_hidden: 8,
+            head: Default::default(),
+        };
         let model = RlModel::new(cfg, 5).unwrap();
         let scenes: Vec<CachedScene> = (0..16).map(|_| scene(enc)).collect();
         let refs: Vec<&CachedScene> = scenes.iter().collect();
@@ -180,7 +190,8 @@ mod tests {
         assert!(r.steps() == 1 + r.stop.iter().max().copied().unwrap());
         let again = rollout(&model, &refs, Act::Replay(&r.actions)).unwrap();
         assert_eq!(again.stop, r.stop);
-        assert_eq!(again.p_yes, r.p_yes);
+        assert_eq!(again.pred, r.pred);
+        assert!(r.pred.iter().all(|p| p.len() == 2 && (p.iter().sum::<f32>() - 1.0).abs() < 1e-5));
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let same = rollout(&model, &refs, Act::Sample(&mut rng)).unwrap();
         assert_eq!(same.actions, r.actions, "rollouts are seeded");

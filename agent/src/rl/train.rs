@@ -13,11 +13,12 @@ use std::str::FromStr;
 use std::time::Instant;
 
 use super::features::{CachedScene, Encoding, ScenePool};
-use super::model::{RlModel, N_ACTIONS};
-use super::reward::RewardKind;
+use super::model::{Head, RlModel, N_ACTIONS};
+use super::reward::{Posterior, RewardKind};
 use super::rollout::{rollout, stacked, Act, Rollout};
 use super::RlError;
 use crate::perception::Perception;
+use crate::policy::Answer;
 
 /// The policy-gradient algorithm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -60,6 +61,38 @@ pub enum Curriculum {
     /// The thesis's four stages, then L5-clutter and L6-overall, in proportions
     /// 9 : 9 : 4 : 4 : 4 : 4 (roep's levels beyond the thesis).
     Clutter,
+    /// "How many X are on the table?": C1-count then C2-count, 1 : 1, for a model with a count
+    /// head (chapter 6's counting task, adapted).
+    Count,
+}
+
+impl Curriculum {
+    /// The level of the validation scenes: L4 for the existence curricula, C2-count for
+    /// counting.
+    pub fn validation_level(self) -> Level {
+        match self {
+            Curriculum::Count => Level::C2,
+            _ => Level::L4,
+        }
+    }
+
+    /// The levels `roep train`'s final evaluation covers.
+    pub fn evaluation_levels(self) -> &'static [Level] {
+        match self {
+            Curriculum::Thesis | Curriculum::None => &Level::ALL,
+            Curriculum::Clutter => &Level::EVERY,
+            Curriculum::Count => &Level::COUNTING,
+        }
+    }
+
+    /// The prediction head the curriculum's questions need: yes/no, or counts up to the most
+    /// any of its levels puts on a table.
+    pub fn head(self) -> Head {
+        match self {
+            Curriculum::Count => Head::Count(Level::COUNTING.iter().filter_map(|l| l.max_count()).max().unwrap_or(1) as u8),
+            _ => Head::YesNo,
+        }
+    }
 }
 
 impl FromStr for Curriculum {
@@ -69,7 +102,8 @@ impl FromStr for Curriculum {
             "thesis" => Ok(Curriculum::Thesis),
             "none" => Ok(Curriculum::None),
             "clutter" => Ok(Curriculum::Clutter),
-            _ => Err(format!("unknown curriculum `{s}`: expected thesis, none or clutter")),
+            "count" => Ok(Curriculum::Count),
+            _ => Err(format!("unknown curriculum `{s}`: expected thesis, none, clutter or count")),
         }
     }
 }
@@ -80,6 +114,7 @@ impl fmt::Display for Curriculum {
             Curriculum::Thesis => "thesis",
             Curriculum::None => "none",
             Curriculum::Clutter => "clutter",
+            Curriculum::Count => "count",
         })
     }
 }
@@ -138,7 +173,7 @@ pub struct TrainConfig {
     pub ppo: PpoConfig,
     /// Held-out pairs (21 or 42) and their seed; training never sees them.
     pub holdout: Option<(usize, u64)>,
-    /// Episodes of each curriculum stage (four for `thesis`, six for `clutter`), overriding
+    /// Episodes of each curriculum stage (four for `thesis`, six for `clutter`, two for `count`), overriding
     /// the proportional split of `episodes`; `roep train` refuses a count of the wrong length.
     #[serde(default)]
     pub stage_episodes: Option<Vec<usize>>,
@@ -199,6 +234,7 @@ impl TrainConfig {
             // 900k : 900k : 400k : 400k, scaled to `episodes`.
             Curriculum::Thesis => self.staged(&Level::ALL, &[9, 9, 4, 4]),
             Curriculum::Clutter => self.staged(&Level::EVERY, &[9, 9, 4, 4, 4, 4]),
+            Curriculum::Count => self.staged(&Level::COUNTING, &[1, 1]),
         }
     }
 
@@ -237,7 +273,8 @@ pub struct MetricRow {
     pub seconds: f64,
     /// Mean terminal reward of the training episodes since the previous row.
     pub reward: f64,
-    /// Share of those episodes the prediction head's argmax answered correctly.
+    /// Share of those episodes the prediction head's argmax answered correctly (counting: the
+    /// exact count).
     pub train_accuracy: f64,
     /// Mean moves of those episodes.
     pub train_moves: f64,
@@ -247,7 +284,7 @@ pub struct MetricRow {
     pub loss_a: f64,
     /// L_b (eq. 5.6), mean over those updates.
     pub loss_b: f64,
-    /// Accuracy of the greedy policy on the validation scenes (L4 mix).
+    /// Accuracy of the greedy policy on the validation scenes (L4 mix; C2-count when counting).
     pub val_accuracy: f64,
     /// Mean moves of the greedy policy on the validation scenes.
     pub val_moves: f64,
@@ -263,16 +300,20 @@ pub struct MetricRow {
     pub val_moves_two_visible: f64,
     /// Validation mean moves on two-object scenes, the smaller occluded from the start.
     pub val_moves_two_occluded: f64,
+    /// Validation mean absolute count error (counting; 0 on yes/no scenes). Logs written
+    /// before counting have no such column.
+    #[serde(default)]
+    pub val_count_mae: f64,
 }
 
 impl MetricRow {
     /// The header line of `metrics.csv`, the columns in [`MetricRow::csv`]'s order.
-    pub const CSV_HEADER: &'static str = "episodes,stage,seconds,reward,train_accuracy,train_moves,loss_p,loss_a,loss_b,val_accuracy,val_moves,val_accuracy_one,val_accuracy_two_visible,val_accuracy_two_occluded,val_moves_one,val_moves_two_visible,val_moves_two_occluded";
+    pub const CSV_HEADER: &'static str = "episodes,stage,seconds,reward,train_accuracy,train_moves,loss_p,loss_a,loss_b,val_accuracy,val_moves,val_accuracy_one,val_accuracy_two_visible,val_accuracy_two_occluded,val_moves_one,val_moves_two_visible,val_moves_two_occluded,val_count_mae";
 
     /// The row as a `metrics.csv` line (no newline).
     pub fn csv(&self) -> String {
         format!(
-            "{},{},{:.2},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5}",
+            "{},{},{:.2},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5}",
             self.episodes,
             self.stage,
             self.seconds,
@@ -289,7 +330,8 @@ impl MetricRow {
             self.val_accuracy_two_occluded,
             self.val_moves_one,
             self.val_moves_two_visible,
-            self.val_moves_two_occluded
+            self.val_moves_two_occluded,
+            self.val_count_mae
         )
     }
 }
@@ -342,9 +384,11 @@ pub struct Validation {
     pub accuracy: f64,
     /// Mean moves per episode.
     pub moves: f64,
-    /// per scene type (one, two visible, two occluded, clutter): accuracy, moves; (0, 0) for a
-    /// type the pool does not hold
-    pub by_type: [(f64, f64); 4],
+    /// per scene type (one, two visible, two occluded, clutter, counting): accuracy, moves;
+    /// (0, 0) for a type the pool does not hold
+    pub by_type: [(f64, f64); 5],
+    /// Mean absolute error of the counts (0 for yes/no scenes).
+    pub count_mae: f64,
 }
 
 fn type_index(t: SceneType) -> usize {
@@ -353,20 +397,24 @@ fn type_index(t: SceneType) -> usize {
         SceneType::TwoVisible => 1,
         SceneType::TwoOccluded => 2,
         SceneType::Clutter => 3,
-        // Counting tables are not in any curriculum: the agent's prediction head is yes/no.
-        SceneType::Count => unreachable!("the RL curricula hold no counting tables"),
+        SceneType::Count => 4,
     }
 }
 
 /// Greedy episodes on every scene of `pool`.
 pub fn validate(model: &RlModel, pool: &ScenePool) -> Result<Validation> {
-    let (mut correct, mut moves) = (0usize, 0usize);
-    let mut by = [(0usize, 0usize, 0usize); 4];
+    let (mut correct, mut moves, mut abs_err) = (0usize, 0usize, 0usize);
+    let mut by = [(0usize, 0usize, 0usize); 5];
+    let head = model.config.head;
     for chunk in pool.scenes.chunks(512) {
         let refs: Vec<&CachedScene> = chunk.iter().collect();
         let r = rollout(model, &refs, Act::Greedy)?;
         for (i, s) in chunk.iter().enumerate() {
-            let ok = (r.p_yes[i] > 0.5) == s.truth;
+            let said = head.argmax(&r.pred[i]);
+            let ok = said == s.truth;
+            if let (Answer::Count(a), Answer::Count(b)) = (said, s.truth) {
+                abs_err += a.abs_diff(b) as usize;
+            }
             correct += ok as usize;
             moves += r.stop[i];
             let e = &mut by[type_index(s.scene_type)];
@@ -377,7 +425,7 @@ pub fn validate(model: &RlModel, pool: &ScenePool) -> Result<Validation> {
     }
     let n = pool.len().max(1) as f64;
     let f = |(k, c, m): (usize, usize, usize)| if k == 0 { (0.0, 0.0) } else { (c as f64 / k as f64, m as f64 / k as f64) };
-    Ok(Validation { accuracy: correct as f64 / n, moves: moves as f64 / n, by_type: by.map(f) })
+    Ok(Validation { accuracy: correct as f64 / n, moves: moves as f64 / n, by_type: by.map(f), count_mae: abs_err as f64 / n })
 }
 
 /// Loss terms of one update, for the log.
@@ -443,6 +491,7 @@ impl Window {
             val_moves_one: v.by_type[0].1,
             val_moves_two_visible: v.by_type[1].1,
             val_moves_two_occluded: v.by_type[2].1,
+            val_count_mae: v.count_mae,
         };
         progress(Progress::Row(&row));
         Ok(row)
@@ -457,15 +506,24 @@ struct Masks {
     acted: Vec<f32>,
     /// 1 for t <= stop (steps with a baseline estimate): `[B,T]`.
     valid: Vec<f32>,
-    /// 1 at (stop, true label): `[B,T,2]`.
+    /// 1 at (stop, true label): `[B,T,K]` for a head of `K` answers.
     label: Vec<f32>,
+    /// `K`.
+    answers: usize,
 }
 
-fn masks(r: &Rollout, truth: &[bool]) -> Masks {
+/// The masks of rollout `r` whose episodes' true labels are `labels`, for a head of `answers`
+/// outputs.
+fn masks(r: &Rollout, labels: &[usize], answers: usize) -> Masks {
     let (b, t) = (r.stop.len(), r.steps());
-    let mut m =
-        Masks { taken: vec![0.0; b * t * N_ACTIONS], acted: vec![0.0; b * t], valid: vec![0.0; b * t], label: vec![0.0; b * t * 2] };
-    for (i, &yes) in truth.iter().enumerate().take(b) {
+    let mut m = Masks {
+        taken: vec![0.0; b * t * N_ACTIONS],
+        acted: vec![0.0; b * t],
+        valid: vec![0.0; b * t],
+        label: vec![0.0; b * t * answers],
+        answers,
+    };
+    for (i, &y) in labels.iter().enumerate().take(b) {
         for (s, &a) in r.actions[i].iter().enumerate() {
             m.taken[(i * t + s) * N_ACTIONS + a] = 1.0;
             m.acted[i * t + s] = 1.0;
@@ -473,7 +531,7 @@ fn masks(r: &Rollout, truth: &[bool]) -> Masks {
         for s in 0..=r.stop[i] {
             m.valid[i * t + s] = 1.0;
         }
-        m.label[(i * t + r.stop[i]) * 2 + yes as usize] = 1.0;
+        m.label[(i * t + r.stop[i]) * answers + y] = 1.0;
     }
     m
 }
@@ -484,7 +542,7 @@ fn tensor(v: &[f32], shape: &[usize]) -> Result<Tensor> {
 
 /// L_p (eq. 5.5) at the stop step, averaged over episodes.
 fn loss_p(pred_logp: &Tensor, m: &Masks, b: usize, t: usize) -> Result<Tensor> {
-    pred_logp.mul(&tensor(&m.label, &[b, t, 2])?)?.sum_all()? * (-1.0 / b as f64)
+    pred_logp.mul(&tensor(&m.label, &[b, t, m.answers])?)?.sum_all()? * (-1.0 / b as f64)
 }
 
 /// L_b = mean over valid steps of (R - b_t)^2.
@@ -500,6 +558,44 @@ fn entropy(action_logp: &Tensor, m: &Masks, b: usize, t: usize) -> Result<Tensor
     let h = (action_logp.exp()? * action_logp)?.sum(D::Minus1)?.neg()?;
     let n: f32 = m.acted.iter().sum();
     h.mul(&tensor(&m.acted, &[b, t])?)?.sum_all()? / n.max(1.0) as f64
+}
+
+/// The prior `p(y)` of the true label on `level`'s questions, for chapter 6's rewards: 1/2 for
+/// yes/no, `1/(N+1)` for a count drawn evenly from 0..=N.
+pub fn label_prior(level: Level) -> f32 {
+    match level.max_count() {
+        Some(n) => 1.0 / (n as f32 + 1.0),
+        None => super::reward::P_Y,
+    }
+}
+
+/// Refuses to train or validate `head` on scenes whose answers it cannot give (a yes/no head on
+/// counting scenes, a count head on existence scenes or on counts above its largest).
+fn check_head(head: Head, level: Level, scenes: &[&CachedScene]) -> std::result::Result<(), RlError> {
+    match scenes.iter().find(|s| head.label(s.truth).is_none()) {
+        Some(s) => Err(RlError::Config(format!(
+            "{level} asks for answers like {} but the model's prediction head is {}: {}",
+            s.truth,
+            match head {
+                Head::YesNo => "yes/no".to_string(),
+                Head::Count(n) => format!("a count from 0 to {n}"),
+            },
+            if matches!(head, Head::YesNo) {
+                "train counting with --curriculum count"
+            } else {
+                "a count model trains only with --curriculum count"
+            }
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// The head's label of every scene's true answer (checked by `check_head` before training).
+fn labels(head: Head, batch: &[&CachedScene]) -> Result<Vec<usize>> {
+    batch
+        .iter()
+        .map(|s| head.label(s.truth).ok_or_else(|| candle_core::Error::Msg(format!("a {head:?} head cannot answer {}", s.truth))))
+        .collect()
 }
 
 /// Trains an [`RlModel`] on scene pools cached from a generator through a perception.
@@ -537,9 +633,10 @@ impl<'g, 'c> Trainer<'g, 'c> {
         Ok(ScenePool { level, scenes })
     }
 
-    /// The validation scenes: L4 from the training distribution, disjoint seed stream.
+    /// The validation scenes: L4 (C2-count when counting) from the training distribution,
+    /// disjoint seed stream.
     pub fn validation_pool(&self, progress: &mut dyn FnMut(Progress)) -> std::result::Result<ScenePool, RlError> {
-        self.pool(Level::L4, self.config.val_episodes, 0x7a11d, progress)
+        self.pool(self.config.curriculum.validation_level(), self.config.val_episodes, 0x7a11d, progress)
     }
 
     /// Trains `model` (fresh or a checkpoint to continue) through every stage.
@@ -553,6 +650,7 @@ impl<'g, 'c> Trainer<'g, 'c> {
         }
         let started = Instant::now();
         let val = self.validation_pool(progress)?;
+        check_head(model.config.head, val.level, &val.scenes.iter().collect::<Vec<_>>())?;
         let mut pool_seconds = started.elapsed().as_secs_f64();
         let mut train_seconds = 0.0;
         let mut opt = AdamW::new(model.vars(), ParamsAdamW { lr: cfg.lr, weight_decay: 0.0, ..Default::default() })?;
@@ -586,6 +684,7 @@ impl<'g, 'c> Trainer<'g, 'c> {
             if scenes.is_empty() {
                 return Err(RlError::Config(format!("no {} scenes in the shared pool of {}: raise --pool", stage.level, cfg.pool)));
             }
+            check_head(model.config.head, stage.level, &scenes)?;
             let mut stage_done = 0;
             while stage_done < stage.episodes {
                 if done >= next_eval {
@@ -597,9 +696,10 @@ impl<'g, 'c> Trainer<'g, 'c> {
                 let drawn = self.draw(&scenes, b, &ids, &mut rng);
                 let batch: Vec<&CachedScene> = drawn.iter().collect();
                 let t1 = Instant::now();
+                let prior = label_prior(stage.level);
                 let (stats, losses) = match cfg.algo {
-                    Algo::Reinforce => self.reinforce(&model, &mut opt, &batch, stage.alpha, &mut rng)?,
-                    Algo::Ppo => self.ppo(&model, &mut opt, &batch, stage.alpha, &mut rng)?,
+                    Algo::Reinforce => self.reinforce(&model, &mut opt, &batch, stage.alpha, prior, &mut rng)?,
+                    Algo::Ppo => self.ppo(&model, &mut opt, &batch, stage.alpha, prior, &mut rng)?,
                 };
                 train_seconds += t1.elapsed().as_secs_f64();
                 window.add(stats, losses, b);
@@ -627,17 +727,18 @@ impl<'g, 'c> Trainer<'g, 'c> {
             .collect()
     }
 
-    /// Terminal rewards and (sum reward, correct count, moves) of a rollout.
-    fn returns(&self, r: &Rollout, batch: &[&CachedScene]) -> (Vec<f32>, (f64, f64, f64)) {
+    /// Terminal rewards and (sum reward, correct count, moves) of a rollout whose episodes'
+    /// true labels are `labels`, each with prior `prior`.
+    fn returns(&self, r: &Rollout, labels: &[usize], prior: f32) -> (Vec<f32>, (f64, f64, f64)) {
         let mut stats = (0.0, 0.0, 0.0);
-        let ret = batch
+        let ret = labels
             .iter()
             .enumerate()
-            .map(|(i, s)| {
-                let q_y = if s.truth { r.p_yes[i] } else { 1.0 - r.p_yes[i] };
-                let rew = self.config.reward.reward(q_y, r.stop[i]);
+            .map(|(i, &y)| {
+                let q = Posterior::of(&r.pred[i], y, prior);
+                let rew = self.config.reward.reward(q, r.stop[i]);
                 stats.0 += rew as f64;
-                stats.1 += (q_y > 0.5) as usize as f64;
+                stats.1 += q.correct as usize as f64;
                 stats.2 += r.stop[i] as f64;
                 rew
             })
@@ -652,13 +753,15 @@ impl<'g, 'c> Trainer<'g, 'c> {
         opt: &mut AdamW,
         batch: &[&CachedScene],
         alpha: f64,
+        prior: f32,
         rng: &mut ChaCha8Rng,
     ) -> Result<((f64, f64, f64), Losses)> {
         let r = rollout(model, batch, Act::Sample(rng))?;
         let (b, t) = (batch.len(), r.steps());
-        let truth: Vec<bool> = batch.iter().map(|s| s.truth).collect();
-        let (ret, stats) = self.returns(&r, batch);
-        let m = masks(&r, &truth);
+        let head = model.config.head;
+        let labels = labels(head, batch)?;
+        let (ret, stats) = self.returns(&r, &labels, prior);
+        let m = masks(&r, &labels, head.answers());
         let (action_logp, pred_logp, base) = stacked(&r.outs)?;
         let base_v: Vec<Vec<f32>> = base.to_vec2()?;
         // (R_t - b_t), a constant for L_a: R_t is the terminal reward for every t (eq. 5.4).
@@ -683,14 +786,16 @@ impl<'g, 'c> Trainer<'g, 'c> {
         opt: &mut AdamW,
         batch: &[&CachedScene],
         alpha: f64,
+        prior: f32,
         rng: &mut ChaCha8Rng,
     ) -> Result<((f64, f64, f64), Losses)> {
         let pc = self.config.ppo;
         let r = rollout(model, batch, Act::Sample(rng))?;
         let (b, t) = (batch.len(), r.steps());
-        let truth: Vec<bool> = batch.iter().map(|s| s.truth).collect();
-        let (ret, stats) = self.returns(&r, batch);
-        let m = masks(&r, &truth);
+        let head = model.config.head;
+        let labels = labels(head, batch)?;
+        let (ret, stats) = self.returns(&r, &labels, prior);
+        let m = masks(&r, &labels, head.answers());
         let (action_logp, _, base) = stacked(&r.outs)?;
         let old_logp: Vec<f32> = action_logp.mul(&tensor(&m.taken, &[b, t, N_ACTIONS])?)?.sum(D::Minus1)?.flatten_all()?.to_vec1()?;
         let base_v: Vec<f32> = base.flatten_all()?.to_vec1()?;
@@ -712,8 +817,8 @@ impl<'g, 'c> Trainer<'g, 'c> {
                 let rec: Vec<Vec<usize>> = idx.iter().map(|&i| r.actions[i].clone()).collect();
                 let rr = rollout(model, &sub, Act::Replay(&rec))?;
                 let (sb, st) = (sub.len(), rr.steps());
-                let sub_truth: Vec<bool> = sub.iter().map(|s| s.truth).collect();
-                let sm = masks(&rr, &sub_truth);
+                let sub_labels: Vec<usize> = idx.iter().map(|&i| labels[i]).collect();
+                let sm = masks(&rr, &sub_labels, head.answers());
                 let pick = |v: &[f32]| -> Vec<f32> { idx.iter().flat_map(|&i| (0..st).map(move |s| v[i * t + s])).collect() };
                 let (o_lp, o_adv) = (pick(&old_logp), pick(&adv));
                 let sub_ret: Vec<f32> = idx.iter().map(|&i| ret[i]).collect();
@@ -751,12 +856,65 @@ mod tests {
     use roep_sim::Catalog;
 
     fn tiny_run(cfg: TrainConfig) -> std::result::Result<TrainOutcome, RlError> {
+        tiny_run_with(cfg, Head::YesNo, Encoding::detections(Catalog::embedded()))
+    }
+
+    fn tiny_run_with(cfg: TrainConfig, head: Head, enc: Encoding) -> std::result::Result<TrainOutcome, RlError> {
         let catalog = Catalog::embedded();
         let generator = Generator::new(catalog, Default::default());
-        let enc = Encoding::detections(catalog);
-        let mc = ModelConfig { encoding: enc, vocab: catalog.len(), det_hidden: 8, visual: 8, word: 2, memory: 8, action_hidden: 8 };
+        let mc = ModelConfig { encoding: enc, vocab: catalog.len(), det_hidden: 8, visual: 8, word: 2, memory: 8, action_hidden: 8, head };
         let model = RlModel::new(mc, 1).unwrap();
         Trainer::new(cfg, &generator, Perception::ray_cast_default(catalog, Default::default()), enc).run(model, &mut |_| {})
+    }
+
+    /// The count curriculum trains a count head on C1 then C2 with PPO, validates on C2-count
+    /// (exact counts and their MAE in the log), and is seeded; a yes/no head is refused on
+    /// counting tables, and a count head on yes/no tables.
+    #[test]
+    fn the_count_curriculum_trains_a_count_head_and_refuses_a_yes_no_one() {
+        let enc = Encoding::detections_with_slots(Catalog::embedded(), 6).with_sizes();
+        let cfg = TrainConfig {
+            curriculum: Curriculum::Count,
+            algo: Algo::Ppo,
+            reward: RewardKind::ClippedLinear,
+            episodes: 64,
+            batch: 16,
+            pool: 24,
+            val_episodes: 12,
+            eval_every: 32,
+            requery: true,
+            ..Default::default()
+        };
+        assert_eq!(Curriculum::Count.head(), Head::Count(3));
+        assert_eq!(cfg.stages().iter().map(|s| (s.level, s.episodes)).collect::<Vec<_>>(), vec![(Level::C1, 32), (Level::C2, 32)]);
+        let out = tiny_run_with(cfg.clone(), Curriculum::Count.head(), enc).unwrap();
+        assert_eq!(out.rows.iter().map(|r| r.stage.as_str()).collect::<Vec<_>>(), vec!["C1-count", "C2-count", "C2-count"]);
+        for r in &out.rows {
+            assert!((0.0..=1.0).contains(&r.val_accuracy) && (0.0..=3.0).contains(&r.val_count_mae), "{}", r.csv());
+            assert!(r.val_accuracy < 1.0 || r.val_count_mae == 0.0);
+        }
+        assert_eq!(out.rows.last().unwrap().csv().split(',').count(), MetricRow::CSV_HEADER.split(',').count());
+        let again = tiny_run_with(cfg.clone(), Curriculum::Count.head(), enc).unwrap();
+        assert_eq!(out.rows.iter().map(|r| r.csv()).collect::<Vec<_>>().len(), again.rows.len());
+        assert_eq!(
+            out.rows.iter().map(|r| r.reward).collect::<Vec<_>>(),
+            again.rows.iter().map(|r| r.reward).collect::<Vec<_>>(),
+            "seeded"
+        );
+        let e = tiny_run_with(cfg.clone(), Head::YesNo, enc).err().expect("a yes/no head cannot count").to_string();
+        assert!(e.contains("C2-count") && e.contains("--curriculum count"), "{e}");
+        let e = tiny_run_with(TrainConfig { curriculum: Curriculum::None, ..cfg }, Head::Count(3), enc)
+            .err()
+            .expect("a count head on L4")
+            .to_string();
+        assert!(e.contains("L4-overall") && e.contains("a count from 0 to 3"), "{e}");
+    }
+
+    #[test]
+    fn label_priors_are_a_half_for_yes_no_and_even_over_the_counts() {
+        assert_eq!(label_prior(Level::L4), 0.5);
+        assert_eq!(label_prior(Level::C1), 1.0 / 3.0);
+        assert_eq!(label_prior(Level::C2), 0.25);
     }
 
     #[test]
