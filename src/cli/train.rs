@@ -20,7 +20,8 @@ use roep_vision::DetectorSpec;
 use super::agent_args::Senses;
 use super::common::{parse_count, parse_seed};
 
-/// Train the recurrent RL agent with REINFORCE or PPO, then evaluate it on L1-L4.
+/// Train the recurrent RL agent with REINFORCE or PPO, then evaluate it on its curriculum's
+/// levels (L1-L4; L1-L6 for clutter; C1-count and C2-count for count).
 ///
 /// Writes DIR/model.safetensors, DIR/config.json, DIR/metrics.csv (training curve),
 /// DIR/metrics.json (final evaluation) and DIR/curves.svg.
@@ -348,8 +349,9 @@ fn train(args: &Args, config: &TrainConfig, trainer: Trainer, model: RlModel) ->
     Ok(outcome)
 }
 
-/// The saved (F16) checkpoint evaluated through the same path as every other policy, on L1-L4
-/// and (with --holdout) L3 restricted to the held-out pairs; printed as a table.
+/// The saved (F16) checkpoint evaluated through the same path as every other policy, on the
+/// curriculum's levels (`Curriculum::evaluation_levels`) and (with --holdout) L3 restricted to
+/// the held-out pairs; printed as a table.
 fn final_evaluation(
     args: &Args,
     catalog: &'static Catalog,
