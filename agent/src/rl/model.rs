@@ -32,6 +32,12 @@ pub const STOP: usize = 2;
 /// Outputs of the action head.
 pub const N_ACTIONS: usize = 3;
 
+/// The index of the largest of `p`; ties go to the lower index (for a prediction head, the
+/// lower label). Every greedy choice of the agent, action or answer, is this one.
+pub fn argmax(p: &[f32]) -> usize {
+    (0..p.len()).fold(0, |best, i| if p[i] > p[best] { i } else { best })
+}
+
 /// The largest count a [`Head::Count`] may hold (a config from outside must not ask for an
 /// unbounded layer; the counting levels go to 3, the LLM's grammar to 6).
 pub const MAX_HEAD_COUNT: u8 = 32;
@@ -76,7 +82,7 @@ impl Head {
 
     /// The most probable answer of the head's distribution `probs` (ties: the lower label).
     pub fn argmax(self, probs: &[f32]) -> Answer {
-        self.answer((0..probs.len()).fold(0, |b, i| if probs[i] > probs[b] { i } else { b }))
+        self.answer(argmax(probs))
     }
 
     fn is_yes_no(&self) -> bool {

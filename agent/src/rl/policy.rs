@@ -6,7 +6,7 @@ use roep_sim::Catalog;
 use std::path::{Path, PathBuf};
 
 use super::features::{move_between, move_features, MOVE_FEATURES};
-use super::model::{Head, RlModel, StepInput, ROTATE_LEFT, ROTATE_RIGHT, STOP};
+use super::model::{argmax, Head, RlModel, StepInput, ROTATE_LEFT, ROTATE_RIGHT, STOP};
 use super::RlError;
 use crate::policy::{Ask, Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec};
 
@@ -60,7 +60,11 @@ impl<'c> RlPolicy<'c> {
     /// Action probabilities and the prediction head's distribution (no, yes; or the counts)
     /// after the observations so far.
     pub fn probabilities(&self, view: &EpisodeView) -> Result<([f32; 3], Vec<f32>), PolicyError> {
-        let model = self.model_for(view)?;
+        self.probabilities_of(self.model_for(view)?, view)
+    }
+
+    /// [`Self::probabilities`] of `model` (one this policy holds).
+    fn probabilities_of(&self, model: &RlModel, view: &EpisodeView) -> Result<([f32; 3], Vec<f32>), PolicyError> {
         let target = view.question.target(self.catalog).ok_or_else(|| PolicyError::UnknownTarget(view.question.text.clone()))?;
         let enc = model.config.encoding;
         let mut views = Vec::with_capacity(view.observations.len());
@@ -110,9 +114,10 @@ impl Policy for RlPolicy<'_> {
     }
 
     fn decide(&mut self, view: &EpisodeView) -> Result<PolicyOutput, PolicyError> {
-        let head = self.model_for(view)?.config.head;
-        let (a, pred) = self.probabilities(view)?;
-        let best = (0..3).fold(0, |b, i| if a[i] > a[b] { i } else { b });
+        let model = self.model_for(view)?;
+        let head = model.config.head;
+        let (a, pred) = self.probabilities_of(model, view)?;
+        let best = argmax(&a);
         let said = match head {
             Head::YesNo => format!("p(yes)={:.2}", pred.get(1).copied().unwrap_or(0.0)),
             Head::Count(_) => {

@@ -93,8 +93,7 @@ impl Posterior {
     /// The posterior of label `y` in the head's distribution `probs` (ties go to the lower
     /// label, as the policy's argmax does), against `prior`.
     pub fn of(probs: &[f32], y: usize, prior: f32) -> Self {
-        let best = (0..probs.len()).fold(0, |b, i| if probs[i] > probs[b] { i } else { b });
-        Posterior { q_y: probs.get(y).copied().unwrap_or(0.0), correct: best == y, prior }
+        Posterior { q_y: probs.get(y).copied().unwrap_or(0.0), correct: super::model::argmax(probs) == y, prior }
     }
 
     /// A yes/no posterior: `q_y` of the true label, prior 1/2.

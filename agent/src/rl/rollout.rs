@@ -6,7 +6,7 @@ use rand_chacha::ChaCha8Rng;
 use roep_sim::world::{Direction, PoseIndex, MAX_MOVES};
 
 use super::features::{move_features, CachedScene, MOVE_FEATURES};
-use super::model::{RlModel, StepInput, StepOutput, N_ACTIONS, ROTATE_LEFT, ROTATE_RIGHT, STOP};
+use super::model::{argmax, RlModel, StepInput, StepOutput, N_ACTIONS, ROTATE_LEFT, ROTATE_RIGHT, STOP};
 
 /// How actions are chosen during a rollout.
 pub enum Act<'a> {
@@ -114,10 +114,6 @@ pub fn rollout(model: &RlModel, scenes: &[&CachedScene], mut act: Act) -> Result
         }
     }
     Ok(Rollout { outs, actions, stop, pred: answers })
-}
-
-fn argmax(p: &[f32]) -> usize {
-    (0..p.len()).fold(0, |best, i| if p[i] > p[best] { i } else { best })
 }
 
 fn sample(p: &[f32], rng: &mut ChaCha8Rng) -> usize {

@@ -571,8 +571,8 @@ pub fn label_prior(level: Level) -> f32 {
 
 /// Refuses to train or validate `head` on scenes whose answers it cannot give (a yes/no head on
 /// counting scenes, a count head on existence scenes or on counts above its largest).
-fn check_head(head: Head, level: Level, scenes: &[&CachedScene]) -> std::result::Result<(), RlError> {
-    match scenes.iter().find(|s| head.label(s.truth).is_none()) {
+fn check_head<'s>(head: Head, level: Level, mut scenes: impl Iterator<Item = &'s CachedScene>) -> std::result::Result<(), RlError> {
+    match scenes.find(|s| head.label(s.truth).is_none()) {
         Some(s) => Err(RlError::Config(format!(
             "{level} asks for answers like {} but the model's prediction head is {}: {}",
             s.truth,
@@ -650,7 +650,7 @@ impl<'g, 'c> Trainer<'g, 'c> {
         }
         let started = Instant::now();
         let val = self.validation_pool(progress)?;
-        check_head(model.config.head, val.level, &val.scenes.iter().collect::<Vec<_>>())?;
+        check_head(model.config.head, val.level, val.scenes.iter())?;
         let mut pool_seconds = started.elapsed().as_secs_f64();
         let mut train_seconds = 0.0;
         let mut opt = AdamW::new(model.vars(), ParamsAdamW { lr: cfg.lr, weight_decay: 0.0, ..Default::default() })?;
@@ -684,7 +684,7 @@ impl<'g, 'c> Trainer<'g, 'c> {
             if scenes.is_empty() {
                 return Err(RlError::Config(format!("no {} scenes in the shared pool of {}: raise --pool", stage.level, cfg.pool)));
             }
-            check_head(model.config.head, stage.level, &scenes)?;
+            check_head(model.config.head, stage.level, scenes.iter().copied())?;
             let mut stage_done = 0;
             while stage_done < stage.episodes {
                 if done >= next_eval {
