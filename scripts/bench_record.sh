@@ -19,7 +19,11 @@ for setup in "--detector roep" "--detector gt --perception mask"; do
   for _ in $(seq "$runs"); do
     for mode in plain record; do
       extra=()
-      [ "$mode" = record ] && extra=(--record "$out/r.mcap")
+      # A recording goes to a new file, as a user's would: truncating the last run's 120 MB
+      # inside the timed command freed its blocks there (this disk is mounted with online
+      # discard), which moved the recorded time by 10-15% from run to run.
+      [ "$mode" = record ] && { rm -f "$out/r.mcap"; sync; extra=(--record "$out/r.mcap"); }
+      [ "$mode" = plain ] && sync
       s=$(date +%s.%N)
       # CPU time (user + system, every thread) next to wall time: on this shared 2-core
       # machine the wall time of one command varies by 20-30% from run to run.

@@ -72,12 +72,12 @@ pub struct Recorder {
 
 /// A depth in metres as `16UC1` millimetres, rounded; 0 (no reading) where there is none.
 pub fn millimetres(metres: f32) -> u16 {
-    let mm = (metres * 1000.0).round();
-    if mm.is_finite() && mm >= 1.0 && mm <= u16::MAX as f32 {
-        mm as u16
-    } else {
-        0
-    }
+    // `f32::round` is a libm call per pixel on baseline x86-64 (no rounding instruction), which
+    // kept this loop from vectorising. Adding 0.5 in f64 is exact for any f32, so truncating it
+    // rounds half away from zero as `round` does; the saturating casts send NaN and negatives to
+    // 0 and infinity past the bound, which is 0 too.
+    let mm = (f64::from(metres * 1000.0) + 0.5) as u32;
+    u16::try_from(mm).unwrap_or(0)
 }
 
 impl Recorder {
@@ -227,6 +227,56 @@ impl Cdr {
 mod tests {
     use super::*;
     use roep_msgs::{StringMsg, Twist};
+
+    /// REP 118 millimetres by the plain definition, to check the fast one against.
+    fn millimetres_by_definition(metres: f32) -> u16 {
+        let mm = (metres * 1000.0).round();
+        if mm.is_finite() && mm >= 1.0 && mm <= u16::MAX as f32 {
+            mm as u16
+        } else {
+            0
+        }
+    }
+
+    #[test]
+    fn millimetres_round_half_away_and_write_no_reading_as_zero() {
+        let edges = [
+            0.0,
+            -0.0,
+            0.0004999,
+            0.0005,
+            0.0015,
+            0.0025,
+            1.2345,
+            1.2355,
+            65.535,
+            65.5354,
+            65.5355,
+            65.536,
+            1e9,
+            -0.0005,
+            -1.0,
+            0.49999997e-3,
+            f32::MIN_POSITIVE,
+            f32::MAX,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::NAN,
+        ];
+        for m in edges {
+            assert_eq!(millimetres(m), millimetres_by_definition(m), "{m:e}");
+        }
+        assert_eq!((millimetres(0.0005), millimetres(1.2345), millimetres(f32::NAN)), (1, 1235, 0));
+        // Every f32 from 0 to 70 m in steps of 2^-20 m, and a spread of bit patterns beyond.
+        for i in 0..(70u32 << 20) {
+            let m = i as f32 / (1u32 << 20) as f32;
+            assert_eq!(millimetres(m), millimetres_by_definition(m), "{m:e}");
+        }
+        for bits in (0..u32::MAX).step_by(65_537) {
+            let m = f32::from_bits(bits);
+            assert_eq!(millimetres(m), millimetres_by_definition(m), "{bits:#x}");
+        }
+    }
 
     #[test]
     fn messages_read_back_with_their_channels_schemas_and_times() {
