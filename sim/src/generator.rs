@@ -249,6 +249,97 @@ impl PairFilter {
     }
 }
 
+/// Classes held out of training entirely (never asked about, never on the table), and the test
+/// data that involves them: generalising to an object never seen, not only to a new pair.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum ClassFilter {
+    /// Every class of the object set may be used.
+    #[default]
+    Any,
+    /// Training data: these classes never appear.
+    Exclude(BTreeSet<ObjectId>),
+    /// Test data: one of these classes is asked about or on the table (or both).
+    Involve(BTreeSet<ObjectId>),
+    /// Test data: one of these classes is the object asked about (present or not).
+    Asked(BTreeSet<ObjectId>),
+    /// Test data: one of these classes is on the table, and another object is asked about.
+    Beside(BTreeSet<ObjectId>),
+}
+
+/// Why a list of classes cannot be held out.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ClassHoldoutError {
+    /// A name the catalog does not know.
+    #[error("--holdout-class: `{name}` is not a catalog object; the object set holds: {known}")]
+    Unknown {
+        /// The name given.
+        name: String,
+        /// The set's object names, comma-separated.
+        known: String,
+    },
+    /// A catalog object outside the generator's object set: it is never drawn anyway.
+    #[error("--holdout-class: `{0}` is not in the object set scenes are drawn from")]
+    NotInSet(String),
+    /// Too few objects of a category would remain for its scenes.
+    #[error("--holdout-class: holding out {held} leaves {left} {category:?} object(s); at least 2 of each category must remain")]
+    EmptiesCategory {
+        /// The classes asked to be held out.
+        held: String,
+        /// The category that would run short.
+        category: crate::catalog::Category,
+        /// Its objects that would remain.
+        left: usize,
+    },
+}
+
+/// The classes `names` (catalog names or synonyms) of `set`, checked so that every category
+/// keeps at least two objects for training.
+pub fn held_out_classes(catalog: &Catalog, set: ObjectSet, names: &[String]) -> Result<BTreeSet<ObjectId>, ClassHoldoutError> {
+    let ids = catalog.set(set);
+    let mut held = BTreeSet::new();
+    for name in names {
+        let spec = catalog.lookup(name).ok_or_else(|| ClassHoldoutError::Unknown {
+            name: name.clone(),
+            known: ids.iter().map(|&i| catalog.get(i).name.as_str()).collect::<Vec<_>>().join(", "),
+        })?;
+        if !ids.contains(&spec.id) {
+            return Err(ClassHoldoutError::NotInSet(spec.name.clone()));
+        }
+        held.insert(spec.id);
+    }
+    for category in ids.iter().map(|&i| catalog.get(i).category).collect::<BTreeSet<_>>() {
+        let left = ids.iter().filter(|&&i| catalog.get(i).category == category && !held.contains(&i)).count();
+        if left < 2 {
+            let held = held.iter().map(|&i| catalog.get(i).name.as_str()).collect::<Vec<_>>().join(", ");
+            return Err(ClassHoldoutError::EmptiesCategory { held, category, left });
+        }
+    }
+    Ok(held)
+}
+
+impl ClassFilter {
+    /// Whether a sample asking about `query` could be kept: lets the generator redraw the
+    /// query before placing anything (the same distribution as rejecting whole samples).
+    fn may_ask(&self, query: ObjectId) -> bool {
+        match self {
+            ClassFilter::Asked(set) => set.contains(&query),
+            ClassFilter::Beside(set) => !set.contains(&query),
+            _ => true,
+        }
+    }
+
+    /// Whether a drawn sample may be kept.
+    fn keeps(&self, query: ObjectId, scene: &Scene) -> bool {
+        let on_table = |set: &BTreeSet<ObjectId>| scene.objects.iter().any(|o| set.contains(&o.id));
+        match self {
+            ClassFilter::Any | ClassFilter::Exclude(_) => true,
+            ClassFilter::Involve(set) => set.contains(&query) || on_table(set),
+            ClassFilter::Asked(set) => set.contains(&query),
+            ClassFilter::Beside(set) => !set.contains(&query) && on_table(set),
+        }
+    }
+}
+
 /// Generator settings.
 #[derive(Debug, Clone, Default)]
 pub struct GeneratorConfig {
@@ -258,6 +349,8 @@ pub struct GeneratorConfig {
     pub thresholds: Thresholds,
     /// Which two-object pairs may be drawn: any, all but a holdout, or only a holdout.
     pub pairs: PairFilter,
+    /// Which classes may appear: any, all but some held out, or only samples involving them.
+    pub classes: ClassFilter,
 }
 
 /// One generated episode: the scene and the question's ground truth. Policies never see this;
@@ -299,7 +392,10 @@ const GAP: f32 = 0.005;
 impl<'c> Generator<'c> {
     /// A generator over `config.objects` of `catalog`, judging visibility from the start pose's default camera.
     pub fn new(catalog: &'c Catalog, config: GeneratorConfig) -> Self {
-        let ids = catalog.set(config.objects);
+        let mut ids = catalog.set(config.objects);
+        if let ClassFilter::Exclude(out) = &config.classes {
+            ids.retain(|i| !out.contains(i));
+        }
         let camera = Camera::of_pose(PoseIndex::START, CameraModel::default());
         Generator { catalog, config, ids, camera }
     }
@@ -314,23 +410,54 @@ impl<'c> Generator<'c> {
         &self.ids
     }
 
+    /// Whether `level` can be drawn under the class filter: `Err` says why not (a counting
+    /// level asks only about classes smaller than some other, so `Asked` with large classes
+    /// alone has no sample).
+    pub fn check_level(&self, level: Level) -> Result<(), String> {
+        let cat = |i: ObjectId| self.catalog.get(i).category;
+        if let (ClassFilter::Asked(set), true) = (&self.config.classes, level.max_count().is_some()) {
+            if !set.iter().any(|&i| self.ids.iter().any(|&o| cat(o) > cat(i))) {
+                let names = set.iter().map(|&i| self.catalog.get(i).name.as_str()).collect::<Vec<_>>().join(", ");
+                return Err(format!(
+                    "{}: counting questions ask only about objects something larger can hide, and {names} cannot be hidden",
+                    level.name()
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// The `index`-th sample of `level` under `seed`.
     pub fn sample(&self, seed: u64, level: Level, index: u64) -> Sample {
         let mut rng = ChaCha8Rng::seed_from_u64(mix(mix(seed, level.tag()), index));
+        // Test data that must involve a class is drawn until a sample does, from the same
+        // stream: still a pure function of (seed, level, index).
+        loop {
+            let s = self.draw(&mut rng, level);
+            if self.config.classes.keeps(s.query, &s.scene) {
+                return s;
+            }
+        }
+    }
+
+    fn draw(&self, rng: &mut ChaCha8Rng, level: Level) -> Sample {
         if let Some(max) = level.max_count() {
-            return self.counting(&mut rng, level, max);
+            return self.counting(rng, level, max);
         }
         loop {
-            let query = *self.ids.choose(&mut rng).expect("the object set is never empty");
+            let query = *self.ids.choose(rng).expect("the object set is never empty");
+            if !self.config.classes.may_ask(query) {
+                continue;
+            }
             let truth = rng.gen_bool(0.5);
             let scene_type = level.scene_type().unwrap_or_else(|| match level {
                 Level::L6 => [SceneType::One, SceneType::TwoVisible, SceneType::TwoOccluded, SceneType::Clutter][rng.gen_range(0..4)],
                 _ => [SceneType::One, SceneType::TwoVisible, SceneType::TwoOccluded][rng.gen_range(0..3)],
             });
             let scene = match scene_type {
-                SceneType::One => Some(self.one(&mut rng, query, truth)),
-                SceneType::TwoVisible | SceneType::TwoOccluded => self.two(&mut rng, query, truth, scene_type),
-                SceneType::Clutter => self.clutter(&mut rng, query, truth),
+                SceneType::One => Some(self.one(rng, query, truth)),
+                SceneType::TwoVisible | SceneType::TwoOccluded => self.two(rng, query, truth, scene_type),
+                SceneType::Clutter => self.clutter(rng, query, truth),
                 SceneType::Count => unreachable!("counting levels return above"),
             };
             if let Some(scene) = scene {
@@ -619,11 +746,15 @@ impl Generator<'_> {
     /// robot that locates what it sees can tell them apart.
     fn counting(&self, rng: &mut ChaCha8Rng, level: Level, max: usize) -> Sample {
         let cat = |i: ObjectId| self.catalog.get(i).category;
-        let goals: Vec<ObjectId> = self.ids.iter().copied().filter(|&i| self.ids.iter().any(|&o| cat(o) > cat(i))).collect();
+        // Only goals the class filter lets be asked about; `check_level` refuses a filter that
+        // leaves none (it would otherwise redraw for ever).
+        let goals: Vec<ObjectId> =
+            self.ids.iter().copied().filter(|&i| self.ids.iter().any(|&o| cat(o) > cat(i)) && self.config.classes.may_ask(i)).collect();
+        assert!(!goals.is_empty(), "{level:?} under {:?}: Generator::check_level refuses this", self.config.classes);
         // The count is drawn once, so that redraws of a placement that failed cannot skew it.
         let count = rng.gen_range(0..=max);
         loop {
-            let query = *goals.choose(rng).expect("a set with two categories has a goal object");
+            let query = *goals.choose(rng).expect("goals is not empty");
             let n_others = rng.gen_range(level.count_others());
             let larger: Vec<ObjectId> = self.ids.iter().copied().filter(|&o| cat(o) > cat(query)).collect();
             let first = *larger.choose(rng).expect("goals have a larger object");
@@ -779,6 +910,73 @@ mod tests {
             assert!(h.contains(Pair::new(s.scene.objects[0].id, s.scene.objects[1].id)));
             let s = excl.sample(1, Level::L3, i);
             assert!(!h.contains(Pair::new(s.scene.objects[0].id, s.scene.objects[1].id)));
+        }
+    }
+
+    #[test]
+    fn a_class_held_out_never_appears_in_training_and_is_in_every_test_sample() {
+        let c = Catalog::embedded();
+        let held = held_out_classes(c, ObjectSet::Thesis, &["dice".to_string(), "laptop".to_string()]).unwrap();
+        assert_eq!(held.len(), 2);
+        let with = |classes: ClassFilter| Generator::new(c, GeneratorConfig { classes, ..Default::default() });
+        let train = with(ClassFilter::Exclude(held.clone()));
+        assert_eq!(train.objects().len(), c.set(ObjectSet::Thesis).len() - 2);
+        let involves = |s: &Sample| held.contains(&s.query) || s.scene.objects.iter().any(|o| held.contains(&o.id));
+        for level in [Level::L1, Level::L2, Level::L3, Level::L4, Level::L5, Level::C2] {
+            for i in 0..150 {
+                let s = train.sample(2, level, i);
+                assert!(!involves(&s), "{level:?} {i}: {s:?}");
+            }
+        }
+        let (involve, asked, beside) =
+            (with(ClassFilter::Involve(held.clone())), with(ClassFilter::Asked(held.clone())), with(ClassFilter::Beside(held.clone())));
+        let mut truths = [0usize; 2];
+        for level in [Level::L1, Level::L3, Level::L4] {
+            for i in 0..150 {
+                assert!(involves(&involve.sample(2, level, i)));
+                let a = asked.sample(2, level, i);
+                assert!(held.contains(&a.query), "{level:?} {i}: {a:?}");
+                truths[a.truth as usize] += 1;
+                let b = beside.sample(2, level, i);
+                assert!(!held.contains(&b.query) && b.scene.objects.iter().any(|o| held.contains(&o.id)), "{level:?} {i}: {b:?}");
+                // Still a pure function of (seed, level, index).
+                assert_eq!(format!("{:?}", asked.sample(2, level, i)), format!("{a:?}"));
+            }
+        }
+        assert!(truths[0] > 100 && truths[1] > 100, "asked about both present and absent: {truths:?}");
+        // Nothing hides a laptop, so no counting question asks about one.
+        let laptop = held_out_classes(c, ObjectSet::Thesis, &["laptop".to_string()]).unwrap();
+        let e = with(ClassFilter::Asked(laptop.clone())).check_level(Level::C1).unwrap_err();
+        assert!(e.contains("laptop"), "{e}");
+        assert!(with(ClassFilter::Asked(laptop)).check_level(Level::L3).is_ok());
+        assert!(asked.check_level(Level::C2).is_ok());
+        // The default generator is untouched by the filter's redraw loop.
+        assert_eq!(
+            format!("{:?}", with(ClassFilter::Any).sample(5, Level::L4, 7)),
+            format!("{:?}", Generator::new(c, Default::default()).sample(5, Level::L4, 7))
+        );
+    }
+
+    #[test]
+    fn held_out_classes_are_checked() {
+        let c = Catalog::embedded();
+        let names = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let e = held_out_classes(c, ObjectSet::Thesis, &names(&["unicorn"])).unwrap_err();
+        assert!(matches!(&e, ClassHoldoutError::Unknown { name, known } if name == "unicorn" && known.contains("laptop")), "{e}");
+        let larges: Vec<String> = c
+            .set(ObjectSet::Thesis)
+            .into_iter()
+            .filter(|&i| c.get(i).category == crate::catalog::Category::Large)
+            .map(|i| c.get(i).name.clone())
+            .collect();
+        let e = held_out_classes(c, ObjectSet::Thesis, &larges[1..]).unwrap_err();
+        assert!(matches!(e, ClassHoldoutError::EmptiesCategory { left: 1, .. }), "{e}");
+        assert!(held_out_classes(c, ObjectSet::Thesis, &larges[2..]).is_ok());
+        if let Some(extra) = c.objects().iter().find(|o| !o.thesis) {
+            assert_eq!(
+                held_out_classes(c, ObjectSet::Thesis, std::slice::from_ref(&extra.name)),
+                Err(ClassHoldoutError::NotInSet(extra.name.clone()))
+            );
         }
     }
 

@@ -2,7 +2,7 @@
 
 use anyhow::Context;
 use roep_sim::catalog::ObjectSet;
-use roep_sim::generator::{GeneratorConfig, Holdout, PairFilter};
+use roep_sim::generator::{held_out_classes, ClassFilter, Generator, GeneratorConfig, Holdout, Level, PairFilter};
 use roep_sim::visibility::Thresholds;
 use roep_sim::Catalog;
 use std::path::PathBuf;
@@ -51,8 +51,15 @@ pub struct WorldArgs {
     /// Seed that picks the holdout pairs.
     #[arg(long, default_value = "0", value_parser = parse_seed, allow_hyphen_values = true)]
     pub holdout_seed: u64,
-    /// With --holdout: `test` uses only the held-out pairs, `train` never uses them.
-    #[arg(long, default_value = "test", value_parser = ["test", "train"])]
+    /// Classes held out of training entirely (comma-separated names, e.g. `pitcher,mug,dice`), as
+    /// `roep train --holdout-class` held them.
+    #[arg(long, value_name = "NAMES", value_delimiter = ',')]
+    pub holdout_class: Vec<String>,
+    /// With --holdout: `test` uses only the held-out pairs, `train` never uses them. With
+    /// --holdout-class: `test` draws only tables that involve a held-out class (asked about or
+    /// on the table), `asked` only questions about one, `beside` only tables where one stands
+    /// beside the object asked about, `train` never one.
+    #[arg(long, default_value = "test", value_parser = ["test", "train", "asked", "beside"])]
     pub holdout_split: String,
 }
 
@@ -74,19 +81,51 @@ impl WorldArgs {
         }
     }
 
-    pub fn generator_config(&self, catalog: &Catalog) -> anyhow::Result<GeneratorConfig> {
+    /// What the holdout flags select, for a report's set-up line: empty without them.
+    pub fn describe_holdout(&self) -> String {
+        let mut out = String::new();
+        if let Some(n) = self.holdout {
+            out += &format!(", {n} held-out pairs (seed {}, {} split)", self.holdout_seed, self.holdout_split);
+        }
+        if !self.holdout_class.is_empty() {
+            out += &format!(", held-out classes {} ({} split)", self.holdout_class.join(", "), self.holdout_split);
+        }
+        out
+    }
+
+    /// The generator's settings, checked to draw every one of `levels`.
+    pub fn generator_config(&self, catalog: &Catalog, levels: &[Level]) -> anyhow::Result<GeneratorConfig> {
         let pairs = match self.holdout {
             None => PairFilter::Any,
             Some(n) => {
                 let h = Holdout::thesis(catalog, self.objects, n, self.holdout_seed)?;
-                if self.holdout_split == "train" {
-                    PairFilter::Exclude(h)
-                } else {
-                    PairFilter::Only(h)
+                match self.holdout_split.as_str() {
+                    "train" => PairFilter::Exclude(h),
+                    "test" => PairFilter::Only(h),
+                    other => anyhow::bail!("--holdout-split {other} applies to --holdout-class; held-out pairs split `test` or `train`"),
                 }
             }
         };
-        Ok(GeneratorConfig { objects: self.objects, thresholds: self.thresholds()?, pairs })
+        let classes = if self.holdout_class.is_empty() {
+            if matches!(self.holdout_split.as_str(), "asked" | "beside") {
+                anyhow::bail!("--holdout-split {} needs --holdout-class NAMES", self.holdout_split);
+            }
+            ClassFilter::Any
+        } else {
+            let held = held_out_classes(catalog, self.objects, &self.holdout_class)?;
+            match self.holdout_split.as_str() {
+                "train" => ClassFilter::Exclude(held),
+                "asked" => ClassFilter::Asked(held),
+                "beside" => ClassFilter::Beside(held),
+                _ => ClassFilter::Involve(held),
+            }
+        };
+        let config = GeneratorConfig { objects: self.objects, thresholds: self.thresholds()?, pairs, classes };
+        let g = Generator::new(catalog, config.clone());
+        for &level in levels {
+            g.check_level(level).map_err(anyhow::Error::msg)?;
+        }
+        Ok(config)
     }
 }
 

@@ -219,9 +219,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return run_merge(m);
     }
     let catalog = args.world.catalog()?;
-    let config = args.world.generator_config(catalog)?;
-    let thresholds = config.thresholds;
     let levels = parse_levels(&args.level)?;
+    let config = args.world.generator_config(catalog, &levels)?;
+    let thresholds = config.thresholds;
     let detector = args.detector.spec(roep_vision::Visibility::RayCast)?;
     // Episodes run on every core: one kernel thread per model unless told otherwise.
     let mut policy_args = args.policies.clone();
@@ -309,7 +309,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         episodes: args.episodes,
         seed: args.seed,
         scenarios: plan.scenarios.iter().map(|s| s.file.clone()).collect(),
-        setup: format!("objects {:?}, {}, {} motion", args.world.objects, detector.describe(), format!("{:?}", args.motion).to_lowercase()),
+        setup: format!(
+            "objects {:?}{}, {}, {} motion",
+            args.world.objects,
+            args.world.describe_holdout(),
+            detector.describe(),
+            format!("{:?}", args.motion).to_lowercase()
+        ),
         shard: args.shard,
     };
     let docs: Vec<PolicyDocument> = reports.iter().map(|r| PolicyDocument::of(r, &run, partial)).collect();

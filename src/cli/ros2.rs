@@ -304,7 +304,7 @@ fn run_sim(args: SimArgs) -> anyhow::Result<()> {
         }
         None => {
             let level: Level = args.level.parse().map_err(anyhow::Error::msg)?;
-            let g = Generator::new(catalog, args.world.generator_config(catalog)?);
+            let g = Generator::new(catalog, args.world.generator_config(catalog, &[level])?);
             let s = g.sample(args.seed, level, args.index);
             let q = Question::about(catalog.get(s.query));
             SimScene {

@@ -86,7 +86,7 @@ struct SceneOut {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let catalog = args.world.catalog()?;
-    let config = args.world.generator_config(catalog)?;
+    let config = args.world.generator_config(catalog, &[args.level])?;
     let thresholds = config.thresholds;
     let (source, scene, query, truth, scene_type, question) = match &args.scenario {
         Some(path) => {

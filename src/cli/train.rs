@@ -3,6 +3,7 @@
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
+use std::collections::BTreeSet;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -13,7 +14,8 @@ use roep_agent::rl::checkpoint::{self, CheckpointConfig, DetectorStamp, ObsKind}
 use roep_agent::rl::plot::{line_chart, Series};
 use roep_agent::rl::train::{Algo, Curriculum, MetricRow, Progress, TrainConfig, TrainOutcome, Trainer};
 use roep_agent::rl::{features::Encoding, ModelConfig, RewardKind, RlModel};
-use roep_sim::generator::{GeneratorConfig, Holdout, Level, PairFilter};
+use roep_sim::catalog::ObjectId;
+use roep_sim::generator::{held_out_classes, ClassFilter, GeneratorConfig, Holdout, Level, PairFilter};
 use roep_sim::{Catalog, Generator, ObjectSet};
 use roep_vision::DetectorSpec;
 
@@ -84,6 +86,12 @@ pub struct Args {
     /// Seed that picks the held-out pairs.
     #[arg(long, default_value = "0", value_parser = parse_seed, allow_hyphen_values = true)]
     pub holdout_seed: u64,
+    /// Hold classes out of training entirely (comma-separated names, e.g. `pitcher,mug,dice`):
+    /// never asked about, never on a table. The final evaluation then adds L3 and L4 tables
+    /// that ask about one (`asked`) and tables where one stands beside the object asked about
+    /// (`beside`); `roep eval --holdout-class NAMES --holdout-split asked|beside` repeats them.
+    #[arg(long, value_name = "NAMES", value_delimiter = ',')]
+    pub holdout_class: Vec<String>,
     /// Episodes per update.
     #[arg(long, default_value_t = 256)]
     pub batch: usize,
@@ -161,6 +169,18 @@ struct FinalMetrics {
     levels: Vec<LevelResult>,
     #[serde(skip_serializing_if = "Option::is_none")]
     holdout: Option<HoldoutMetrics>,
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    class_holdout: Vec<ClassHoldoutMetrics>,
+}
+
+/// Tables involving a class held out of training entirely, by the class's role.
+#[derive(Serialize)]
+struct ClassHoldoutMetrics {
+    class: String,
+    /// L3 and L4, asking about the class (present or not).
+    asked: Vec<LevelResult>,
+    /// L3 and L4, the class on the table beside the object asked about.
+    beside: Vec<LevelResult>,
 }
 
 #[derive(Serialize)]
@@ -195,8 +215,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let enc = if args.obs == ObsKind::Sizes { enc.with_sizes() } else { enc };
     let held = args.holdout.map(|n| Holdout::thesis(catalog, ObjectSet::Thesis, n, args.holdout_seed)).transpose()?;
-    let train_gen =
-        Generator::new(catalog, GeneratorConfig { pairs: held.clone().map(PairFilter::Exclude).unwrap_or_default(), ..Default::default() });
+    let held_classes = held_out_classes(catalog, ObjectSet::Thesis, &args.holdout_class)?;
+    let classes = if held_classes.is_empty() { ClassFilter::Any } else { ClassFilter::Exclude(held_classes.clone()) };
+    let train_gen = Generator::new(
+        catalog,
+        GeneratorConfig { pairs: held.clone().map(PairFilter::Exclude).unwrap_or_default(), classes, ..Default::default() },
+    );
+    for &level in args.curriculum.evaluation_levels() {
+        train_gen.check_level(level).map_err(anyhow::Error::msg)?;
+    }
     let config = train_config(&args)?;
     let model = match &args.init {
         Some(dir) => checkpoint::load(dir, catalog).with_context(|| format!("loading {}", dir.display()))?.0,
@@ -222,7 +249,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         outcome.pool_seconds,
         outcome.model.parameter_count()
     );
-    let (levels, holdout) = final_evaluation(&args, catalog, &perception, senses.as_ref(), held)?;
+    let (levels, holdout, class_holdout) = final_evaluation(&args, catalog, &perception, senses.as_ref(), held, &held_classes)?;
     let metrics = FinalMetrics {
         algo: config.algo.to_string(),
         reward: config.reward.to_string(),
@@ -236,6 +263,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         eval_seed: args.eval_seed,
         levels,
         holdout,
+        class_holdout,
     };
     std::fs::write(args.out.join("metrics.json"), serde_json::to_string_pretty(&metrics)? + "\n")?;
     eprintln!("wrote {}", args.out.display());
@@ -312,6 +340,7 @@ fn train_config(args: &Args) -> anyhow::Result<TrainConfig> {
         val_episodes: args.val_episodes.max(1),
         eval_every: args.eval_every.max(1),
         holdout: args.holdout.map(|n| (n, args.holdout_seed)),
+        holdout_classes: args.holdout_class.clone(),
         requery: args.requery,
         one_pool: args.one_pool,
         ..Default::default()
@@ -358,9 +387,10 @@ fn final_evaluation(
     perception: &Perception,
     senses: Option<&Senses>,
     held: Option<Holdout>,
-) -> anyhow::Result<(Vec<LevelResult>, Option<HoldoutMetrics>)> {
+    held_classes: &BTreeSet<ObjectId>,
+) -> anyhow::Result<(Vec<LevelResult>, Option<HoldoutMetrics>, Vec<ClassHoldoutMetrics>)> {
     if args.eval_episodes == 0 {
-        return Ok((Vec::new(), None));
+        return Ok((Vec::new(), None, Vec::new()));
     }
     let mut ctx = BuildContext::new(catalog);
     ctx.detector_dir = senses.and_then(|s| s.detectors.dir());
@@ -383,6 +413,16 @@ fn final_evaluation(
         }
         None => None,
     };
+    let mut class_hold = Vec::new();
+    for &id in held_classes {
+        let with = |classes| Generator::new(catalog, GeneratorConfig { classes, ..Default::default() });
+        let one = BTreeSet::from([id]);
+        class_hold.push(ClassHoldoutMetrics {
+            class: catalog.get(id).name.clone(),
+            asked: run(&with(ClassFilter::Asked(one.clone())), &[Level::L3, Level::L4])?,
+            beside: run(&with(ClassFilter::Beside(one)), &[Level::L3, Level::L4])?,
+        });
+    }
     println!("{:<12} {:>9} {:>8}", "level", "accuracy", "moves");
     for l in &levels {
         let mae = l.count_mae.map(|m| format!("   count MAE {m:.3}")).unwrap_or_default();
@@ -397,7 +437,15 @@ fn final_evaluation(
             h.pairs
         );
     }
-    Ok((levels, hold))
+    for c in &class_hold {
+        for (role, results) in [("asked", &c.asked), ("beside", &c.beside)] {
+            for l in results {
+                let name = format!("{}-{role}", l.level.name().split('-').next().unwrap_or_default());
+                println!("{name:<12} {:>8.1}% {:>8.2}   (held-out class {})", 100.0 * l.accuracy, l.mean_moves, c.class);
+            }
+        }
+    }
+    Ok((levels, hold, class_hold))
 }
 
 fn curves_svg(rows: &[MetricRow], curriculum: Curriculum) -> String {

@@ -10,14 +10,17 @@ fn tmp(name: &str) -> PathBuf {
 
 /// A few hundred episodes on a handful of cached scenes: the pipeline, not the policy.
 fn train(obs: &str, out: &std::path::Path) -> String {
-    ok(&roep(&[
+    train_with(obs, out, &["--episodes", "256"])
+}
+
+/// [`train`] with more flags.
+fn train_with(obs: &str, out: &std::path::Path, extra: &[&str]) -> String {
+    let mut args = vec![
         "train",
         "--obs",
         obs,
         "--curriculum",
         "none",
-        "--episodes",
-        "256",
         "--batch",
         "64",
         "--pool",
@@ -30,8 +33,10 @@ fn train(obs: &str, out: &std::path::Path) -> String {
         "3",
         "--quiet",
         "--out",
-        out.to_str().unwrap(),
-    ]))
+    ];
+    args.push(out.to_str().unwrap());
+    args.extend_from_slice(extra);
+    ok(&roep(&args))
 }
 
 #[test]
@@ -82,6 +87,62 @@ fn a_sizes_agent_trains_on_ray_casts_and_evaluates_on_the_trained_detectors_boxe
     // Any detector with boxes will do: here the trained one on rendered views (the default).
     let s = ok(&roep(&["eval", "--policy", "rl", "--checkpoint", out.to_str().unwrap(), "--level", "L4", "--episodes", "3", "--quiet"]));
     assert!(s.contains("rl"), "{s}");
+}
+
+/// `--holdout-class` keeps classes out of training altogether (recorded in the checkpoint) and
+/// evaluates each on tables that ask about it and tables where it stands beside the object
+/// asked about; `roep eval` draws the same tables, and refuses names it does not know.
+#[test]
+fn classes_held_out_of_training_are_evaluated_by_their_role() {
+    let out = tmp("class-holdout");
+    let table = train_with("sizes", &out, &["--episodes", "128", "--holdout-class", "pitcher,dice"]);
+    assert!(table.contains("L3-asked") && table.contains("L4-beside") && table.contains("held-out class dice"), "{table}");
+    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["train"]["holdout_classes"], serde_json::json!(["pitcher", "dice"]), "{cfg}");
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    let held = m["class_holdout"].as_array().unwrap();
+    // In catalog order, whatever order they were given in.
+    assert_eq!(held.iter().map(|c| c["class"].as_str().unwrap()).collect::<Vec<_>>(), ["pitcher", "dice"]);
+    for c in held {
+        for role in ["asked", "beside"] {
+            let levels: Vec<&str> = c[role].as_array().unwrap().iter().map(|l| l["level"].as_str().unwrap()).collect();
+            assert_eq!(levels, ["L3-2-occ", "L4-overall"], "{c}");
+        }
+    }
+    let traces = tmp("class-holdout-traces.jsonl");
+    let t = traces.to_str().unwrap();
+    let s = ok(&roep(&[
+        "eval",
+        "--policy",
+        "ideal",
+        "--detector",
+        "gt",
+        "--level",
+        "L3,L4",
+        "--episodes",
+        "6",
+        "--holdout-class",
+        "dice",
+        "--holdout-split",
+        "asked",
+        "--traces",
+        t,
+        "--quiet",
+    ]));
+    assert!(s.contains("held-out classes dice (asked split)"), "{s}");
+    let text = std::fs::read_to_string(&traces).unwrap();
+    assert_eq!(text.lines().count(), 12);
+    for line in text.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        assert_eq!(v["query"], "dice", "{line}");
+    }
+    let e = roep(&["eval", "--policy", "ideal", "--level", "L3", "--episodes", "2", "--holdout-class", "unicorn"]);
+    assert!(String::from_utf8_lossy(&e.stderr).contains("`unicorn` is not a catalog object"), "{}", String::from_utf8_lossy(&e.stderr));
+    let e =
+        roep(&["eval", "--policy", "ideal", "--level", "C1", "--episodes", "2", "--holdout-class", "laptop", "--holdout-split", "asked"]);
+    assert!(String::from_utf8_lossy(&e.stderr).contains("laptop cannot be hidden"), "{}", String::from_utf8_lossy(&e.stderr));
+    let e = roep(&["eval", "--policy", "ideal", "--level", "L3", "--episodes", "2", "--holdout-split", "beside"]);
+    assert!(String::from_utf8_lossy(&e.stderr).contains("needs --holdout-class"), "{}", String::from_utf8_lossy(&e.stderr));
 }
 
 /// `--curriculum count` gives the model a count head (0..3) and trains it on C1 then C2;

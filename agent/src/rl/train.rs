@@ -173,6 +173,9 @@ pub struct TrainConfig {
     pub ppo: PpoConfig,
     /// Held-out pairs (21 or 42) and their seed; training never sees them.
     pub holdout: Option<(usize, u64)>,
+    /// Classes held out entirely (by name, as given); training never sees them.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub holdout_classes: Vec<String>,
     /// Episodes of each curriculum stage (four for `thesis`, six for `clutter`, two for `count`), overriding
     /// the proportional split of `episodes`; `roep train` refuses a count of the wrong length.
     #[serde(default)]
@@ -207,6 +210,7 @@ impl Default for TrainConfig {
             eval_every: 10_000,
             ppo: PpoConfig::default(),
             holdout: None,
+            holdout_classes: Vec::new(),
             stage_episodes: None,
             requery: false,
             one_pool: false,
