@@ -13,7 +13,7 @@ use roep_agent::policy::{BuildContext, PolicySpec};
 use roep_agent::rl::checkpoint::{self, CheckpointConfig, DetectorStamp, ObsKind};
 use roep_agent::rl::plot::{line_chart, Series};
 use roep_agent::rl::train::{Algo, Curriculum, MetricRow, Progress, TrainConfig, TrainOutcome, Trainer};
-use roep_agent::rl::{features::Encoding, ModelConfig, RewardKind, RlModel};
+use roep_agent::rl::{features::Encoding, ModelConfig, QueryInput, RewardKind, RlModel};
 use roep_sim::catalog::ObjectId;
 use roep_sim::generator::{held_out_classes, ClassFilter, GeneratorConfig, Holdout, Level, PairFilter};
 use roep_sim::{Catalog, Generator, ObjectSet};
@@ -64,6 +64,13 @@ pub struct Args {
     /// its per-class score maps, pooled to a 4x4 grid).
     #[arg(long, default_value = "detections")]
     pub obs: ObsKind,
+    /// What the agent reads about the object asked about: embedding (a learned vector per
+    /// class, the thesis's; a class never trained on keeps a random one) or catalog-size (the
+    /// class's width, depth and height from the catalog through a learned map: what the robot
+    /// knows about a class it has never seen; see --holdout-class). Default: embedding, or
+    /// the --init checkpoint's.
+    #[arg(long, value_name = "embedding|catalog-size")]
+    pub query: Option<QueryInput>,
     /// With --obs pixels: the trained detector whose features the agent reads (`roep`, the
     /// shipped model, or a model directory). The checkpoint records its checksum.
     #[arg(long, default_value = "roep", value_name = "roep|DIR")]
@@ -226,8 +233,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let config = train_config(&args)?;
     let model = match &args.init {
-        Some(dir) => checkpoint::load(dir, catalog).with_context(|| format!("loading {}", dir.display()))?.0,
-        None => RlModel::new(ModelConfig { head: args.curriculum.head(), ..ModelConfig::thesis(enc, catalog.len()) }, args.seed)?,
+        Some(dir) => {
+            let model = checkpoint::load(dir, catalog).with_context(|| format!("loading {}", dir.display()))?.0;
+            if let Some(q) = args.query.filter(|&q| q != model.config.query) {
+                bail!("--query {q:?} differs from the --init checkpoint's ({:?}): leave --query out to keep it", model.config.query);
+            }
+            model
+        }
+        None => RlModel::for_catalog(
+            ModelConfig { head: args.curriculum.head(), query: args.query.unwrap_or_default(), ..ModelConfig::thesis(enc, catalog.len()) },
+            args.seed,
+            catalog,
+        )?,
     };
     let outcome = train(&args, &config, Trainer::new(config.clone(), &train_gen, perception.clone(), enc), model)?;
     let ck = CheckpointConfig {

@@ -95,10 +95,31 @@ fn a_sizes_agent_trains_on_ray_casts_and_evaluates_on_the_trained_detectors_boxe
 #[test]
 fn classes_held_out_of_training_are_evaluated_by_their_role() {
     let out = tmp("class-holdout");
-    let table = train_with("sizes", &out, &["--episodes", "128", "--holdout-class", "pitcher,dice"]);
+    let table = train_with("sizes", &out, &["--episodes", "128", "--holdout-class", "pitcher,dice", "--query", "catalog-size"]);
     assert!(table.contains("L3-asked") && table.contains("L4-beside") && table.contains("held-out class dice"), "{table}");
     let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
     assert_eq!(cfg["train"]["holdout_classes"], serde_json::json!(["pitcher", "dice"]), "{cfg}");
+    // The model reads the class asked about by its catalog size, and loads as such.
+    assert_eq!(cfg["model"]["query"], "catalog_size", "{cfg}");
+    let s = ok(&roep(&[
+        "eval",
+        "--policy",
+        "rl",
+        "--checkpoint",
+        out.to_str().unwrap(),
+        "--detector",
+        "gt",
+        "--level",
+        "L3",
+        "--episodes",
+        "4",
+        "--holdout-class",
+        "dice",
+        "--holdout-split",
+        "asked",
+        "--quiet",
+    ]));
+    assert!(s.contains("| L3-2-occ"), "{s}");
     let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
     let held = m["class_holdout"].as_array().unwrap();
     // In catalog order, whatever order they were given in.

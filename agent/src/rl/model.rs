@@ -3,7 +3,8 @@
 //! visual module -> v_t (256): a set encoder over rows, with the pose change; the rows are the
 //!   detections (`detections`) or the cells of the frozen detector's pooled class score maps
 //!   (`pixels`)
-//! word embedding (10-d, learned) -> w
+//! word embedding (10-d, learned) -> w; or, with [`QueryInput::CatalogSize`], a learned linear
+//!   map of the asked class's catalog size, which also means something for a class never trained on
 //! memory, eq. 5.1: m_t = ReLU(W_m m_{t-1} + W_c [v_t, w] + b)   (256)
 //! action head: MLP 256 -> 128 -> 3 (rotate_left, rotate_right, stop) on detach(m_t)
 //! prediction head: linear 256 -> 2 (no, yes) on m_t, or 256 -> N+1 (counts 0..=N) for
@@ -90,6 +91,40 @@ impl Head {
     }
 }
 
+/// What the memory reads about the object asked about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QueryInput {
+    /// A learned embedding row per class (the thesis's): a class never trained on keeps its
+    /// random initial row.
+    #[default]
+    Embedding,
+    /// The class's width, depth and height from the catalog (the robot knows what it is looking
+    /// for), scaled like the measured sizes, through a learned linear map: the same map for
+    /// every class, seen in training or not.
+    CatalogSize,
+}
+
+impl QueryInput {
+    fn is_embedding(&self) -> bool {
+        *self == QueryInput::Embedding
+    }
+}
+
+impl std::str::FromStr for QueryInput {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "embedding" => Ok(QueryInput::Embedding),
+            "catalog-size" => Ok(QueryInput::CatalogSize),
+            _ => Err(format!("unknown query input `{s}`: expected embedding or catalog-size")),
+        }
+    }
+}
+
+/// Metres that a catalog-size input of 1 stands for (the measured sizes' scale).
+const QUERY_SIZE_SCALE: f32 = 0.3;
+
 /// Layer sizes. The defaults are the thesis's where it gives them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub struct ModelConfig {
@@ -111,7 +146,14 @@ pub struct ModelConfig {
     /// before counting questions).
     #[serde(default, skip_serializing_if = "Head::is_yes_no")]
     pub head: Head,
+    /// What w is made of; the embedding when a config does not say (every checkpoint before
+    /// catalog sizes).
+    #[serde(default, skip_serializing_if = "QueryInput::is_embedding")]
+    pub query: QueryInput,
 }
+
+/// The saved name of a catalog-size model's fixed size table.
+const QUERY_SIZES: &str = "query_sizes";
 
 /// The widest layer a checkpoint may ask for: a config file from outside must not be able to
 /// request an allocation the machine cannot make (the thesis's widest is 256).
@@ -153,7 +195,17 @@ impl ModelConfig {
 
     /// The thesis's widths where it gives them (see the fields), with `det_hidden` 64.
     pub fn thesis(encoding: Encoding, vocab: usize) -> Self {
-        ModelConfig { encoding, vocab, det_hidden: 64, visual: 256, word: 10, memory: 256, action_hidden: 128, head: Head::YesNo }
+        ModelConfig {
+            encoding,
+            vocab,
+            det_hidden: 64,
+            visual: 256,
+            word: 10,
+            memory: 256,
+            action_hidden: 128,
+            head: Head::YesNo,
+            query: QueryInput::Embedding,
+        }
     }
 }
 
@@ -220,13 +272,22 @@ struct Vision {
     out: Linear,
 }
 
+/// How w is computed from the query.
+#[derive(Debug, Clone)]
+enum Word {
+    /// `[vocab, word]`, learned.
+    Embedding(Var),
+    /// `sizes: [vocab, 3]`, fixed (saved with the weights, never trained); `map: 3 -> word`.
+    CatalogSize { sizes: Var, map: Linear },
+}
+
 /// The recurrent agent's weights (see the module docs for its layers).
 #[derive(Debug, Clone)]
 pub struct RlModel {
     /// The sizes it was built with.
     pub config: ModelConfig,
     vision: Vision,
-    embedding: Var,
+    word: Word,
     w_m: Linear,
     w_c: Linear,
     action1: Linear,
@@ -236,8 +297,29 @@ pub struct RlModel {
 }
 
 impl RlModel {
-    /// A freshly initialised model; the same seed gives the same weights.
+    /// A freshly initialised model; the same seed gives the same weights. A
+    /// [`QueryInput::CatalogSize`] model needs the catalog: [`RlModel::for_catalog`].
     pub fn new(config: ModelConfig, seed: u64) -> Result<Self> {
+        if config.query == QueryInput::CatalogSize {
+            return Err(candle_core::Error::Msg("a catalog-size model is built from its catalog (RlModel::for_catalog)".into()));
+        }
+        Self::build(config, seed, None)
+    }
+
+    /// A freshly initialised model whose query sizes (if it reads them) are `catalog`'s.
+    pub fn for_catalog(config: ModelConfig, seed: u64, catalog: &roep_sim::Catalog) -> Result<Self> {
+        if config.vocab != catalog.len() {
+            return Err(candle_core::Error::Msg(format!(
+                "the model's vocabulary is {}, the catalog has {} objects",
+                config.vocab,
+                catalog.len()
+            )));
+        }
+        let sizes: Vec<f32> = catalog.objects().iter().flat_map(|o| o.size.map(|m| m / QUERY_SIZE_SCALE)).collect();
+        Self::build(config, seed, Some(Tensor::from_vec(sizes, (config.vocab, 3), &Device::Cpu)?))
+    }
+
+    fn build(config: ModelConfig, seed: u64, sizes: Option<Tensor>) -> Result<Self> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let c = config;
         let det1 = Linear::init(&mut rng, c.encoding.row_input(), c.det_hidden, true)?;
@@ -245,21 +327,39 @@ impl RlModel {
         // sum-pool, max-pool, row count, pose change
         let out = Linear::init(&mut rng, 2 * c.det_hidden + 1 + MOVE_FEATURES, c.visual, true)?;
         let vision = Vision { det1, det2, out };
+        // The embedding is drawn either way, so that the layers after it start the same.
         let emb: Vec<f32> = (0..c.vocab * c.word).map(|_| StandardNormal.sample(&mut rng)).collect();
-        let embedding = Var::from_tensor(&Tensor::from_vec(emb, (c.vocab, c.word), &Device::Cpu)?)?;
+        let word = match (c.query, sizes) {
+            (QueryInput::Embedding, _) => Word::Embedding(Var::from_tensor(&Tensor::from_vec(emb, (c.vocab, c.word), &Device::Cpu)?)?),
+            (QueryInput::CatalogSize, Some(sizes)) => {
+                Word::CatalogSize { sizes: Var::from_tensor(&sizes)?, map: Linear::init(&mut rng, 3, c.word, true)? }
+            }
+            (QueryInput::CatalogSize, None) => return Err(candle_core::Error::Msg("a catalog-size model needs its size table".into())),
+        };
         let w_m = Linear::init(&mut rng, c.memory, c.memory, false)?;
         let w_c = Linear::init(&mut rng, c.visual + c.word, c.memory, true)?;
         let action1 = Linear::init(&mut rng, c.memory, c.action_hidden, true)?;
         let action2 = Linear::init(&mut rng, c.action_hidden, N_ACTIONS, true)?;
         let prediction = Linear::init(&mut rng, c.memory, c.head.answers(), true)?;
         let baseline = Linear::init(&mut rng, c.memory, 1, true)?;
-        Ok(RlModel { config, vision, embedding, w_m, w_c, action1, action2, prediction, baseline })
+        Ok(RlModel { config, vision, word, w_m, w_c, action1, action2, prediction, baseline })
     }
 
+    /// Every saved tensor, the fixed query sizes included.
     fn named(&self) -> Vec<(String, &Var)> {
-        let mut out = vec![("word_embedding".to_string(), &self.embedding)];
+        let mut out = Vec::new();
+        let query_map = match &self.word {
+            Word::Embedding(e) => {
+                out.push(("word_embedding".to_string(), e));
+                None
+            }
+            Word::CatalogSize { sizes, map } => {
+                out.push((QUERY_SIZES.to_string(), sizes));
+                Some(("query_size", map))
+            }
+        };
         let v = &self.vision;
-        for (name, l) in [
+        for (name, l) in query_map.into_iter().chain([
             ("visual.det1", &v.det1),
             ("visual.det2", &v.det2),
             ("visual.out", &v.out),
@@ -269,7 +369,7 @@ impl RlModel {
             ("action.out", &self.action2),
             ("prediction", &self.prediction),
             ("baseline", &self.baseline),
-        ] {
+        ]) {
             out.push((format!("{name}.weight"), &l.w));
             if let Some(b) = &l.b {
                 out.push((format!("{name}.bias"), b));
@@ -278,14 +378,14 @@ impl RlModel {
         out
     }
 
-    /// Every trainable variable.
+    /// Every trainable variable (not the fixed query sizes).
     pub fn vars(&self) -> Vec<Var> {
-        self.named().into_iter().map(|(_, v)| v.clone()).collect()
+        self.named().into_iter().filter(|(n, _)| n != QUERY_SIZES).map(|(_, v)| v.clone()).collect()
     }
 
     /// Trainable scalars over every variable.
     pub fn parameter_count(&self) -> usize {
-        self.named().iter().map(|(_, v)| v.as_tensor().elem_count()).sum()
+        self.vars().iter().map(|v| v.as_tensor().elem_count()).sum()
     }
 
     /// The weights by name, in `dtype` (F16 for the shipped checkpoint).
@@ -296,7 +396,29 @@ impl RlModel {
     /// Loads weights saved by [`RlModel::tensors`]; shapes must match `config`.
     pub fn from_tensors(config: ModelConfig, tensors: &HashMap<String, Tensor>) -> Result<Self> {
         config.check().map_err(candle_core::Error::Msg)?;
-        let model = RlModel::new(config, 0)?;
+        let sizes = match config.query {
+            QueryInput::Embedding => None,
+            QueryInput::CatalogSize => Some(
+                tensors
+                    .get(QUERY_SIZES)
+                    .ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks tensor `{QUERY_SIZES}`")))?
+                    .to_dtype(DType::F32)?,
+            ),
+        };
+        // Shapes and values of the size table are checked below like every other tensor.
+        let sizes = match sizes {
+            Some(t) if t.dims() == [config.vocab, 3] => Some(t),
+            Some(t) => {
+                return Err(candle_core::Error::Msg(format!(
+                    "tensor `{QUERY_SIZES}` has shape {:?}, the config needs [{}, 3]",
+                    t.dims(),
+                    config.vocab
+                )))
+            }
+            None => None,
+        };
+        // A copy: the loop below sets the table from the tensor it was loaded from.
+        let model = RlModel::build(config, 0, sizes.map(|t| t.copy()).transpose()?)?;
         for (name, var) in model.named() {
             let t = tensors.get(&name).ok_or_else(|| candle_core::Error::Msg(format!("checkpoint lacks tensor `{name}`")))?;
             if t.dims() != var.as_tensor().dims() {
@@ -319,7 +441,10 @@ impl RlModel {
 
     /// w for a batch of query ids: `[B, word]`.
     pub fn embed(&self, query: &Tensor) -> Result<Tensor> {
-        self.embedding.as_tensor().index_select(query, 0)
+        match &self.word {
+            Word::Embedding(e) => e.as_tensor().index_select(query, 0),
+            Word::CatalogSize { sizes, map } => map.forward(&sizes.as_tensor().index_select(query, 0)?),
+        }
     }
 
     /// The zero memory m_{-1}: `[B, memory]`.
@@ -383,6 +508,7 @@ mod tests {
             memory: 5,
             action_hidden: 4,
             head: Head::YesNo,
+            query: QueryInput::Embedding,
         }
     }
 
@@ -416,7 +542,8 @@ mod tests {
         let loss = (out.action_logits.sum_all().unwrap() + out.baseline.sum_all().unwrap()).unwrap();
         let grads = loss.backward().unwrap();
         assert!(grads.get(m.w_c.w.as_tensor()).is_none(), "L_a/L_b reached the memory");
-        assert!(grads.get(m.embedding.as_tensor()).is_none());
+        let Word::Embedding(e) = &m.word else { unreachable!("tiny() embeds") };
+        assert!(grads.get(e.as_tensor()).is_none());
         assert!(grads.get(m.action1.w.as_tensor()).is_some());
         let grads = out.prediction_logits.sum_all().unwrap().backward().unwrap();
         assert!(grads.get(m.w_c.w.as_tensor()).is_some(), "L_p must train the memory");
@@ -520,5 +647,41 @@ mod tests {
         let a = m.visual(&x).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
         let b = m.visual(&y).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap();
         assert_eq!(a, b);
+    }
+
+    /// A catalog-size model's w is a function of the class's catalog size alone: two classes of
+    /// the same size get the same w, trained or not. The table is saved, checked on load and
+    /// never trained.
+    #[test]
+    fn a_catalog_size_model_reads_the_asked_class_by_its_size() {
+        let catalog = roep_sim::Catalog::embedded();
+        let cfg = ModelConfig {
+            query: QueryInput::CatalogSize,
+            ..ModelConfig::thesis(Encoding::detections(catalog).with_sizes(), catalog.len())
+        };
+        assert!(RlModel::new(cfg, 1).unwrap_err().to_string().contains("for_catalog"));
+        let m = RlModel::for_catalog(cfg, 1, catalog).unwrap();
+        let ids: Vec<u32> = (0..catalog.len() as u32).collect();
+        let w = m.embed(&Tensor::new(ids.as_slice(), &Device::Cpu).unwrap()).unwrap().to_vec2::<f32>().unwrap();
+        for (i, a) in catalog.objects().iter().enumerate() {
+            for (j, b) in catalog.objects().iter().enumerate() {
+                assert_eq!(a.size == b.size, w[i] == w[j], "{} and {}", a.name, b.name);
+            }
+        }
+        assert!(m.vars().iter().all(|v| v.as_tensor().dims() != [catalog.len(), 3]), "the size table is not trained");
+        assert_eq!(m.parameter_count(), m.vars().iter().map(|v| v.as_tensor().elem_count()).sum::<usize>());
+        let saved = m.tensors(DType::F32).unwrap();
+        let back = RlModel::from_tensors(cfg, &saved).unwrap();
+        assert_eq!(back.embed(&Tensor::new(ids.as_slice(), &Device::Cpu).unwrap()).unwrap().to_vec2::<f32>().unwrap(), w);
+        let mut cut = saved.clone();
+        cut.insert(QUERY_SIZES.to_string(), Tensor::zeros((3, 3), DType::F32, &Device::Cpu).unwrap());
+        let e = RlModel::from_tensors(cfg, &cut).unwrap_err().to_string();
+        assert!(e.contains("query_sizes") && e.contains(&format!("[{}, 3]", catalog.len())), "{e}");
+        cut.remove(QUERY_SIZES);
+        assert!(RlModel::from_tensors(cfg, &cut).unwrap_err().to_string().contains("lacks tensor `query_sizes`"));
+        // An embedding checkpoint's config does not name the field, and reads as before.
+        let json = serde_json::to_string(&ModelConfig { query: QueryInput::Embedding, ..cfg }).unwrap();
+        assert!(!json.contains("query"), "{json}");
+        assert!(serde_json::to_string(&cfg).unwrap().contains(r#""query":"catalog_size""#));
     }
 }

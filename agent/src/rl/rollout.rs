@@ -172,6 +172,7 @@ mod tests {
             memory: 8,
             action_hidden: 8,
             head: Default::default(),
+            query: Default::default(),
         };
         let model = RlModel::new(cfg, 5).unwrap();
         let scenes: Vec<CachedScene> = (0..16).map(|_| scene(enc)).collect();

@@ -866,7 +866,17 @@ mod tests {
     fn tiny_run_with(cfg: TrainConfig, head: Head, enc: Encoding) -> std::result::Result<TrainOutcome, RlError> {
         let catalog = Catalog::embedded();
         let generator = Generator::new(catalog, Default::default());
-        let mc = ModelConfig { encoding: enc, vocab: catalog.len(), det_hidden: 8, visual: 8, word: 2, memory: 8, action_hidden: 8, head };
+        let mc = ModelConfig {
+            encoding: enc,
+            vocab: catalog.len(),
+            det_hidden: 8,
+            visual: 8,
+            word: 2,
+            memory: 8,
+            action_hidden: 8,
+            head,
+            query: Default::default(),
+        };
         let model = RlModel::new(mc, 1).unwrap();
         Trainer::new(cfg, &generator, Perception::ray_cast_default(catalog, Default::default()), enc).run(model, &mut |_| {})
     }
