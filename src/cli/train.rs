@@ -108,6 +108,10 @@ pub struct Args {
     /// Entropy bonus weight (0 as in the thesis).
     #[arg(long, default_value_t = 0.0)]
     pub entropy: f64,
+    /// Entropy bonus in the curriculum's last stage (default: --entropy): keep exploring
+    /// through the stage where the policy learns to look, then settle.
+    #[arg(long, value_name = "WEIGHT", value_parser = parse_weight)]
+    pub entropy_last: Option<f64>,
     /// Weight of the action loss L_a in the curriculum's last stage (the thesis: 1e-4; the
     /// earlier stages keep 1e-2).
     #[arg(long, default_value_t = 1e-4, value_parser = parse_weight)]
@@ -352,6 +356,7 @@ fn train_config(args: &Args) -> anyhow::Result<TrainConfig> {
         batch: args.batch.max(1),
         lr: args.lr,
         entropy: args.entropy,
+        entropy_last: args.entropy_last,
         alpha_last: args.alpha_last,
         pool: args.pool.max(1),
         val_episodes: args.val_episodes.max(1),

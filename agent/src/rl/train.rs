@@ -163,6 +163,10 @@ pub struct TrainConfig {
     pub beta: f64,
     /// Entropy bonus weight (0: the thesis has none).
     pub entropy: f64,
+    /// The bonus in the last curriculum stage, if not `entropy`: a policy can keep exploring
+    /// through the stage where it learns to look and settle in the last.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub entropy_last: Option<f64>,
     /// At most this many cached scenes per level; episodes draw from the pool with replacement.
     pub pool: usize,
     /// Validation episodes (L4 scenes from the training distribution) per evaluation.
@@ -205,6 +209,7 @@ impl Default for TrainConfig {
             alpha_last: 1e-4,
             beta: 1.0,
             entropy: 0.0,
+            entropy_last: None,
             pool: 20_000,
             val_episodes: 1500,
             eval_every: 10_000,
@@ -227,6 +232,8 @@ pub struct Stage {
     pub episodes: usize,
     /// Weight of L_a in the stage.
     pub alpha: f64,
+    /// Entropy bonus weight in the stage.
+    pub entropy: f64,
 }
 
 impl TrainConfig {
@@ -234,7 +241,7 @@ impl TrainConfig {
     /// `stage_episodes` overrides the split.
     pub fn stages(&self) -> Vec<Stage> {
         match self.curriculum {
-            Curriculum::None => vec![Stage { level: Level::L4, episodes: self.episodes, alpha: self.alpha }],
+            Curriculum::None => vec![Stage { level: Level::L4, episodes: self.episodes, alpha: self.alpha, entropy: self.entropy }],
             // 900k : 900k : 400k : 400k, scaled to `episodes`.
             Curriculum::Thesis => self.staged(&Level::ALL, &[9, 9, 4, 4]),
             Curriculum::Clutter => self.staged(&Level::EVERY, &[9, 9, 4, 4, 4, 4]),
@@ -244,12 +251,18 @@ impl TrainConfig {
 
     /// One stage per level: `stage_episodes` when given, else `episodes` split in proportion
     /// to `parts`, the last stage taking what rounding leaves; L_a's weight is `alpha_last` in
-    /// the last stage.
+    /// the last stage, and the entropy bonus `entropy_last` if given.
     fn staged(&self, levels: &[Level], parts: &[usize]) -> Vec<Stage> {
         let last = levels.len() - 1;
-        let alpha = |i: usize| if i == last { self.alpha_last } else { self.alpha };
+        let stage = |i: usize, level: Level, episodes: usize| {
+            if i == last {
+                Stage { level, episodes, alpha: self.alpha_last, entropy: self.entropy_last.unwrap_or(self.entropy) }
+            } else {
+                Stage { level, episodes, alpha: self.alpha, entropy: self.entropy }
+            }
+        };
         if let Some(n) = &self.stage_episodes {
-            return levels.iter().zip(n).enumerate().map(|(i, (&level, &episodes))| Stage { level, episodes, alpha: alpha(i) }).collect();
+            return levels.iter().zip(n).enumerate().map(|(i, (&level, &episodes))| stage(i, level, episodes)).collect();
         }
         let total: usize = parts.iter().sum();
         let mut left = self.episodes;
@@ -260,7 +273,7 @@ impl TrainConfig {
             .map(|(i, (&level, &part))| {
                 let n = if i == last { left } else { self.episodes * part / total };
                 left -= n;
-                Stage { level, episodes: n, alpha: alpha(i) }
+                stage(i, level, n)
             })
             .collect()
     }
@@ -702,8 +715,8 @@ impl<'g, 'c> Trainer<'g, 'c> {
                 let t1 = Instant::now();
                 let prior = label_prior(stage.level);
                 let (stats, losses) = match cfg.algo {
-                    Algo::Reinforce => self.reinforce(&model, &mut opt, &batch, stage.alpha, prior, &mut rng)?,
-                    Algo::Ppo => self.ppo(&model, &mut opt, &batch, stage.alpha, prior, &mut rng)?,
+                    Algo::Reinforce => self.reinforce(&model, &mut opt, &batch, &stage, prior, &mut rng)?,
+                    Algo::Ppo => self.ppo(&model, &mut opt, &batch, &stage, prior, &mut rng)?,
                 };
                 train_seconds += t1.elapsed().as_secs_f64();
                 window.add(stats, losses, b);
@@ -756,10 +769,11 @@ impl<'g, 'c> Trainer<'g, 'c> {
         model: &RlModel,
         opt: &mut AdamW,
         batch: &[&CachedScene],
-        alpha: f64,
+        stage: &Stage,
         prior: f32,
         rng: &mut ChaCha8Rng,
     ) -> Result<((f64, f64, f64), Losses)> {
+        let alpha = stage.alpha;
         let r = rollout(model, batch, Act::Sample(rng))?;
         let (b, t) = (batch.len(), r.steps());
         let head = model.config.head;
@@ -775,8 +789,8 @@ impl<'g, 'c> Trainer<'g, 'c> {
         let l_p = loss_p(&pred_logp, &m, b, t)?;
         let l_b = loss_b(&base, &ret, &m, b, t)?;
         let mut total = ((&l_p + (&l_a * alpha)?)? + (&l_b * self.config.beta)?)?;
-        if self.config.entropy > 0.0 {
-            total = (total - (entropy(&action_logp, &m, b, t)? * (alpha * self.config.entropy))?)?;
+        if stage.entropy > 0.0 {
+            total = (total - (entropy(&action_logp, &m, b, t)? * (alpha * stage.entropy))?)?;
         }
         opt.backward_step(&total)?;
         Ok((stats, Losses { p: l_p.to_scalar::<f32>()? as f64, a: l_a.to_scalar::<f32>()? as f64, b: l_b.to_scalar::<f32>()? as f64 }))
@@ -789,11 +803,12 @@ impl<'g, 'c> Trainer<'g, 'c> {
         model: &RlModel,
         opt: &mut AdamW,
         batch: &[&CachedScene],
-        alpha: f64,
+        stage: &Stage,
         prior: f32,
         rng: &mut ChaCha8Rng,
     ) -> Result<((f64, f64, f64), Losses)> {
         let pc = self.config.ppo;
+        let alpha = stage.alpha;
         let r = rollout(model, batch, Act::Sample(rng))?;
         let (b, t) = (batch.len(), r.steps());
         let head = model.config.head;
@@ -838,8 +853,8 @@ impl<'g, 'c> Trainer<'g, 'c> {
                 let l_p = loss_p(&p_lp, &sm, sb, st)?;
                 let l_b = loss_b(&bs, &sub_ret, &sm, sb, st)?;
                 let mut total = ((&l_p + (&l_a * alpha)?)? + (&l_b * self.config.beta)?)?;
-                if self.config.entropy > 0.0 {
-                    total = (total - (entropy(&a_lp, &sm, sb, st)? * (alpha * self.config.entropy))?)?;
+                if stage.entropy > 0.0 {
+                    total = (total - (entropy(&a_lp, &sm, sb, st)? * (alpha * stage.entropy))?)?;
                 }
                 opt.backward_step(&total)?;
                 losses.p += l_p.to_scalar::<f32>()? as f64;
@@ -970,6 +985,10 @@ mod tests {
         let own = TrainConfig { stage_episodes: Some(vec![1, 2, 3, 4]), ..Default::default() };
         assert_eq!(own.stages().iter().map(|s| s.episodes).collect::<Vec<_>>(), vec![1, 2, 3, 4]);
         let none = TrainConfig { curriculum: Curriculum::None, episodes: 5, ..Default::default() };
-        assert_eq!(none.stages(), vec![Stage { level: Level::L4, episodes: 5, alpha: 1e-2 }]);
+        assert_eq!(none.stages(), vec![Stage { level: Level::L4, episodes: 5, alpha: 1e-2, entropy: 0.0 }]);
+        // The entropy bonus of the last stage alone may differ.
+        let e = TrainConfig { entropy: 0.1, entropy_last: Some(0.02), ..own.clone() }.stages();
+        assert_eq!(e.iter().map(|s| s.entropy).collect::<Vec<_>>(), vec![0.1, 0.1, 0.1, 0.02]);
+        assert!(TrainConfig { entropy: 0.1, ..own }.stages().iter().all(|s| s.entropy == 0.1));
     }
 }
