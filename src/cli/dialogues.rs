@@ -42,9 +42,16 @@ pub struct Args {
     /// Share of the episodes (0 to 0.3, out of the cluttered tables' 30%) on tables where
     /// nothing could hide the target: one or two objects of its size or smaller, its
     /// look-alikes (a button battery for a battery) half the time, the target itself on 40%.
-    /// 0 gives exactly the data of the shipped adapter.
+    /// 0 leaves them out; the shipped adapter was trained with 0.1.
     #[arg(long, default_value = "0", value_parser = parse_share)]
     pub no_larger: Share,
+    /// Share of the episodes (out of the cluttered tables' 30% after --no-larger) on tables
+    /// with exactly one object a size category larger than the target (and at most one of its
+    /// size or smaller): meant as the contrast that keeps "nothing in view is larger" where it is true.
+    /// 0 (the shipped adapter's) leaves them out and every other dialogue as it was; docs/llm.md
+    /// has what a 0.08 share did.
+    #[arg(long, default_value = "0", value_parser = parse_share)]
+    pub one_up: Share,
     #[command(flatten)]
     pub detector: DetectorArgs,
     /// The JSON-lines file to write.
@@ -79,7 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let spec = args.detector.spec(roep_vision::Visibility::Masks)?;
     let senses = Senses::new(&spec, catalog, Default::default(), 1, false)?;
     let perception = senses.perception(catalog, args.seed)?;
-    let config = DialogueConfig { episodes: args.episodes, seed: args.seed, holdout: holdout.clone(), no_larger: args.no_larger };
+    let config = DialogueConfig::new(args.episodes, args.seed, holdout.clone(), args.no_larger, args.one_up).map_err(anyhow::Error::msg)?;
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(args.episodes as u64) };
     bar.set_style(
         ProgressStyle::with_template("{spinner} [{bar:40}] {pos}/{len} episodes ({per_sec}, eta {eta})")

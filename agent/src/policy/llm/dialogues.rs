@@ -16,7 +16,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use roep_llm::Message;
 use roep_sim::generator::{mix, Generator, GeneratorConfig, Holdout, Level, Pair, PairFilter};
-use roep_sim::{Catalog, ObjectSet, ObjectSpec, Scene};
+use roep_sim::{Catalog, Category, ObjectSet, ObjectSpec, Scene};
 use serde::Serialize;
 
 use super::paper::ACTIONS;
@@ -44,6 +44,10 @@ pub enum Source {
     /// look-alikes such as a button battery for a battery), on the table or not: nothing in view
     /// could hide it.
     NoLarger,
+    /// The target beside one object a size category larger (and at most one of its own size or
+    /// smaller), on the table or not: that one object could hide it. The contrast to
+    /// [`Source::NoLarger`], whose phrase "nothing in view is larger" leaked onto such tables.
+    OneUp,
     /// A size question of the structured chain.
     Size,
 }
@@ -129,11 +133,28 @@ pub struct DialogueConfig {
     pub holdout: Option<Holdout>,
     /// The share of episodes on [`Source::NoLarger`] tables, taken from the cluttered ones.
     pub no_larger: Share,
+    /// The share on [`Source::OneUp`] tables, taken from the cluttered ones after `no_larger`.
+    pub one_up: Share,
 }
 
-/// A share of the episodes, from 0 to [`Share::MAX`]: what [`Source::NoLarger`] takes from the
-/// cluttered tables' 30%. 0 (the default) gives exactly the dialogues the shipped adapter was
-/// trained on.
+impl DialogueConfig {
+    /// The configuration, if the two shares fit in the cluttered tables' part together.
+    pub fn new(episodes: usize, seed: u64, holdout: Option<Holdout>, no_larger: Share, one_up: Share) -> Result<Self, String> {
+        if no_larger.share() + one_up.share() > Share::MAX + 1e-9 {
+            return Err(format!(
+                "the no-larger ({}) and one-up ({}) shares add up to more than the cluttered tables' {}",
+                no_larger.share(),
+                one_up.share(),
+                Share::MAX
+            ));
+        }
+        Ok(DialogueConfig { episodes, seed, holdout, no_larger, one_up })
+    }
+}
+
+/// A share of the episodes, from 0 to [`Share::MAX`]: what [`Source::NoLarger`] or
+/// [`Source::OneUp`] takes from the cluttered tables' 30%. 0 (the default) leaves the source out
+/// and every other dialogue exactly as it was (the shipped adapter: no-larger 0.1, one-up 0).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Share(f64);
 
@@ -205,16 +226,58 @@ fn no_larger(rng: &mut ChaCha8Rng, all: &Generator, holdout: &Option<Holdout>) -
         if others.is_empty() {
             continue;
         }
-        let mut ids = others;
-        if rng.gen_bool(0.4) {
-            ids.push(target.id);
+        if let Some(placed) = with_target(rng, all, holdout, target.id, others) {
+            return placed;
         }
-        ids.shuffle(rng);
-        let Some(scene) = all.place_objects(rng, &ids) else { continue };
-        if holds_out(holdout, catalog, &scene, target.id) {
-            continue;
+    }
+}
+
+/// `others` with the target added 40% of the time, shuffled and placed; `None` if they do not
+/// fit on the table or the scene holds a held-out pair.
+fn with_target(
+    rng: &mut ChaCha8Rng,
+    all: &Generator,
+    holdout: &Option<Holdout>,
+    target: roep_sim::ObjectId,
+    mut ids: Vec<roep_sim::ObjectId>,
+) -> Option<(Scene, roep_sim::ObjectId)> {
+    if rng.gen_bool(0.4) {
+        ids.push(target);
+    }
+    ids.shuffle(rng);
+    let scene = all.place_objects(rng, &ids)?;
+    (!holds_out(holdout, all.catalog(), &scene, target)).then_some((scene, target))
+}
+
+/// The category one step up from `c`; none above large.
+fn next_larger(c: Category) -> Option<Category> {
+    match c {
+        Category::Small => Some(Category::Medium),
+        Category::Medium => Some(Category::Large),
+        Category::Large => None,
+    }
+}
+
+/// A [`Source::OneUp`] scene: a target, one object exactly one size category larger (the only
+/// one that could hide it), at most one more of the target's size or smaller, and the target
+/// itself 40% of the time. A large target is drawn again: nothing is larger than it.
+fn one_up(rng: &mut ChaCha8Rng, all: &Generator, holdout: &Option<Holdout>) -> (Scene, roep_sim::ObjectId) {
+    let catalog = all.catalog();
+    let objects: Vec<&ObjectSpec> = all.objects().iter().map(|&id| catalog.get(id)).collect();
+    loop {
+        let target = *objects.choose(rng).expect("objects");
+        let larger: Vec<&ObjectSpec> = objects.iter().copied().filter(|o| Some(o.category) == next_larger(target.category)).collect();
+        let Some(big) = larger.choose(rng) else { continue };
+        let mut ids = vec![big.id];
+        if rng.gen_bool(0.5) {
+            let mates: Vec<&ObjectSpec> = objects.iter().copied().filter(|o| o.id != target.id && o.category <= target.category).collect();
+            if let Some(m) = mates.choose(rng) {
+                ids.push(m.id);
+            }
         }
-        return (scene, target.id);
+        if let Some(placed) = with_target(rng, all, holdout, target.id, ids) {
+            return placed;
+        }
     }
 }
 
@@ -239,6 +302,8 @@ pub fn episode_dialogue<'c>(
         (Source::AllObjects, of(all.sample(config.seed ^ 0xa11, Level::L4, index)))
     } else if roll < 0.7 + config.no_larger.share() {
         (Source::NoLarger, no_larger(&mut rng, &all, &config.holdout))
+    } else if roll < 0.7 + config.no_larger.share() + config.one_up.share() {
+        (Source::OneUp, one_up(&mut rng, &all, &config.holdout))
     } else {
         // A two-object scene (visible or occluded) and one or two random others.
         loop {
@@ -304,7 +369,7 @@ mod tests {
         for bad in [-0.01, 0.31, 1.0, f64::NAN] {
             assert!(Share::new(bad).unwrap_err().contains("not a share"), "{bad}");
         }
-        assert_eq!(Share::default().share(), 0.0, "the shipped adapter's data by default");
+        assert_eq!(Share::default().share(), 0.0, "no such tables by default");
     }
 
     #[test]
@@ -329,5 +394,36 @@ mod tests {
         assert!((650..950).contains(&present), "{present} of 2000 with the target");
         assert!(same_size > 1400, "{same_size} of 2000 with an object of the target's size");
         assert!(look_alikes > 20, "{look_alikes} of 2000 with a look-alike");
+    }
+    #[test]
+    fn one_up_scenes_hold_exactly_one_object_that_could_hide_the_target() {
+        let catalog = Catalog::embedded();
+        let holdout = Some(Holdout::thesis(catalog, ObjectSet::Thesis, 21, 0).unwrap());
+        let all = Generator::new(catalog, GeneratorConfig { objects: ObjectSet::All, ..Default::default() });
+        let (mut present, mut with_mate) = (0, 0);
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        for _ in 0..2000 {
+            let (scene, query) = one_up(&mut rng, &all, &holdout);
+            let target = catalog.get(query);
+            let others: Vec<&ObjectSpec> = scene.objects.iter().filter(|o| o.id != query).map(|o| catalog.get(o.id)).collect();
+            let larger: Vec<_> = others.iter().filter(|o| o.category > target.category).collect();
+            assert_eq!(larger.len(), 1, "{} beside {} larger objects", target.name, larger.len());
+            assert_eq!(Some(larger[0].category), next_larger(target.category), "one category up");
+            assert!(others.len() <= 2);
+            assert!(!holds_out(&holdout, catalog, &scene, query), "a held-out pair");
+            present += usize::from(scene.contains(query));
+            with_mate += usize::from(others.len() == 2);
+        }
+        assert!((650..950).contains(&present), "{present} of 2000 with the target");
+        assert!((800..1200).contains(&with_mate), "{with_mate} of 2000 with a second object");
+    }
+
+    #[test]
+    fn the_two_shares_must_fit_in_the_cluttered_part() {
+        let s = |x| Share::new(x).unwrap();
+        assert!(DialogueConfig::new(1, 0, None, s(0.1), s(0.1)).is_ok());
+        assert!(DialogueConfig::new(1, 0, None, s(0.3), s(0.0)).is_ok());
+        let e = DialogueConfig::new(1, 0, None, s(0.2), s(0.2)).unwrap_err();
+        assert!(e.contains("add up to more"), "{e}");
     }
 }
