@@ -48,7 +48,8 @@ pub struct Args {
     /// reinforce (eq. 5.4-5.6) or ppo.
     #[arg(long, default_value = "reinforce")]
     pub algo: Algo,
-    /// ch5 (r_acc + r_lat), accuracy, log, clipped-log, linear or clipped-linear.
+    /// ch5 (r_acc + r_lat, eq. 5.2), ch5-exp (roep's: r_acc + 2^-(T+1), each move halves the
+    /// latency term), accuracy, log, clipped-log, linear or clipped-linear (chapter 6).
     #[arg(long, default_value = "ch5")]
     pub reward: RewardKind,
     /// thesis (L1 -> L2 -> L3 -> L4, 9:9:4:4), none (L4 only), clutter (the thesis's stages,

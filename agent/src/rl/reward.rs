@@ -18,6 +18,11 @@ pub const P_Y: f32 = 0.5;
 pub enum RewardKind {
     /// Chapter 5: `r_acc + r_lat`.
     Ch5,
+    /// roep's variant of chapter 5, not the thesis's: `r_acc + 2^-(T+1)`. Stopping at once pays
+    /// the same 0.5, but each move halves the latency term, so three looks earn 0.06 against
+    /// one look's 0.25 (eq. 5.2: 0.2 against 0.33), a clearer push away from the "three moves
+    /// on every table" optimum some table-5.5 runs fell into. Still negative when wrong.
+    Ch5Exp,
     /// Eq. 6.1: 1 if `argmax q = y`, else 0.
     Accuracy,
     /// Eq. 6.4: `log q(y|tau) - log p(y)`.
@@ -32,13 +37,21 @@ pub enum RewardKind {
 
 impl RewardKind {
     /// Every reward, chapter 5's first.
-    pub const ALL: [RewardKind; 6] =
-        [RewardKind::Ch5, RewardKind::Accuracy, RewardKind::Log, RewardKind::ClippedLog, RewardKind::Linear, RewardKind::ClippedLinear];
+    pub const ALL: [RewardKind; 7] = [
+        RewardKind::Ch5,
+        RewardKind::Ch5Exp,
+        RewardKind::Accuracy,
+        RewardKind::Log,
+        RewardKind::ClippedLog,
+        RewardKind::Linear,
+        RewardKind::ClippedLinear,
+    ];
 
     /// The name `roep train --reward` takes; also its config and display form.
     pub fn name(self) -> &'static str {
         match self {
             RewardKind::Ch5 => "ch5",
+            RewardKind::Ch5Exp => "ch5-exp",
             RewardKind::Accuracy => "accuracy",
             RewardKind::Log => "log",
             RewardKind::ClippedLog => "clipped-log",
@@ -52,6 +65,7 @@ impl RewardKind {
     pub fn reward(self, q: Posterior, moves: usize) -> f32 {
         match self {
             RewardKind::Ch5 => r_acc(q.correct) + r_lat(moves),
+            RewardKind::Ch5Exp => r_acc(q.correct) + r_lat_exp(moves),
             RewardKind::Accuracy => accuracy(q.correct),
             RewardKind::Log => log(q.q_y, q.prior),
             RewardKind::ClippedLog => clipped_log(q.q_y, q.prior),
@@ -73,7 +87,7 @@ impl FromStr for RewardKind {
         RewardKind::ALL
             .into_iter()
             .find(|r| r.name() == s)
-            .ok_or_else(|| format!("unknown reward `{s}`: expected ch5, accuracy, log, clipped-log, linear or clipped-linear"))
+            .ok_or_else(|| format!("unknown reward `{s}`: expected ch5, ch5-exp, accuracy, log, clipped-log, linear or clipped-linear"))
     }
 }
 
@@ -114,6 +128,11 @@ pub fn r_acc(correct: bool) -> f32 {
 /// Eq. 5.2: `1/(T+2)` for `T` moves; `T+2` keeps `r_acc + r_lat` negative when wrong.
 pub fn r_lat(moves: usize) -> f32 {
     1.0 / (moves as f32 + 2.0)
+}
+
+/// roep's steeper latency term: `2^-(T+1)`, 0.5 at no move like eq. 5.2, halving per move.
+pub fn r_lat_exp(moves: usize) -> f32 {
+    0.5f32.powi(moves.min(64) as i32 + 1)
 }
 
 /// Eq. 6.1: the accuracy-based reward.
@@ -169,6 +188,22 @@ mod tests {
         }
         // Fewer moves pay more for the same answer.
         assert!(RewardKind::Ch5.reward(right, 0) > RewardKind::Ch5.reward(right, 1));
+    }
+
+    #[test]
+    fn ch5_exp_halves_the_latency_term_per_move_and_stays_negative_when_wrong() {
+        assert!(close(r_lat_exp(0), r_lat(0)), "no move pays as in eq. 5.2");
+        assert!(close(r_lat_exp(1), 0.25));
+        assert!(close(r_lat_exp(3), 0.0625));
+        let (right, wrong) = (Posterior::yes_no(0.9), Posterior::yes_no(0.1));
+        // One look against three: a wider gap than chapter 5's.
+        let gap = |k: RewardKind| k.reward(right, 1) - k.reward(right, 3);
+        assert!(gap(RewardKind::Ch5Exp) > gap(RewardKind::Ch5) + 0.05);
+        for t in 0..=6 {
+            assert!(RewardKind::Ch5Exp.reward(wrong, t) < 0.0, "a wrong answer must cost, T = {t}");
+            assert!(RewardKind::Ch5Exp.reward(right, t) > RewardKind::Ch5Exp.reward(right, t + 1));
+        }
+        assert_eq!("ch5-exp".parse::<RewardKind>().unwrap(), RewardKind::Ch5Exp);
     }
 
     #[test]
