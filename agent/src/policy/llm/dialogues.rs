@@ -395,6 +395,7 @@ mod tests {
         assert!(same_size > 1400, "{same_size} of 2000 with an object of the target's size");
         assert!(look_alikes > 20, "{look_alikes} of 2000 with a look-alike");
     }
+
     #[test]
     fn one_up_scenes_hold_exactly_one_object_that_could_hide_the_target() {
         let catalog = Catalog::embedded();
