@@ -326,6 +326,13 @@ impl EmbeddedBackend {
         Ok((full.into_iter().map(|t| t.0 as u32).collect(), train))
     }
 
+    /// The token ids of a conversation through the chat template, without the generation
+    /// prompt: where [`Self::training_tokens`] starts and ends a turn, for callers that weight
+    /// a part of one (the tokens a shortened turn shares with the whole).
+    pub fn chat_tokens(&self, messages: &[crate::Message]) -> Result<Vec<u32>, LlmError> {
+        Ok(self.tokenize(&self.shared.template.render(messages, false)?, true).into_iter().map(|t| t.0 as u32).collect())
+    }
+
     fn tokenize(&self, text: &str, special: bool) -> Vec<LlamaToken> {
         self.shared.model.vocab().tokenize(text.as_bytes(), false, special)
     }

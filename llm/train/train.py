@@ -184,19 +184,26 @@ def batches(rows, max_tokens, rng):
     return out
 
 
-def step_loss(model, rows, idx, pad):
+def step_loss(model, rows, idx, pad, decision_weight=1.0):
+    """Mean cross-entropy over the learnt tokens (mask 1 or 2), and their count. With a
+    `decision_weight` other than 1 the tokens marked 2 (a reply's decision, `roep dialogues
+    --mark-decisions`) weigh that much and the mean is weighted; validation always uses 1."""
     n = max(len(rows[i][0]) for i in idx)
     ids = torch.full((len(idx), n), pad, dtype=torch.long)
-    want = torch.zeros((len(idx), n), dtype=torch.bool)
+    mask = torch.zeros((len(idx), n), dtype=torch.uint8)
     for k, i in enumerate(idx):
         t, m = rows[i]
         ids[k, : len(t)] = torch.tensor(t)
-        want[k, : len(m)] = torch.tensor(m, dtype=torch.bool)
+        mask[k, : len(m)] = torch.tensor(m, dtype=torch.uint8)
     h = model.hidden(ids)
     # Position p predicts token p + 1: the logits are computed only where that token is learnt.
-    sel = want[:, 1:]
+    sel = mask[:, 1:] > 0
     logits = model.logits(h[:, :-1][sel])
-    return F.cross_entropy(logits, ids[:, 1:][sel]), int(sel.sum())
+    if decision_weight == 1.0:
+        return F.cross_entropy(logits, ids[:, 1:][sel]), int(sel.sum())
+    ce = F.cross_entropy(logits.float(), ids[:, 1:][sel], reduction="none")
+    w = torch.where(mask[:, 1:][sel] == 2, float(decision_weight), 1.0)
+    return (ce * w).sum() / w.sum(), int(sel.sum())
 
 
 def write_adapter(model, path, alpha, meta):
@@ -320,7 +327,7 @@ def main():
                 for g in opt.param_groups:
                     g["lr"] = conf["lr"] * sched(step)
                 with torch.autocast("cpu", dtype=torch.bfloat16, enabled=conf.get("bf16", False)):
-                    loss, k = step_loss(model, train, idx, pad)
+                    loss, k = step_loss(model, train, idx, pad, conf.get("decision_weight", 1.0))
                 opt.zero_grad()
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(params, 1.0)

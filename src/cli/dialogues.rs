@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use roep_agent::policy::llm::dialogues::{episode_dialogue, size_dialogues, Dialogue, DialogueConfig, Share};
-use roep_llm::{EmbeddedBackend, EmbeddedConfig};
+use roep_agent::policy::llm::dialogues::{episode_dialogue, size_dialogues, Dialogue, DialogueConfig, Share, Source};
+use roep_llm::{EmbeddedBackend, EmbeddedConfig, Message, Role};
 use roep_sim::generator::Holdout;
 use roep_sim::{Catalog, ObjectSet};
 use serde::Serialize;
@@ -52,6 +52,13 @@ pub struct Args {
     /// has what a 0.08 share did.
     #[arg(long, default_value = "0", value_parser = parse_share)]
     pub one_up: Share,
+    /// Mark with 2 instead of 1 in `train` the first N tokens of each reply's decision, right
+    /// after its opening "Target: ... In view: ....": the words that choose between "The X is
+    /// in view", "No X. The Y is larger" and "No X, and nothing in view is larger" (the rest
+    /// of the reply follows from them). train.py weights them by the config's
+    /// `decision_weight`. Off (the shipped adapter's) leaves the data byte for byte as before.
+    #[arg(long, value_name = "N")]
+    pub mark_decisions: Option<usize>,
     #[command(flatten)]
     pub detector: DetectorArgs,
     /// The JSON-lines file to write.
@@ -73,7 +80,7 @@ fn parse_share(s: &str) -> Result<Share, String> {
 struct Line<'a> {
     source: roep_agent::policy::llm::dialogues::Source,
     ids: &'a [u32],
-    /// 1 where the model should learn the token.
+    /// 1 where the model should learn the token, 2 on a reply's decision (`--mark-decisions`).
     train: Vec<u8>,
 }
 
@@ -108,7 +115,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
     }
     let mut out = std::io::BufWriter::new(std::fs::File::create(&args.out).with_context(|| format!("creating {}", args.out.display()))?);
-    let (mut tokens, mut trained, mut skipped) = (0usize, 0usize, 0usize);
+    let (mut tokens, mut trained, mut skipped, mut marked, mut unmarked) = (0usize, 0usize, 0usize, 0usize, 0usize);
     for d in &dialogues {
         let (ids, train) = match tokenizer.training_tokens(&d.messages) {
             Ok(t) => t,
@@ -120,7 +127,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         };
         tokens += ids.len();
         trained += train.iter().filter(|t| **t).count();
-        serde_json::to_writer(&mut out, &Line { source: d.source, ids: &ids, train: train.iter().map(|&t| t as u8).collect() })?;
+        let mut train: Vec<u8> = train.iter().map(|&t| t as u8).collect();
+        if let (Some(n), false) = (args.mark_decisions, d.source == Source::Size) {
+            let (m, u) = mark_decisions(&tokenizer, &d.messages, &ids, &mut train, n)?;
+            marked += m;
+            unmarked += u;
+        }
+        serde_json::to_writer(&mut out, &Line { source: d.source, ids: &ids, train })?;
         writeln!(out)?;
     }
     out.flush()?;
@@ -142,5 +155,65 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         dialogues.len() - args.episodes,
         args.out.display()
     );
+    if let Some(n) = args.mark_decisions {
+        println!("marked the decision's first {n} tokens in {marked} replies ({unmarked} without a clean split, left at 1)");
+    }
     Ok(())
+}
+
+/// Marks with 2 the decision of every assistant turn in `train`: up to `n` tokens from the end
+/// of the turn's opening "Target: t (size). In view: ....". The split is found
+/// as the tokens the conversation shares with one whose turn stops after the opening; a turn
+/// without that opening, or whose opening does not end on a token boundary, keeps its 1s.
+/// Returns (turns marked, turns left).
+fn mark_decisions(
+    tokenizer: &EmbeddedBackend,
+    messages: &[Message],
+    ids: &[u32],
+    train: &mut [u8],
+    n: usize,
+) -> anyhow::Result<(usize, usize)> {
+    let (mut marked, mut left) = (0, 0);
+    for (k, m) in messages.iter().enumerate().filter(|(_, m)| m.role == Role::Assistant) {
+        let Some(head) = opening_len(&m.content) else {
+            left += 1;
+            continue;
+        };
+        let mut cut = messages[..k].to_vec();
+        cut.push(Message::assistant(&m.content[..head]));
+        let toks = tokenizer.chat_tokens(&cut).context("tokenizing a shortened turn")?;
+        let shared = ids.iter().zip(&toks).take_while(|(a, b)| a == b).count();
+        // A clean split leaves only the template's end of turn (and its newline) unshared.
+        if toks.len() - shared > 2 || train.get(shared) != Some(&1) || shared == 0 || train[shared - 1] != 1 {
+            left += 1;
+            continue;
+        }
+        train[shared..].iter_mut().take_while(|t| **t == 1).take(n).for_each(|t| *t = 2);
+        marked += 1;
+    }
+    Ok((marked, left))
+}
+
+/// Bytes of a reply's opening "Target: t (size). In view: ...." through its full stop.
+fn opening_len(reply: &str) -> Option<usize> {
+    if !reply.starts_with("Target: ") {
+        return None;
+    }
+    let list = reply.find(" In view: ")?;
+    reply[list..].find(". ").map(|i| list + i + 1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::opening_len;
+
+    #[test]
+    fn the_opening_ends_at_the_full_stop_after_the_list_in_view() {
+        let r = "Target: eraser (small). In view: pencil (small), laptop (large). No eraser. The laptop is larger.";
+        assert_eq!(&r[..opening_len(r).unwrap()], "Target: eraser (small). In view: pencil (small), laptop (large).");
+        let r = "Target: mug (medium). In view: nothing. No mug, and nothing in view is larger.";
+        assert_eq!(&r[..opening_len(r).unwrap()], "Target: mug (medium). In view: nothing.");
+        assert_eq!(opening_len("larger"), None);
+        assert_eq!(opening_len("Target: mug (medium). In view: nothing."), None, "no decision after it");
+    }
 }

@@ -415,3 +415,34 @@ fn chat_answers_questions_and_its_commands() {
     let replay = ok(&roep(&["replay", traces.to_str().unwrap()]));
     assert!(replay.contains("2 episodes replayed") && replay.contains("2 the same, 0 different"), "{replay}");
 }
+
+#[test]
+fn dialogues_mark_each_replys_decision_and_change_nothing_else() {
+    let plain = tmp("dialogues-plain.jsonl");
+    let marked = tmp("dialogues-marked.jsonl");
+    let base = ["dialogues", "--episodes", "12", "--seed", "3", "--detector", "gt", "--quiet", "--out"];
+    ok(&roep(&[&base[..], &[plain.to_str().unwrap()]].concat()));
+    let said = ok(&roep(&[&base[..], &[marked.to_str().unwrap(), "--mark-decisions", "4"]].concat()));
+    assert!(said.contains("without a clean split") && said.contains("(0 without"), "{said}");
+    let lines = |p: &std::path::Path| -> Vec<serde_json::Value> {
+        std::fs::read_to_string(p).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+    };
+    let (plain, marked) = (lines(&plain), lines(&marked));
+    assert_eq!(plain.len(), marked.len());
+    let mask = |v: &serde_json::Value| -> Vec<u64> { v["train"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).collect() };
+    for (p, m) in plain.iter().zip(&marked) {
+        assert_eq!(p["ids"], m["ids"], "the same tokens");
+        let (p, m_mask) = (mask(p), mask(m));
+        // The same tokens are learnt; only their weight class differs.
+        assert_eq!(p, m_mask.iter().map(|&x| x.min(1)).collect::<Vec<_>>());
+        let twos = m_mask.iter().filter(|&&x| x == 2).count();
+        if m["source"] == "size" {
+            assert_eq!(twos, 0, "size answers are not marked");
+        } else {
+            // Each reply's opening (1s), then at most 4 decision tokens (2s), then 1s again.
+            let runs: Vec<usize> = m_mask.split(|&x| x != 2).map(|r| r.len()).filter(|&l| l > 0).collect();
+            assert!(!runs.is_empty() && runs.iter().all(|&l| l == 4), "{runs:?}");
+            assert!(twos < m_mask.iter().filter(|&&x| x > 0).count(), "{twos}");
+        }
+    }
+}

@@ -44,8 +44,8 @@ pub enum Source {
     /// look-alikes such as a button battery for a battery), on the table or not: nothing in view
     /// could hide it.
     NoLarger,
-    /// The target beside one object a size category larger (and at most one of its own size or
-    /// smaller), on the table or not: that one object could hide it. The contrast to
+    /// The target beside one object a size category larger, on the table or not: that one
+    /// object could hide it. The contrast to
     /// [`Source::NoLarger`], whose phrase "nothing in view is larger" leaked onto such tables.
     OneUp,
     /// A size question of the structured chain.
@@ -258,9 +258,11 @@ fn next_larger(c: Category) -> Option<Category> {
     }
 }
 
-/// A [`Source::OneUp`] scene: a target, one object exactly one size category larger (the only
-/// one that could hide it), at most one more of the target's size or smaller, and the target
-/// itself 40% of the time. A large target is drawn again: nothing is larger than it.
+/// A [`Source::OneUp`] scene: a target and one object exactly one size category larger (the
+/// only one that could hide it), the target itself 40% of the time. A large target is drawn
+/// again: nothing is larger than it. Until session 22 half of these tables held a third object
+/// of the target's size or smaller; the candidate trained on them (docs/llm.md) then called
+/// such size-mates larger, so the tables pair only the two sizes now.
 fn one_up(rng: &mut ChaCha8Rng, all: &Generator, holdout: &Option<Holdout>) -> (Scene, roep_sim::ObjectId) {
     let catalog = all.catalog();
     let objects: Vec<&ObjectSpec> = all.objects().iter().map(|&id| catalog.get(id)).collect();
@@ -268,14 +270,7 @@ fn one_up(rng: &mut ChaCha8Rng, all: &Generator, holdout: &Option<Holdout>) -> (
         let target = *objects.choose(rng).expect("objects");
         let larger: Vec<&ObjectSpec> = objects.iter().copied().filter(|o| Some(o.category) == next_larger(target.category)).collect();
         let Some(big) = larger.choose(rng) else { continue };
-        let mut ids = vec![big.id];
-        if rng.gen_bool(0.5) {
-            let mates: Vec<&ObjectSpec> = objects.iter().copied().filter(|o| o.id != target.id && o.category <= target.category).collect();
-            if let Some(m) = mates.choose(rng) {
-                ids.push(m.id);
-            }
-        }
-        if let Some(placed) = with_target(rng, all, holdout, target.id, ids) {
+        if let Some(placed) = with_target(rng, all, holdout, target.id, vec![big.id]) {
             return placed;
         }
     }
@@ -401,7 +396,7 @@ mod tests {
         let catalog = Catalog::embedded();
         let holdout = Some(Holdout::thesis(catalog, ObjectSet::Thesis, 21, 0).unwrap());
         let all = Generator::new(catalog, GeneratorConfig { objects: ObjectSet::All, ..Default::default() });
-        let (mut present, mut with_mate) = (0, 0);
+        let mut present = 0;
         let mut rng = ChaCha8Rng::seed_from_u64(4);
         for _ in 0..2000 {
             let (scene, query) = one_up(&mut rng, &all, &holdout);
@@ -410,13 +405,11 @@ mod tests {
             let larger: Vec<_> = others.iter().filter(|o| o.category > target.category).collect();
             assert_eq!(larger.len(), 1, "{} beside {} larger objects", target.name, larger.len());
             assert_eq!(Some(larger[0].category), next_larger(target.category), "one category up");
-            assert!(others.len() <= 2);
+            assert_eq!(others.len(), 1, "only the larger object beside the target");
             assert!(!holds_out(&holdout, catalog, &scene, query), "a held-out pair");
             present += usize::from(scene.contains(query));
-            with_mate += usize::from(others.len() == 2);
         }
         assert!((650..950).contains(&present), "{present} of 2000 with the target");
-        assert!((800..1200).contains(&with_mate), "{with_mate} of 2000 with a second object");
     }
 
     #[test]
