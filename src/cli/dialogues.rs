@@ -59,6 +59,10 @@ pub struct Args {
     /// `decision_weight`. Off (the shipped adapter's) leaves the data byte for byte as before.
     #[arg(long, value_name = "N")]
     pub mark_decisions: Option<usize>,
+    /// Mark with 2 as well each reply's action line after "Action:" (" rotate|_|left", where the
+    /// side is chosen; " stop|_and|_predict| =>| Answer|:| no"). Off by default.
+    #[arg(long)]
+    pub mark_actions: bool,
     #[command(flatten)]
     pub detector: DetectorArgs,
     /// The JSON-lines file to write.
@@ -128,8 +132,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         tokens += ids.len();
         trained += train.iter().filter(|t| **t).count();
         let mut train: Vec<u8> = train.iter().map(|&t| t as u8).collect();
-        if let (Some(n), false) = (args.mark_decisions, d.source == Source::Size) {
-            let (m, u) = mark_decisions(&tokenizer, &d.messages, &ids, &mut train, n)?;
+        if (args.mark_decisions.is_some() || args.mark_actions) && d.source != Source::Size {
+            let (m, u) = mark_decisions(&tokenizer, &d.messages, &ids, &mut train, args.mark_decisions, args.mark_actions)?;
             marked += m;
             unmarked += u;
         }
@@ -155,43 +159,64 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         dialogues.len() - args.episodes,
         args.out.display()
     );
-    if let Some(n) = args.mark_decisions {
-        println!("marked the decision's first {n} tokens in {marked} replies ({unmarked} without a clean split, left at 1)");
+    if args.mark_decisions.is_some() || args.mark_actions {
+        let what = match (args.mark_decisions, args.mark_actions) {
+            (Some(n), true) => format!("the decision's first {n} tokens and the action line"),
+            (Some(n), false) => format!("the decision's first {n} tokens"),
+            (None, _) => "the action line".to_string(),
+        };
+        println!("marked {what} in {marked} replies ({unmarked} without a clean split, left at 1)");
     }
     Ok(())
 }
 
 /// Marks with 2 the decision of every assistant turn in `train`: up to `n` tokens from the end
-/// of the turn's opening "Target: t (size). In view: ....". The split is found
-/// as the tokens the conversation shares with one whose turn stops after the opening; a turn
-/// without that opening, or whose opening does not end on a token boundary, keeps its 1s.
-/// Returns (turns marked, turns left).
+/// of the turn's opening "Target: t (size). In view: ....", and with `actions` the action line
+/// after "Action:". A split is found as the tokens the conversation shares with one whose turn
+/// stops there; a turn without those parts, or one not ending on a token boundary, keeps its
+/// 1s. Returns (turns marked, turns left).
 fn mark_decisions(
     tokenizer: &EmbeddedBackend,
     messages: &[Message],
     ids: &[u32],
     train: &mut [u8],
-    n: usize,
+    n: Option<usize>,
+    actions: bool,
 ) -> anyhow::Result<(usize, usize)> {
     let (mut marked, mut left) = (0, 0);
     for (k, m) in messages.iter().enumerate().filter(|(_, m)| m.role == Role::Assistant) {
-        let Some(head) = opening_len(&m.content) else {
-            left += 1;
-            continue;
-        };
-        let mut cut = messages[..k].to_vec();
-        cut.push(Message::assistant(&m.content[..head]));
-        let toks = tokenizer.chat_tokens(&cut).context("tokenizing a shortened turn")?;
-        let shared = ids.iter().zip(&toks).take_while(|(a, b)| a == b).count();
-        // A clean split leaves only the template's end of turn (and its newline) unshared.
-        if toks.len() - shared > 2 || train.get(shared) != Some(&1) || shared == 0 || train[shared - 1] != 1 {
+        let head = n.and_then(|n| opening_len(&m.content).map(|b| (b, n)));
+        let action = if actions { action_len(&m.content).map(|b| (b, usize::MAX)) } else { None };
+        if (n.is_some() && head.is_none()) || (actions && action.is_none()) {
             left += 1;
             continue;
         }
-        train[shared..].iter_mut().take_while(|t| **t == 1).take(n).for_each(|t| *t = 2);
-        marked += 1;
+        let mut clean = true;
+        for (bytes, limit) in head.into_iter().chain(action) {
+            let mut cut = messages[..k].to_vec();
+            cut.push(Message::assistant(&m.content[..bytes]));
+            let toks = tokenizer.chat_tokens(&cut).context("tokenizing a shortened turn")?;
+            let shared = ids.iter().zip(&toks).take_while(|(a, b)| a == b).count();
+            // A clean split leaves only the template's end of turn (and its newline) unshared.
+            if toks.len() - shared > 2 || train.get(shared) != Some(&1) || shared == 0 || train[shared - 1] == 0 {
+                clean = false;
+                continue;
+            }
+            train[shared..].iter_mut().take_while(|t| **t > 0).take(limit).for_each(|t| *t = 2);
+        }
+        if clean {
+            marked += 1;
+        } else {
+            left += 1;
+        }
     }
     Ok((marked, left))
+}
+
+/// Bytes of a reply up to its action line's "Action:" (the space after it starts the choice's
+/// first token).
+fn action_len(reply: &str) -> Option<usize> {
+    reply.rfind("\nAction:").map(|i| i + "\nAction:".len())
 }
 
 /// Bytes of a reply's opening "Target: t (size). In view: ...." through its full stop.
@@ -205,7 +230,7 @@ fn opening_len(reply: &str) -> Option<usize> {
 
 #[cfg(test)]
 mod tests {
-    use super::opening_len;
+    use super::{action_len, opening_len};
 
     #[test]
     fn the_opening_ends_at_the_full_stop_after_the_list_in_view() {
@@ -215,5 +240,8 @@ mod tests {
         assert_eq!(&r[..opening_len(r).unwrap()], "Target: mug (medium). In view: nothing.");
         assert_eq!(opening_len("larger"), None);
         assert_eq!(opening_len("Target: mug (medium). In view: nothing."), None, "no decision after it");
+        let r = "Target: mug (medium). In view: nothing. No mug.\nAction: stop_and_predict => Answer: no";
+        assert_eq!(&r[action_len(r).unwrap()..], " stop_and_predict => Answer: no");
+        assert_eq!(action_len("No action line."), None);
     }
 }

@@ -427,6 +427,20 @@ fn dialogues_mark_each_replys_decision_and_change_nothing_else() {
     let lines = |p: &std::path::Path| -> Vec<serde_json::Value> {
         std::fs::read_to_string(p).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect()
     };
+    let actions = tmp("dialogues-actions.jsonl");
+    let said = ok(&roep(&[&base[..], &[actions.to_str().unwrap(), "--mark-actions"]].concat()));
+    assert!(said.contains("marked the action line in") && said.contains("(0 without"), "{said}");
+    for line in std::fs::read_to_string(&actions).unwrap().lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap();
+        let m: Vec<u64> = v["train"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).collect();
+        // Each reply ends in its marked action line: every 2 is followed by a 2 or by the
+        // turn's end (0), and each learnt run (a reply) holds some 2s unless it is a size answer.
+        assert!(m.windows(2).all(|w| w[0] != 2 || w[1] != 1), "{m:?}");
+        let replies: Vec<&[u64]> = m.split(|&x| x == 0).filter(|r| !r.is_empty()).collect();
+        if v["source"] != "size" {
+            assert!(replies.iter().all(|r| r.contains(&2) && r[0] == 1), "{m:?}");
+        }
+    }
     let (plain, marked) = (lines(&plain), lines(&marked));
     assert_eq!(plain.len(), marked.len());
     let mask = |v: &serde_json::Value| -> Vec<u64> { v["train"].as_array().unwrap().iter().map(|x| x.as_u64().unwrap()).collect() };
