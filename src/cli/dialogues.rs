@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
-use roep_agent::policy::llm::dialogues::{episode_dialogue, size_dialogues, Dialogue, DialogueConfig, Share, Source};
-use roep_llm::{EmbeddedBackend, EmbeddedConfig, Message, Role};
+use roep_agent::policy::llm::dialogues::{episode_dialogue, mark_decisions, size_dialogues, Dialogue, DialogueConfig, Share, Source};
+use roep_llm::{EmbeddedBackend, EmbeddedConfig};
 use roep_sim::generator::Holdout;
 use roep_sim::{Catalog, ObjectSet};
 use serde::Serialize;
@@ -82,9 +82,10 @@ fn parse_share(s: &str) -> Result<Share, String> {
 
 #[derive(Serialize)]
 struct Line<'a> {
-    source: roep_agent::policy::llm::dialogues::Source,
+    source: Source,
     ids: &'a [u32],
-    /// 1 where the model should learn the token, 2 on a reply's decision (`--mark-decisions`).
+    /// 1 where the model should learn the token, 2 where it is marked (`--mark-decisions`,
+    /// `--mark-actions`).
     train: Vec<u8>,
 }
 
@@ -133,7 +134,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         trained += train.iter().filter(|t| **t).count();
         let mut train: Vec<u8> = train.iter().map(|&t| t as u8).collect();
         if (args.mark_decisions.is_some() || args.mark_actions) && d.source != Source::Size {
-            let (m, u) = mark_decisions(&tokenizer, &d.messages, &ids, &mut train, args.mark_decisions, args.mark_actions)?;
+            let (m, u) = mark_decisions(&tokenizer, &d.messages, &ids, &mut train, args.mark_decisions, args.mark_actions)
+                .context("marking a dialogue's decisions")?;
             marked += m;
             unmarked += u;
         }
@@ -168,80 +170,4 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         println!("marked {what} in {marked} replies ({unmarked} without a clean split, left at 1)");
     }
     Ok(())
-}
-
-/// Marks with 2 the decision of every assistant turn in `train`: up to `n` tokens from the end
-/// of the turn's opening "Target: t (size). In view: ....", and with `actions` the action line
-/// after "Action:". A split is found as the tokens the conversation shares with one whose turn
-/// stops there; a turn without those parts, or one not ending on a token boundary, keeps its
-/// 1s. Returns (turns marked, turns left).
-fn mark_decisions(
-    tokenizer: &EmbeddedBackend,
-    messages: &[Message],
-    ids: &[u32],
-    train: &mut [u8],
-    n: Option<usize>,
-    actions: bool,
-) -> anyhow::Result<(usize, usize)> {
-    let (mut marked, mut left) = (0, 0);
-    for (k, m) in messages.iter().enumerate().filter(|(_, m)| m.role == Role::Assistant) {
-        let head = n.and_then(|n| opening_len(&m.content).map(|b| (b, n)));
-        let action = if actions { action_len(&m.content).map(|b| (b, usize::MAX)) } else { None };
-        if (n.is_some() && head.is_none()) || (actions && action.is_none()) {
-            left += 1;
-            continue;
-        }
-        let mut clean = true;
-        for (bytes, limit) in head.into_iter().chain(action) {
-            let mut cut = messages[..k].to_vec();
-            cut.push(Message::assistant(&m.content[..bytes]));
-            let toks = tokenizer.chat_tokens(&cut).context("tokenizing a shortened turn")?;
-            let shared = ids.iter().zip(&toks).take_while(|(a, b)| a == b).count();
-            // A clean split leaves only the template's end of turn (and its newline) unshared.
-            if toks.len() - shared > 2 || train.get(shared) != Some(&1) || shared == 0 || train[shared - 1] == 0 {
-                clean = false;
-                continue;
-            }
-            train[shared..].iter_mut().take_while(|t| **t > 0).take(limit).for_each(|t| *t = 2);
-        }
-        if clean {
-            marked += 1;
-        } else {
-            left += 1;
-        }
-    }
-    Ok((marked, left))
-}
-
-/// Bytes of a reply up to its action line's "Action:" (the space after it starts the choice's
-/// first token).
-fn action_len(reply: &str) -> Option<usize> {
-    reply.rfind("\nAction:").map(|i| i + "\nAction:".len())
-}
-
-/// Bytes of a reply's opening "Target: t (size). In view: ...." through its full stop.
-fn opening_len(reply: &str) -> Option<usize> {
-    if !reply.starts_with("Target: ") {
-        return None;
-    }
-    let list = reply.find(" In view: ")?;
-    reply[list..].find(". ").map(|i| list + i + 1)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::{action_len, opening_len};
-
-    #[test]
-    fn the_opening_ends_at_the_full_stop_after_the_list_in_view() {
-        let r = "Target: eraser (small). In view: pencil (small), laptop (large). No eraser. The laptop is larger.";
-        assert_eq!(&r[..opening_len(r).unwrap()], "Target: eraser (small). In view: pencil (small), laptop (large).");
-        let r = "Target: mug (medium). In view: nothing. No mug, and nothing in view is larger.";
-        assert_eq!(&r[..opening_len(r).unwrap()], "Target: mug (medium). In view: nothing.");
-        assert_eq!(opening_len("larger"), None);
-        assert_eq!(opening_len("Target: mug (medium). In view: nothing."), None, "no decision after it");
-        let r = "Target: mug (medium). In view: nothing. No mug.\nAction: stop_and_predict => Answer: no";
-        assert_eq!(&r[action_len(r).unwrap()..], " stop_and_predict => Answer: no");
-        assert_eq!(action_len("No action line."), None);
-    }
 }

@@ -14,7 +14,7 @@ use crate::policy::Answer;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use roep_llm::Message;
+use roep_llm::{EmbeddedBackend, LlmError, Message, Role};
 use roep_sim::generator::{mix, Generator, GeneratorConfig, Holdout, Level, Pair, PairFilter};
 use roep_sim::{Catalog, Category, ObjectSet, ObjectSpec, Scene};
 use serde::Serialize;
@@ -352,6 +352,65 @@ pub fn size_dialogues(catalog: &Catalog, holdout: &Option<Holdout>) -> Vec<Dialo
     out
 }
 
+/// Marks with 2 the decision of every assistant turn in `train`: up to `n` tokens from the end
+/// of the turn's opening "Target: t (size). In view: ....", and with `actions` the action line
+/// after "Action:". A split is found as the tokens the conversation shares with one whose turn
+/// stops there; a turn without those parts, or one not ending on a token boundary, keeps its
+/// 1s. Returns (turns marked, turns left). `roep dialogues --mark-decisions N --mark-actions`;
+/// train.py weights the 2s by its config's `decision_weight`.
+pub fn mark_decisions(
+    tokenizer: &EmbeddedBackend,
+    messages: &[Message],
+    ids: &[u32],
+    train: &mut [u8],
+    n: Option<usize>,
+    actions: bool,
+) -> Result<(usize, usize), LlmError> {
+    let (mut marked, mut left) = (0, 0);
+    for (k, m) in messages.iter().enumerate().filter(|(_, m)| m.role == Role::Assistant) {
+        let head = n.and_then(|n| opening_len(&m.content).map(|b| (b, n)));
+        let action = if actions { action_len(&m.content).map(|b| (b, usize::MAX)) } else { None };
+        if (n.is_some() && head.is_none()) || (actions && action.is_none()) {
+            left += 1;
+            continue;
+        }
+        let mut clean = true;
+        for (bytes, limit) in head.into_iter().chain(action) {
+            let mut cut = messages[..k].to_vec();
+            cut.push(Message::assistant(&m.content[..bytes]));
+            let toks = tokenizer.chat_tokens(&cut)?;
+            let shared = ids.iter().zip(&toks).take_while(|(a, b)| a == b).count();
+            // A clean split leaves only the template's end of turn (and its newline) unshared.
+            if toks.len() - shared > 2 || train.get(shared) != Some(&1) || shared == 0 || train[shared - 1] == 0 {
+                clean = false;
+                continue;
+            }
+            train[shared..].iter_mut().take_while(|t| **t > 0).take(limit).for_each(|t| *t = 2);
+        }
+        if clean {
+            marked += 1;
+        } else {
+            left += 1;
+        }
+    }
+    Ok((marked, left))
+}
+
+/// Bytes of a reply up to its action line's "Action:" (the space after it starts the choice's
+/// first token).
+fn action_len(reply: &str) -> Option<usize> {
+    reply.rfind("\nAction:").map(|i| i + "\nAction:".len())
+}
+
+/// Bytes of a reply's opening "Target: t (size). In view: ...." through its full stop.
+fn opening_len(reply: &str) -> Option<usize> {
+    if !reply.starts_with("Target: ") {
+        return None;
+    }
+    let list = reply.find(" In view: ")?;
+    reply[list..].find(". ").map(|i| list + i + 1)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -419,5 +478,18 @@ mod tests {
         assert!(DialogueConfig::new(1, 0, None, s(0.3), s(0.0)).is_ok());
         let e = DialogueConfig::new(1, 0, None, s(0.2), s(0.2)).unwrap_err();
         assert!(e.contains("add up to more"), "{e}");
+    }
+
+    #[test]
+    fn the_opening_ends_at_the_full_stop_after_the_list_in_view() {
+        let r = "Target: eraser (small). In view: pencil (small), laptop (large). No eraser. The laptop is larger.";
+        assert_eq!(&r[..opening_len(r).unwrap()], "Target: eraser (small). In view: pencil (small), laptop (large).");
+        let r = "Target: mug (medium). In view: nothing. No mug, and nothing in view is larger.";
+        assert_eq!(&r[..opening_len(r).unwrap()], "Target: mug (medium). In view: nothing.");
+        assert_eq!(opening_len("larger"), None);
+        assert_eq!(opening_len("Target: mug (medium). In view: nothing."), None, "no decision after it");
+        let r = "Target: mug (medium). In view: nothing. No mug.\nAction: stop_and_predict => Answer: no";
+        assert_eq!(&r[action_len(r).unwrap()..], " stop_and_predict => Answer: no");
+        assert_eq!(action_len("No action line."), None);
     }
 }
