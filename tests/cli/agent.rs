@@ -65,6 +65,9 @@ fn ask_drives_by_default_and_finds_the_hidden_eraser_after_one_driven_move() {
     let v = ask(&["--motion", "teleport"], "tele-views");
     assert_eq!(v["moves"], 1);
     assert!(v["moves_driven"][0].get("accuracy").is_none(), "{v}");
+    // The move's reasoning names the occluder as a noun phrase, with its article.
+    let first = v["reasoning"].as_str().unwrap();
+    assert!(first.contains("An eraser is smaller than the laptop and could be hidden behind it"), "{first}");
 }
 
 #[test]

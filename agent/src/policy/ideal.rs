@@ -79,7 +79,7 @@ impl Policy for Ideal<'_> {
                 (
                     Decision::Rotate(side),
                     format!(
-                        "I see {}. {} is smaller than {} and could be hidden behind it, so I {} to look behind it.",
+                        "I see {}. {} is smaller than the {} and could be hidden behind it, so I {} to look behind it.",
                         occ.phrase,
                         capitalise(&target.phrase),
                         occ.noun(),
