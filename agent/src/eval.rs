@@ -5,7 +5,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Condvar, Mutex};
 
 use roep_sim::generator::{mix, Generator, Level, SceneType};
 use roep_sim::scene::Scenario;
@@ -178,7 +178,7 @@ pub fn run_level<'a>(
         Ok(())
     };
     let stop = AtomicBool::new(false);
-    let control = LevelControl { stop: &stop, done: &HashMap::new(), on_record: &on_record, shard: Shard::WHOLE };
+    let control = LevelControl { stop: &stop, done: &HashMap::new(), on_record: &on_record, shard: Shard::WHOLE, ahead: None };
     run_level_with(generator, level, n, seed, policy, robot, &control)
 }
 
@@ -194,6 +194,77 @@ pub struct LevelControl<'s> {
     pub on_record: &'s (dyn Fn(&EpisodeRecord) -> std::io::Result<()> + Sync),
     /// The part of the level's episodes to run ([`Shard::WHOLE`] for all of them).
     pub shard: Shard,
+    /// When set, no episode starts `ahead` or more places after the oldest unfinished one:
+    /// a worker waits instead. A recording that writes episodes in order then never holds more
+    /// than `ahead` of them, and never has to write a straggler out of order.
+    pub ahead: Option<usize>,
+}
+
+/// Holds workers back for [`LevelControl::ahead`]: positions (in the order workers take them)
+/// finish in any order; `oldest` is the first unfinished one. An episode must not run rayon work
+/// of its own (none does): waiting for it, its thread could take up another worker's loop,
+/// which would then wait here for the episode beneath it on the same stack.
+struct Gate {
+    ahead: Option<usize>,
+    state: Mutex<GateState>,
+    moved: Condvar,
+}
+
+struct GateState {
+    oldest: usize,
+    finished: Vec<bool>,
+    /// A worker failed or panicked: nobody waits any more.
+    open: bool,
+}
+
+impl Gate {
+    fn new(ahead: Option<usize>, n: usize) -> Self {
+        Gate { ahead, state: Mutex::new(GateState { oldest: 0, finished: vec![false; n], open: false }), moved: Condvar::new() }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, GateState> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Waits until position `k` may start.
+    fn enter(&self, k: usize) {
+        let Some(ahead) = self.ahead else { return };
+        let mut s = self.lock();
+        while !s.open && k >= s.oldest + ahead.max(1) {
+            s = self.moved.wait(s).unwrap_or_else(|p| p.into_inner());
+        }
+    }
+
+    /// Position `k` finished.
+    fn leave(&self, k: usize) {
+        if self.ahead.is_none() {
+            return;
+        }
+        let mut s = self.lock();
+        s.finished[k] = true;
+        while s.oldest < s.finished.len() && s.finished[s.oldest] {
+            s.oldest += 1;
+        }
+        self.moved.notify_all();
+    }
+
+    /// Lets every waiting worker go (after a failure, so that none waits for an episode that
+    /// will never finish).
+    fn open(&self) {
+        self.lock().open = true;
+        self.moved.notify_all();
+    }
+}
+
+/// Opens the gate when its worker unwinds from a panic.
+struct OpenOnPanic<'g>(&'g Gate);
+
+impl Drop for OpenOnPanic<'_> {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            self.0.open();
+        }
+    }
 }
 
 /// [`run_level`] under `control`. The records come back in episode order; after a stop they
@@ -219,6 +290,7 @@ pub fn run_level_with<'a>(
     let failed = AtomicBool::new(false);
     let slots: Vec<Mutex<Option<EpisodeRecord>>> = indices.iter().map(|_| Mutex::new(None)).collect();
     let workers = rayon::current_num_threads().clamp(1, indices.len().max(1));
+    let gate = Gate::new(control.ahead, indices.len());
     let run_one = |pol: &mut Result<Box<dyn Policy + Send + 'a>, SpecError>, index: u64| -> Result<Option<EpisodeRecord>, EvalError> {
         if let Some(r) = control.done.get(&index) {
             return Ok(Some(r.clone()));
@@ -247,16 +319,25 @@ pub fn run_level_with<'a>(
         Ok(Some(record))
     };
     (0..workers).into_par_iter().try_for_each(|_| {
+        let _guard = OpenOnPanic(&gate);
         let mut pol = policy();
         loop {
             let k = next.fetch_add(1, Ordering::Relaxed);
             if k >= indices.len() || failed.load(Ordering::Relaxed) {
                 return Ok(());
             }
+            gate.enter(k);
+            if failed.load(Ordering::Relaxed) {
+                return Ok(());
+            }
             match run_one(&mut pol, indices[k]) {
-                Ok(r) => *slots[k].lock().unwrap_or_else(|p| p.into_inner()) = r,
+                Ok(r) => {
+                    *slots[k].lock().unwrap_or_else(|p| p.into_inner()) = r;
+                    gate.leave(k);
+                }
                 Err(e) => {
                     failed.store(true, Ordering::Relaxed);
+                    gate.open();
                     return Err(e);
                 }
             }
@@ -536,6 +617,11 @@ pub trait Observer: Sync {
     fn scenario(&mut self, _result: &ScenarioResult) -> std::io::Result<()> {
         Ok(())
     }
+    /// How far ahead of the oldest unfinished episode a level may run ([`LevelControl::ahead`]):
+    /// `Some` for an observer that writes episodes in index order with bounded memory.
+    fn ahead(&self) -> Option<usize> {
+        None
+    }
 }
 
 /// One line of a traces file: a generated episode or a scenario's result.
@@ -696,7 +782,7 @@ pub fn evaluate<'c>(
                     let before = ctx.stats.snapshot();
                     let obs: &dyn Observer = &*observer;
                     let on_record = |r: &EpisodeRecord| obs.episode(r);
-                    let control = LevelControl { stop, done: &reuse, on_record: &on_record, shard: plan.shard };
+                    let control = LevelControl { stop, done: &reuse, on_record: &on_record, shard: plan.shard, ahead: obs.ahead() };
                     let records = run_level_with(generator, level, plan.episodes, plan.seed, &factory(maker), robot, &control)
                         .map_err(|e| within(level.name(), e))?;
                     done += records.len() as u64;
@@ -767,5 +853,62 @@ mod tests {
         assert_eq!(wilson(0, 0), [0.0, 1.0]);
         let [lo, hi] = wilson(100, 100);
         assert!(hi == 1.0 && lo > 0.95);
+    }
+
+    /// Workers that take positions from one counter, one of them slow: with the gate, what
+    /// waits to be written in order (finished, after the oldest unfinished) never reaches
+    /// `ahead`; without it the slow position is overtaken by more than that.
+    fn most_waiting(ahead: Option<usize>) -> usize {
+        let (n, workers) = (40, 3);
+        let gate = Gate::new(ahead, n);
+        let next = AtomicUsize::new(0);
+        // Finished positions not yet contiguous from 0, and the most there ever were.
+        let waiting = Mutex::new((std::collections::BTreeSet::new(), 0usize, 0usize));
+        std::thread::scope(|s| {
+            for _ in 0..workers {
+                s.spawn(|| loop {
+                    let k = next.fetch_add(1, Ordering::Relaxed);
+                    if k >= n {
+                        return;
+                    }
+                    gate.enter(k);
+                    std::thread::sleep(std::time::Duration::from_millis(if k == 3 { 150 } else { 1 }));
+                    {
+                        let mut guard = waiting.lock().unwrap();
+                        let (set, first, most) = &mut *guard;
+                        set.insert(k);
+                        while set.remove(first) {
+                            *first += 1;
+                        }
+                        *most = (*most).max(set.len());
+                    }
+                    gate.leave(k);
+                });
+            }
+        });
+        let w = waiting.into_inner().unwrap();
+        assert_eq!(w.1, n, "every position finished");
+        w.2
+    }
+
+    #[test]
+    fn the_gate_keeps_every_episode_within_the_window_of_the_oldest_unfinished() {
+        for ahead in [1, 2, 4] {
+            assert!(most_waiting(Some(ahead)) < ahead, "ahead {ahead}");
+        }
+        assert!(most_waiting(None) > 4, "the slow position is overtaken without a gate");
+    }
+
+    #[test]
+    fn an_opened_gate_lets_waiting_workers_go() {
+        let gate = Gate::new(Some(1), 3);
+        std::thread::scope(|s| {
+            // Position 1 waits for 0, which never finishes (its worker failed) until the gate opens.
+            let waiter = s.spawn(|| gate.enter(1));
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            assert!(!waiter.is_finished());
+            gate.open();
+            waiter.join().unwrap();
+        });
     }
 }

@@ -31,12 +31,14 @@ type Outcome = (EpisodeRecorder, Option<RecordError>);
 pub struct BackgroundRecorder {
     queue: Option<SyncSender<Job>>,
     writer: Option<JoinHandle<Outcome>>,
+    window: usize,
 }
 
 impl BackgroundRecorder {
     /// Starts the writer thread; within a set, at most `window` finished episodes wait for an
     /// earlier one (see [`InOrder`]).
     pub fn start(mut recorder: EpisodeRecorder, window: usize) -> std::io::Result<Self> {
+        let window = window.max(1);
         let (queue, jobs) = sync_channel::<Job>(QUEUE);
         let writer = std::thread::Builder::new().name("roep-record".into()).spawn(move || {
             let mut order = InOrder::new(0, window);
@@ -63,7 +65,14 @@ impl BackgroundRecorder {
             write(order.drain(), &mut error);
             (recorder, error)
         })?;
-        Ok(BackgroundRecorder { queue: Some(queue), writer: Some(writer) })
+        Ok(BackgroundRecorder { queue: Some(queue), writer: Some(writer), window })
+    }
+
+    /// How many finished episodes of a set may wait for an earlier one. An evaluation that
+    /// starts no episode this far ahead of its oldest unfinished one (`LevelControl::ahead`)
+    /// has every set written strictly in order.
+    pub fn window(&self) -> usize {
+        self.window
     }
 
     /// Hands over episode `index` of the current set; waits only while the queue is full.

@@ -197,6 +197,9 @@ impl Observer for Progress<'_> {
         }
         self.record(record)
     }
+    fn ahead(&self) -> Option<usize> {
+        self.recording.as_ref().map(|r| r.window())
+    }
     fn reused(&self, n: u64) {
         self.bar.inc(n);
     }

@@ -93,11 +93,9 @@ fn an_evaluation_records_its_episodes_in_sequence_and_replays_them() {
         assert_eq!(e["event"], if k % 2 == 0 { "start" } else { "end" }, "{s}");
         assert_eq!(e["episode"], (k / 2) as u64, "{s}");
     }
-    // Each episode once. Their order is the order two workers finish them in, held close to the
-    // index order by a bounded window (roep_record::InOrder): a straggler on a loaded machine
-    // is written late, so the exact order is not asserted.
-    let mut labels: Vec<&str> = episodes.iter().step_by(2).map(|e| e["label"].as_str().unwrap()).collect();
-    labels.sort_unstable();
+    // Each episode once, in index order: two workers finish them in any order, and none starts
+    // so far ahead of the oldest unfinished one that the recorder's window would overflow.
+    let labels: Vec<&str> = episodes.iter().step_by(2).map(|e| e["label"].as_str().unwrap()).collect();
     assert_eq!(labels, ["L3-2-occ #0", "L3-2-occ #1", "L3-2-occ #2", "L3-2-occ #3", "L3-2-occ #4", "L3-2-occ #5"], "{s}");
     assert_eq!(count(&s, "/roep/answer"), 6);
     assert_eq!(count(&s, "/camera/image"), count(&s, "/roep/decision"), "a rendered view per decision: {s}");
