@@ -46,21 +46,22 @@ pub struct Args {
     #[arg(long, default_value = "0", value_parser = parse_share)]
     pub no_larger: Share,
     /// Share of the episodes (out of the cluttered tables' 30% after --no-larger) on tables
-    /// with exactly one object a size category larger than the target (and at most one of its
-    /// size or smaller): meant as the contrast that keeps "nothing in view is larger" where it is true.
-    /// 0 (the shipped adapter's) leaves them out and every other dialogue as it was; docs/llm.md
-    /// has what a 0.08 share did.
+    /// of the target and exactly one object a size category larger: the contrast that keeps
+    /// "nothing in view is larger" where it is true. 0 leaves them out and every other dialogue
+    /// as it was; the shipped adapter was trained with 0.06 (docs/llm.md).
     #[arg(long, default_value = "0", value_parser = parse_share)]
     pub one_up: Share,
     /// Mark with 2 instead of 1 in `train` the first N tokens of each reply's decision, right
     /// after its opening "Target: ... In view: ....": the words that choose between "The X is
     /// in view", "No X. The Y is larger" and "No X, and nothing in view is larger" (the rest
     /// of the reply follows from them). train.py weights them by the config's
-    /// `decision_weight`. Off (the shipped adapter's) leaves the data byte for byte as before.
+    /// `decision_weight`. Off leaves the data byte for byte as before; the shipped adapter was
+    /// trained with 6.
     #[arg(long, value_name = "N")]
     pub mark_decisions: Option<usize>,
     /// Mark with 2 as well each reply's action line after "Action:" (" rotate|_|left", where the
-    /// side is chosen; " stop|_and|_predict| =>| Answer|:| no"). Off by default.
+    /// side is chosen; " stop|_and|_predict| =>| Answer|:| no"). Off by default; the shipped
+    /// adapter was trained with it.
     #[arg(long)]
     pub mark_actions: bool,
     #[command(flatten)]

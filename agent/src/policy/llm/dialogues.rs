@@ -154,7 +154,7 @@ impl DialogueConfig {
 
 /// A share of the episodes, from 0 to [`Share::MAX`]: what [`Source::NoLarger`] or
 /// [`Source::OneUp`] takes from the cluttered tables' 30%. 0 (the default) leaves the source out
-/// and every other dialogue exactly as it was (the shipped adapter: no-larger 0.1, one-up 0).
+/// and every other dialogue exactly as it was (the shipped adapter: no-larger 0.1, one-up 0.06).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Share(f64);
 
