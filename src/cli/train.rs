@@ -13,7 +13,7 @@ use roep_agent::policy::{BuildContext, PolicySpec};
 use roep_agent::rl::checkpoint::{self, CheckpointConfig, DetectorStamp, ObsKind};
 use roep_agent::rl::plot::{line_chart, Series};
 use roep_agent::rl::train::{Algo, Curriculum, MetricRow, Progress, TrainConfig, TrainOutcome, Trainer};
-use roep_agent::rl::{features::Encoding, ModelConfig, QueryInput, RewardKind, RlModel};
+use roep_agent::rl::{features::Encoding, ModelConfig, QueryInput, Readout, RewardKind, RlModel};
 use roep_sim::catalog::ObjectId;
 use roep_sim::generator::{held_out_classes, ClassFilter, GeneratorConfig, Holdout, Level, PairFilter};
 use roep_sim::{Catalog, Generator, ObjectSet};
@@ -72,6 +72,14 @@ pub struct Args {
     /// the --init checkpoint's.
     #[arg(long, value_name = "embedding|catalog-size")]
     pub query: Option<QueryInput>,
+    /// How the trained policy's greedy steps (validation, the final evaluation and every later
+    /// `roep eval`) pick an action: argmax (the most probable of rotate_left, rotate_right and
+    /// stop; the thesis's) or look-or-stop (look when p(left) + p(right) > p(stop), in the
+    /// likelier direction: a policy that splits "look" between two equally good sides is not
+    /// read as "stop"). Saved in the checkpoint's config.json (`"readout"`). Default: argmax,
+    /// or the --init checkpoint's.
+    #[arg(long, value_name = "argmax|look-or-stop")]
+    pub readout: Option<Readout>,
     /// With --obs pixels: the trained detector whose features the agent reads (`roep`, the
     /// shipped model, or a model directory). The checkpoint records its checksum.
     #[arg(long, default_value = "roep", value_name = "roep|DIR")]
@@ -237,7 +245,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         train_gen.check_level(level).map_err(anyhow::Error::msg)?;
     }
     let config = train_config(&args)?;
-    let model = match &args.init {
+    let mut model = match &args.init {
         Some(dir) => {
             let model = checkpoint::load(dir, catalog).with_context(|| format!("loading {}", dir.display()))?.0;
             if let Some(q) = args.query.filter(|&q| q != model.config.query) {
@@ -251,6 +259,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             catalog,
         )?,
     };
+    if let Some(r) = args.readout {
+        model.config.readout = r;
+    }
     let outcome = train(&args, &config, Trainer::new(config.clone(), &train_gen, perception.clone(), enc), model)?;
     let ck = CheckpointConfig {
         obs: args.obs,

@@ -70,6 +70,9 @@ fn a_detections_agent_trains_and_pixels_flags_are_refused_for_it() {
     let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
     assert_eq!(cfg["obs"], "detections");
     assert!(cfg.get("detector").is_none(), "{cfg}");
+    assert!(cfg["model"].get("readout").is_none(), "argmax, the default, is not written: {cfg}");
+    let e = roep(&["train", "--readout", "greedy", "--out", tmp("z").to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&e.stderr).contains("expected argmax or look-or-stop"), "{}", String::from_utf8_lossy(&e.stderr));
     let e = roep(&["train", "--obs", "detections", "--detector", "some/dir", "--out", tmp("x").to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&e.stderr).contains("--detector applies to --obs pixels"), "{}", String::from_utf8_lossy(&e.stderr));
     let e = roep(&["train", "--alpha-last", "2", "--out", tmp("y").to_str().unwrap()]);
@@ -79,11 +82,12 @@ fn a_detections_agent_trains_and_pixels_flags_are_refused_for_it() {
 #[test]
 fn a_sizes_agent_trains_on_ray_casts_and_evaluates_on_the_trained_detectors_boxes() {
     let out = tmp("sizes");
-    let table = train("sizes", &out);
+    let table = train_with("sizes", &out, &["--episodes", "256", "--readout", "look-or-stop"]);
     assert!(table.contains("L4"), "{table}");
     let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
     assert_eq!(cfg["obs"], "sizes");
     assert_eq!(cfg["model"]["encoding"], serde_json::json!({"classes": 27, "slots": 4, "sizes": true}), "{cfg}");
+    assert_eq!(cfg["model"]["readout"], "look-or-stop", "{cfg}");
     // Any detector with boxes will do: here the trained one on rendered views (the default).
     let s = ok(&roep(&["eval", "--policy", "rl", "--checkpoint", out.to_str().unwrap(), "--level", "L4", "--episodes", "3", "--quiet"]));
     assert!(s.contains("rl"), "{s}");
@@ -275,4 +279,52 @@ fn the_shipped_pixels_checkpoint_reads_the_shipped_detector_and_answers() {
     let acc = shipped_accuracy("agent/models/rl-pixels", "L4", &[]);
     // 99.4% over 1000 episodes when measured; 40 episodes are a smoke test of the pair, not a score.
     assert!(acc >= 0.85, "{acc}");
+}
+
+/// Accuracy and mean moves of `checkpoint` on `episodes` L5 tables through the trained detector.
+fn l5_score(checkpoint: &std::path::Path, episodes: &str) -> (f64, f64) {
+    let json = tmp(&format!("{}-l5.json", checkpoint.file_name().unwrap().to_string_lossy()));
+    let ck = checkpoint.to_str().unwrap();
+    ok(&roep(&[
+        "eval",
+        "--policy",
+        "rl",
+        "--checkpoint",
+        ck,
+        "--level",
+        "L5",
+        "--episodes",
+        episodes,
+        "--seed",
+        "3",
+        "--quiet",
+        "--json",
+        json.to_str().unwrap(),
+    ]));
+    let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let level = &doc["levels"][0];
+    (level["accuracy"].as_f64().unwrap(), level["mean_moves"].as_f64().unwrap())
+}
+
+/// The shipped pixels agent fine-tuned on clutter looks on cluttered tables, and its config's
+/// look-or-stop readout is what `roep eval` uses: the same weights read by argmax (the field
+/// removed) look less on the same episodes.
+#[test]
+fn the_shipped_pixels_clutter_checkpoint_reads_its_policy_look_or_stop() {
+    let shipped = std::path::Path::new("agent/models/rl-pixels-clutter");
+    let cfg: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(shipped.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["model"]["readout"], "look-or-stop", "{cfg}");
+    let argmax = tmp("pixels-clutter-argmax");
+    std::fs::create_dir_all(&argmax).unwrap();
+    for f in ["model.safetensors", "config.json"] {
+        std::fs::copy(shipped.join(f), argmax.join(f)).unwrap();
+    }
+    let mut plain = cfg.clone();
+    plain["model"].as_object_mut().unwrap().remove("readout");
+    std::fs::write(argmax.join("config.json"), serde_json::to_string_pretty(&plain).unwrap()).unwrap();
+    let (acc, moves) = l5_score(shipped, "40");
+    let (_, argmax_moves) = l5_score(&argmax, "40");
+    // 96.00% at 0.58 moves over 1000 episodes (its README), argmax 0.42; 40 are a smoke test.
+    assert!(acc >= 0.85 && moves > 0.2, "{acc} at {moves} moves");
+    assert!(moves > argmax_moves, "look-or-stop {moves} moves, argmax {argmax_moves}");
 }

@@ -11,7 +11,7 @@ pub mod rollout;
 pub mod train;
 
 pub use checkpoint::{default_checkpoint_dir, CheckpointConfig, ObsKind};
-pub use model::{ModelConfig, QueryInput, RlModel};
+pub use model::{ModelConfig, QueryInput, Readout, RlModel};
 pub use policy::RlPolicy;
 pub use reward::RewardKind;
 pub use train::{Algo, Curriculum, MetricRow, TrainConfig, Trainer};

@@ -91,6 +91,53 @@ impl Head {
     }
 }
 
+/// How a greedy step (evaluation, validation) turns the action head's three probabilities
+/// into one action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Readout {
+    /// The most probable of the three actions (the thesis's).
+    #[default]
+    Argmax,
+    /// Look when looking at all is likelier than stopping, `p(left) + p(right) > p(stop)`, in
+    /// the likelier direction. Left and right are often equally good (two sides of one
+    /// occluder), so the policy splits the mass of "look" between them, and argmax then stops
+    /// where the policy would rather look (0.45 stop against 0.28 and 0.27).
+    LookOrStop,
+}
+
+impl Readout {
+    /// The action index this readout picks from the action head's probabilities.
+    pub fn act(self, p: &[f32; N_ACTIONS]) -> usize {
+        match self {
+            Readout::Argmax => argmax(p),
+            Readout::LookOrStop if p[ROTATE_LEFT] + p[ROTATE_RIGHT] > p[STOP] => {
+                if p[ROTATE_RIGHT] > p[ROTATE_LEFT] {
+                    ROTATE_RIGHT
+                } else {
+                    ROTATE_LEFT
+                }
+            }
+            Readout::LookOrStop => STOP,
+        }
+    }
+
+    fn is_argmax(&self) -> bool {
+        *self == Readout::Argmax
+    }
+}
+
+impl std::str::FromStr for Readout {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "argmax" => Ok(Readout::Argmax),
+            "look-or-stop" => Ok(Readout::LookOrStop),
+            _ => Err(format!("unknown readout `{s}`: expected argmax or look-or-stop")),
+        }
+    }
+}
+
 /// What the memory reads about the object asked about.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -150,6 +197,10 @@ pub struct ModelConfig {
     /// catalog sizes).
     #[serde(default, skip_serializing_if = "QueryInput::is_embedding")]
     pub query: QueryInput,
+    /// How greedy steps choose an action; argmax when a config does not say (every checkpoint
+    /// before session 24).
+    #[serde(default, skip_serializing_if = "Readout::is_argmax")]
+    pub readout: Readout,
 }
 
 /// The saved name of a catalog-size model's fixed size table.
@@ -205,6 +256,7 @@ impl ModelConfig {
             action_hidden: 128,
             head: Head::YesNo,
             query: QueryInput::Embedding,
+            readout: Readout::Argmax,
         }
     }
 }
@@ -509,6 +561,7 @@ mod tests {
             action_hidden: 4,
             head: Head::YesNo,
             query: QueryInput::Embedding,
+            readout: Readout::Argmax,
         }
     }
 
@@ -683,5 +736,29 @@ mod tests {
         let json = serde_json::to_string(&ModelConfig { query: QueryInput::Embedding, ..cfg }).unwrap();
         assert!(!json.contains("query"), "{json}");
         assert!(serde_json::to_string(&cfg).unwrap().contains(r#""query":"catalog_size""#));
+    }
+
+    /// Argmax stops on 0.45 / 0.28 / 0.27 (stop against two sides); look-or-stop looks, to the
+    /// likelier side, and stops only when stopping outweighs both rotations together. A config
+    /// that does not name the readout is argmax, and argmax is not written.
+    #[test]
+    fn look_or_stop_looks_when_the_two_rotations_together_outweigh_stop() {
+        let (l, r) = (ROTATE_LEFT, ROTATE_RIGHT);
+        assert_eq!(Readout::Argmax.act(&[0.28, 0.27, 0.45]), STOP);
+        assert_eq!(Readout::LookOrStop.act(&[0.28, 0.27, 0.45]), l);
+        assert_eq!(Readout::LookOrStop.act(&[0.27, 0.28, 0.45]), r);
+        assert_eq!(Readout::LookOrStop.act(&[0.3, 0.3, 0.4]), l, "a tie between the sides goes left, as argmax's does");
+        assert_eq!(Readout::LookOrStop.act(&[0.2, 0.2, 0.6]), STOP);
+        assert_eq!(Readout::LookOrStop.act(&[0.25, 0.25, 0.5]), STOP, "a tie with stop stops");
+        assert_eq!(Readout::Argmax.act(&[0.1, 0.6, 0.3]), r);
+        let json = serde_json::to_string(&tiny()).unwrap();
+        assert!(!json.contains("readout"), "{json}");
+        let back: ModelConfig = serde_json::from_str(&json).unwrap();
+        assert_eq!(back.readout, Readout::Argmax);
+        let los = ModelConfig { readout: Readout::LookOrStop, ..tiny() };
+        let json = serde_json::to_string(&los).unwrap();
+        assert!(json.contains(r#""readout":"look-or-stop""#), "{json}");
+        assert_eq!(serde_json::from_str::<ModelConfig>(&json).unwrap().readout, Readout::LookOrStop);
+        assert!("greedy".parse::<Readout>().unwrap_err().contains("argmax or look-or-stop"));
     }
 }

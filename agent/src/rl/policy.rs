@@ -6,7 +6,7 @@ use roep_sim::Catalog;
 use std::path::{Path, PathBuf};
 
 use super::features::{move_between, move_features, MOVE_FEATURES};
-use super::model::{argmax, Head, RlModel, StepInput, ROTATE_LEFT, ROTATE_RIGHT, STOP};
+use super::model::{Head, RlModel, StepInput, ROTATE_LEFT, ROTATE_RIGHT, STOP};
 use super::RlError;
 use crate::policy::{Ask, Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec};
 
@@ -117,7 +117,7 @@ impl Policy for RlPolicy<'_> {
         let model = self.model_for(view)?;
         let head = model.config.head;
         let (a, pred) = self.probabilities_of(model, view)?;
-        let best = argmax(&a);
+        let best = model.config.readout.act(&a);
         let said = match head {
             Head::YesNo => format!("p(yes)={:.2}", pred.get(1).copied().unwrap_or(0.0)),
             Head::Count(_) => {

@@ -6,13 +6,13 @@ use rand_chacha::ChaCha8Rng;
 use roep_sim::world::{Direction, PoseIndex, MAX_MOVES};
 
 use super::features::{move_features, CachedScene, MOVE_FEATURES};
-use super::model::{argmax, RlModel, StepInput, StepOutput, N_ACTIONS, ROTATE_LEFT, ROTATE_RIGHT, STOP};
+use super::model::{RlModel, StepInput, StepOutput, N_ACTIONS, ROTATE_LEFT, ROTATE_RIGHT, STOP};
 
 /// How actions are chosen during a rollout.
 pub enum Act<'a> {
     /// Sample from the policy (training).
     Sample(&'a mut ChaCha8Rng),
-    /// The most probable action (evaluation).
+    /// The model's greedy readout of its probabilities (evaluation, validation).
     Greedy,
     /// Repeat recorded actions (PPO's update epochs).
     Replay(&'a [Vec<usize>]),
@@ -88,7 +88,7 @@ pub fn rollout(model: &RlModel, scenes: &[&CachedScene], mut act: Act) -> Result
             } else {
                 Some(match &mut act {
                     Act::Sample(rng) => sample(&probs[i], rng),
-                    Act::Greedy => argmax(&probs[i]),
+                    Act::Greedy => model.config.readout.act(&[probs[i][0], probs[i][1], probs[i][2]]),
                     Act::Replay(rec) => rec[i].get(t).copied().unwrap_or(STOP),
                 })
             };
@@ -173,6 +173,7 @@ mod tests {
             action_hidden: 8,
             head: Default::default(),
             query: Default::default(),
+            readout: Default::default(),
         };
         let model = RlModel::new(cfg, 5).unwrap();
         let scenes: Vec<CachedScene> = (0..16).map(|_| scene(enc)).collect();

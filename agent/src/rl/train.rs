@@ -891,6 +891,7 @@ mod tests {
             action_hidden: 8,
             head,
             query: Default::default(),
+            readout: Default::default(),
         };
         let model = RlModel::new(mc, 1).unwrap();
         Trainer::new(cfg, &generator, Perception::ray_cast_default(catalog, Default::default()), enc).run(model, &mut |_| {})
