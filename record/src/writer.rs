@@ -68,6 +68,8 @@ pub struct Recorder {
     messages: u64,
     /// The image encoder's buffer, kept: a fresh one per view was a large share of recording.
     scratch: Vec<u8>,
+    /// A depth image's millimetres before they become bytes, kept for the same reason.
+    depth_mm: Vec<u16>,
 }
 
 /// A depth in metres as `16UC1` millimetres, rounded; 0 (no reading) where there is none.
@@ -77,7 +79,12 @@ pub fn millimetres(metres: f32) -> u16 {
     // rounds half away from zero as `round` does; the saturating casts send NaN and negatives to
     // 0 and infinity past the bound, which is 0 too.
     let mm = (f64::from(metres * 1000.0) + 0.5) as u32;
-    u16::try_from(mm).unwrap_or(0)
+    // A select, not a branch, so that the conversion loop vectorises.
+    if mm > u32::from(u16::MAX) {
+        0
+    } else {
+        mm as u16
+    }
 }
 
 impl Recorder {
@@ -91,7 +98,15 @@ impl Recorder {
             .compression(None)
             .create(BufWriter::new(file))
             .map_err(|source| RecordError::Mcap { path: path.to_path_buf(), source })?;
-        Ok(Recorder { writer, path: path.to_path_buf(), channels: HashMap::new(), sequence: 0, messages: 0, scratch: Vec::new() })
+        Ok(Recorder {
+            writer,
+            path: path.to_path_buf(),
+            channels: HashMap::new(),
+            sequence: 0,
+            messages: 0,
+            scratch: Vec::new(),
+            depth_mm: Vec::new(),
+        })
     }
 
     /// Where the file is being written.
@@ -136,12 +151,20 @@ impl Recorder {
         match data {
             PixelData::Bytes(b) => c.out.extend_from_slice(b),
             PixelData::Millimetres(f) => {
-                // Sized once and filled in place: pushing pixel by pixel was 5% of all
-                // instructions of a recorded evaluation when depth was written as floats.
-                let start = c.out.len();
-                c.out.resize(start + 2 * f.len(), 0);
-                for (out, &m) in c.out[start..].chunks_exact_mut(2).zip(f) {
-                    out.copy_from_slice(&millimetres(m).to_le_bytes());
+                // Converted into a u16 buffer (a loop LLVM vectorises), then appended in one copy:
+                // two bytes at a time into the byte buffer did not vectorise, and was a third of
+                // the recorder's instructions per view.
+                self.depth_mm.clear();
+                self.depth_mm.resize(f.len(), 0);
+                for (out, &m) in self.depth_mm.iter_mut().zip(f) {
+                    *out = millimetres(m);
+                }
+                if cfg!(target_endian = "little") {
+                    c.out.extend_from_slice(bytemuck::cast_slice(&self.depth_mm));
+                } else {
+                    for v in &self.depth_mm {
+                        c.out.extend_from_slice(&v.to_le_bytes());
+                    }
                 }
             }
         }
