@@ -281,29 +281,17 @@ fn the_shipped_pixels_checkpoint_reads_the_shipped_detector_and_answers() {
     assert!(acc >= 0.85, "{acc}");
 }
 
-/// Accuracy and mean moves of `checkpoint` on `episodes` L5 tables through the trained detector.
-fn l5_score(checkpoint: &std::path::Path, episodes: &str) -> (f64, f64) {
-    let json = tmp(&format!("{}-l5.json", checkpoint.file_name().unwrap().to_string_lossy()));
-    let ck = checkpoint.to_str().unwrap();
-    ok(&roep(&[
-        "eval",
-        "--policy",
-        "rl",
-        "--checkpoint",
-        ck,
-        "--level",
-        "L5",
-        "--episodes",
-        episodes,
-        "--seed",
-        "3",
-        "--quiet",
-        "--json",
-        json.to_str().unwrap(),
-    ]));
+/// Accuracy, mean moves and the traces of `checkpoint` on `episodes` L5 tables through the
+/// trained detector.
+fn l5_score(checkpoint: &std::path::Path, episodes: &str) -> (f64, f64, String) {
+    let name = checkpoint.file_name().unwrap().to_string_lossy().to_string();
+    let (json, traces) = (tmp(&format!("{name}-l5.json")), tmp(&format!("{name}-l5.jsonl")));
+    let (ck, j, t) = (checkpoint.to_str().unwrap(), json.to_str().unwrap(), traces.to_str().unwrap());
+    let args = ["eval", "--policy", "rl", "--checkpoint", ck, "--level", "L5", "--episodes", episodes, "--seed", "3"];
+    ok(&roep(&[&args[..], &["--quiet", "--json", j, "--traces", t]].concat()));
     let doc: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let level = &doc["levels"][0];
-    (level["accuracy"].as_f64().unwrap(), level["mean_moves"].as_f64().unwrap())
+    (level["accuracy"].as_f64().unwrap(), level["mean_moves"].as_f64().unwrap(), std::fs::read_to_string(&traces).unwrap())
 }
 
 /// The shipped pixels agent fine-tuned on clutter looks on cluttered tables, and its config's
@@ -322,8 +310,11 @@ fn the_shipped_pixels_clutter_checkpoint_reads_its_policy_look_or_stop() {
     let mut plain = cfg.clone();
     plain["model"].as_object_mut().unwrap().remove("readout");
     std::fs::write(argmax.join("config.json"), serde_json::to_string_pretty(&plain).unwrap()).unwrap();
-    let (acc, moves) = l5_score(shipped, "40");
-    let (_, argmax_moves) = l5_score(&argmax, "40");
+    let (acc, moves, traces) = l5_score(shipped, "40");
+    let (_, argmax_moves, argmax_traces) = l5_score(&argmax, "40");
+    // Each step's reasoning says which readout chose its action.
+    assert!(traces.contains("policy (look-or-stop): p(rotate_left)="), "{}", &traces[..traces.len().min(2000)]);
+    assert!(argmax_traces.contains("policy: p(rotate_left)=") && !argmax_traces.contains("look-or-stop"));
     // 96.00% at 0.58 moves over 1000 episodes (its README), argmax 0.42; 40 are a smoke test.
     assert!(acc >= 0.85 && moves > 0.2, "{acc} at {moves} moves");
     assert!(moves > argmax_moves, "look-or-stop {moves} moves, argmax {argmax_moves}");

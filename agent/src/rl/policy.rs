@@ -6,7 +6,7 @@ use roep_sim::Catalog;
 use std::path::{Path, PathBuf};
 
 use super::features::{move_between, move_features, MOVE_FEATURES};
-use super::model::{Head, RlModel, StepInput, ROTATE_LEFT, ROTATE_RIGHT, STOP};
+use super::model::{Head, Readout, RlModel, StepInput, ROTATE_LEFT, ROTATE_RIGHT, STOP};
 use super::RlError;
 use crate::policy::{Ask, Decision, EpisodeView, Policy, PolicyError, PolicyOutput, PolicySpec};
 
@@ -125,8 +125,15 @@ impl Policy for RlPolicy<'_> {
                 format!("p(count)=[{}]", p.join(" "))
             }
         };
-        let reasoning =
-            format!("policy: p(rotate_left)={:.2}, p(rotate_right)={:.2}, p(stop)={:.2}; {said}", a[ROTATE_LEFT], a[ROTATE_RIGHT], a[STOP]);
+        // Under look-or-stop the agent may move while p(stop) is the largest of the three.
+        let read = match model.config.readout {
+            Readout::Argmax => "",
+            Readout::LookOrStop => " (look-or-stop)",
+        };
+        let reasoning = format!(
+            "policy{read}: p(rotate_left)={:.2}, p(rotate_right)={:.2}, p(stop)={:.2}; {said}",
+            a[ROTATE_LEFT], a[ROTATE_RIGHT], a[STOP]
+        );
         let answer = head.argmax(&pred);
         let decision = match best {
             _ if view.moves_left == 0 => Decision::Answer(answer),
